@@ -1,0 +1,386 @@
+"""GEM kernels: fixing forces, contact stiffness matrices, the release, boundary control.
+
+Numba on flat float64 arrays, writing into preallocated outputs. Notation follows the paper
+(Kishino, shared/paper): the DOF increment of a grain is dX = (dx, dy, r dw) [cm]; the fixing
+force F = sum_c T_c^t P_c - B (Eq. 5) [dyn]; the contact stiffness matrix
+S = sum_c T_c^t S_c T_c (Eq. 7) [dyn/cm], stored as its six upper entries
+(S11, S12, S13, S22, S23, S33).
+
+Boundary control works in "modes": z = M eps, with eps = (eps_x, eps_y) the axis strains
+(compression positive) and s = M^-T sigma the conjugate stresses, so that s.dz = sigma.deps.
+M = I gives the axes; M = [[1, 1], [-1, 1]] gives (eps_v, gamma) with conjugates
+(p, q) = ((sx + sy) / 2, (sy - sx) / 2). Each mode is strain- or stress-controlled.
+"""
+import numpy as np
+from numba import njit
+
+from granular.contact.kernels import apply_law, contact_class, pair_geometry
+
+CONVERGED = 0
+NEEDS_REBUILD = 1
+BLOCK_DONE = 2
+NOT_FINITE = 3
+
+CASE_A, CASE_B, CASE_C, CASE_D = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
+             F, S, nc, last_c, wall_force, wall_k):
+    """Fixing-force vectors F (Eq. 5) and contact stiffness matrices S (Eq. 7) of all grains.
+
+    Also counts each grain's contacts `nc`, the last contact index seen `last_c` (the
+    single contact of case c), and per wall the normal force [dyn] the grains push it with
+    and the sum of kn of its contacts [dyn/cm] (the boundary's own contact stiffness).
+    All grains at once from the same state: the Jacobi reading of the paper.
+    """
+    N = F.shape[0]
+    for a in range(N):
+        F[a, 0] = -body[a, 0]
+        F[a, 1] = -body[a, 1]
+        F[a, 2] = 0.0
+        for m in range(6):
+            S[a, m] = 0.0
+        nc[a] = 0
+        last_c[a] = -1
+    for k in range(wall_force.shape[0]):
+        wall_force[k] = 0.0
+        wall_k[k] = 0.0
+    for c in range(n_pairs):
+        if delta[c] <= 0.0:
+            continue
+        i = pi[c]
+        j = pj[c]
+        cls = contact_class(j, N)
+        kn = law[cls, 0]
+        kt = law[cls, 1]
+        cx = nx[c]
+        sy = ny[c]
+        # T^t P = p_n n + p_t t, third row p_t
+        gx = fn[c] * cx - ft[c] * sy
+        gy = fn[c] * sy + ft[c] * cx
+        s11 = kn * cx * cx + kt * sy * sy
+        s12 = (kn - kt) * cx * sy
+        s22 = kn * sy * sy + kt * cx * cx
+        F[i, 0] += gx
+        F[i, 1] += gy
+        F[i, 2] += ft[c]
+        S[i, 0] += s11
+        S[i, 1] += s12
+        S[i, 2] += -kt * sy
+        S[i, 3] += s22
+        S[i, 4] += kt * cx
+        S[i, 5] += kt
+        nc[i] += 1
+        last_c[i] = c
+        if j < N:  # the other grain sees n' = -n, t' = -t and the same (p_n, p_t)
+            F[j, 0] -= gx
+            F[j, 1] -= gy
+            F[j, 2] += ft[c]
+            S[j, 0] += s11
+            S[j, 1] += s12
+            S[j, 2] += kt * sy
+            S[j, 3] += s22
+            S[j, 4] += -kt * cx
+            S[j, 5] += kt
+            nc[j] += 1
+            last_c[j] = c
+        else:
+            wall_force[j - N] += fn[c]
+            wall_k[j - N] += kn
+
+
+@njit(cache=True)
+def rcond3(s11, s12, s13, s22, s23, s33):
+    """Reciprocal 1-norm condition number of a symmetric 3x3 matrix, and its inverse.
+
+    Scale-free: the singular cases of the release are decided on rcond, not on det S
+    (NOTES.md: "det S = 0" needs a scale-free tolerance in floating point).
+    """
+    c11 = s22 * s33 - s23 * s23
+    c12 = s13 * s23 - s12 * s33
+    c13 = s12 * s23 - s13 * s22
+    c22 = s11 * s33 - s13 * s13
+    c23 = s12 * s13 - s11 * s23
+    c33 = s11 * s22 - s12 * s12
+    det = s11 * c11 + s12 * c12 + s13 * c13
+    n1 = max(abs(s11) + abs(s12) + abs(s13),
+             abs(s12) + abs(s22) + abs(s23),
+             abs(s13) + abs(s23) + abs(s33))
+    a1 = max(abs(c11) + abs(c12) + abs(c13),
+             abs(c12) + abs(c22) + abs(c23),
+             abs(c13) + abs(c23) + abs(c33))
+    if n1 == 0.0 or a1 == 0.0 or det == 0.0:
+        return 0.0, det, c11, c12, c13, c22, c23, c33
+    return abs(det) / (n1 * a1), det, c11, c12, c13, c22, c23, c33
+
+
+@njit(cache=True)
+def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases):
+    """Release of all fixing forces at once: dX per grain by the paper's four cases.
+
+    params = (alpha, alpha', beta, beta', rcond_tol, kn_ref).
+    (a) S regular: dX = -alpha S^-1 F (Eq. 10).
+    (b) no contact: dX = (beta / kn) B (Eq. 11), kn_ref the disc-disc kn.
+    (c) one contact: normal part -alpha' f.n / kn, tangential part beta' b.t / kn with the
+        rotation that keeps du_t = 0, and p_t of that contact set to 0 (Eq. 12, kn of that
+        contact: NOTES.md misprint).
+    (d) S singular with two or more contacts (kt = 0): no rotation, 2x2 translation system
+        dX' = -alpha S'^-1 F' (Eq. 13).
+        NOTE: the paper is silent when S' is singular too (two contacts on one line, kt = 0);
+        we release along the line (pseudo-inverse) and carry the free direction by the body
+        force as in case b.
+    Kinematic grains (boundary discs) are not released. `cases` counts the cases used.
+    """
+    N = F.shape[0]
+    alpha = params[0]
+    alpha1 = params[1]
+    beta = params[2]
+    beta1 = params[3]
+    tol = params[4]
+    kn_ref = params[5]
+    for a in range(N):
+        dX[a, 0] = 0.0
+        dX[a, 1] = 0.0
+        dX[a, 2] = 0.0
+        if kinematic[a]:
+            continue
+        m = nc[a]
+        if m == 0:
+            dX[a, 0] = beta / kn_ref * body[a, 0]
+            dX[a, 1] = beta / kn_ref * body[a, 1]
+            cases[CASE_B] += 1
+            continue
+        if m == 1:
+            c = last_c[a]
+            sgn = 1.0 if pi[c] == a else -1.0
+            cx = sgn * nx[c]
+            sy = sgn * ny[c]
+            kn = law[contact_class(pj[c], N), 0]
+            fdotn = F[a, 0] * cx + F[a, 1] * sy
+            bdott = -body[a, 0] * sy + body[a, 1] * cx
+            un = -alpha1 * fdotn / kn
+            ut = beta1 * bdott / kn
+            dX[a, 0] = cx * un - sy * ut
+            dX[a, 1] = sy * un + cx * ut
+            dX[a, 2] = -ut
+            ft[c] = 0.0
+            cases[CASE_C] += 1
+            continue
+        s11 = S[a, 0]
+        s12 = S[a, 1]
+        s13 = S[a, 2]
+        s22 = S[a, 3]
+        s23 = S[a, 4]
+        s33 = S[a, 5]
+        rc, det, c11, c12, c13, c22, c23, c33 = rcond3(s11, s12, s13, s22, s23, s33)
+        if rc > tol:
+            g = -alpha / det
+            dX[a, 0] = g * (c11 * F[a, 0] + c12 * F[a, 1] + c13 * F[a, 2])
+            dX[a, 1] = g * (c12 * F[a, 0] + c22 * F[a, 1] + c23 * F[a, 2])
+            dX[a, 2] = g * (c13 * F[a, 0] + c23 * F[a, 1] + c33 * F[a, 2])
+            cases[CASE_A] += 1
+            continue
+        cases[CASE_D] += 1
+        det2 = s11 * s22 - s12 * s12
+        n2 = max(abs(s11) + abs(s12), abs(s12) + abs(s22))
+        if n2 > 0.0 and abs(det2) / (n2 * n2) > tol:
+            dX[a, 0] = -alpha * (s22 * F[a, 0] - s12 * F[a, 1]) / det2
+            dX[a, 1] = -alpha * (-s12 * F[a, 0] + s11 * F[a, 1]) / det2
+            continue
+        # S' of rank one (or zero): eigenvector e of the nonzero eigenvalue lam = trace
+        lam = s11 + s22
+        if lam > 0.0:
+            ex = np.sqrt(max(s11, 0.0) / lam)
+            ey = np.sqrt(max(s22, 0.0) / lam)
+            if s12 < 0.0:
+                ey = -ey
+            fe = F[a, 0] * ex + F[a, 1] * ey
+            be = body[a, 0] * (-ey) + body[a, 1] * ex
+            dX[a, 0] = -alpha * fe / lam * ex + beta / kn_ref * be * (-ey)
+            dX[a, 1] = -alpha * fe / lam * ey + beta / kn_ref * be * ex
+        else:
+            dX[a, 0] = beta / kn_ref * body[a, 0]
+            dX[a, 1] = beta / kn_ref * body[a, 1]
+
+
+@njit(cache=True)
+def boundary_stresses(wall_force, wall_pos, sigma):
+    """Axis stresses of the four-wall box from the wall forces [dyn/cm], compression positive.
+
+    sigma_x = (F_left + F_right) / (2 H), sigma_y = (F_bottom + F_top) / (2 W): Eq. 19 with the
+    origin at the box centre, for walls that carry normal forces only.
+    """
+    W = wall_pos[1] - wall_pos[0]
+    H = wall_pos[3] - wall_pos[2]
+    sigma[0] = 0.5 * (wall_force[0] + wall_force[1]) / H
+    sigma[1] = 0.5 * (wall_force[2] + wall_force[3]) / W
+
+
+@njit(cache=True)
+def boundary_step(wall_force, wall_k, wall_pos, M, Minv, stress_mode, target, wparams,
+                  sigma, err, dwall):
+    """One stress-control update of the walls from the boundary's own contact stiffness.
+
+    wparams = (wall_alpha, wall_step_max [cm], kn_wall [dyn/cm]). Writes the axis stresses
+    `sigma`, the mode stress errors `err` = target - s (zero for strain-controlled modes)
+    and the wall displacements `dwall` (positive = along +x or +y). The axis stiffness of
+    a wall pair moved symmetrically inwards is D = (K_1 + K_2) L_along / (4 L_across); in
+    mode space D_m = M^-T D M^-1; the stress-controlled modes solve D_m[f, f] dz_f =
+    wall_alpha * err_f with the strain-controlled dz held at zero. The step is capped by
+    scaling both components together, so its direction is kept (NOTES.md).
+    Returns the largest |err| over stress-controlled modes [dyn/cm].
+    """
+    boundary_stresses(wall_force, wall_pos, sigma)
+    W = wall_pos[1] - wall_pos[0]
+    H = wall_pos[3] - wall_pos[2]
+    kmin = wparams[2]
+    Dx = max(wall_k[0] + wall_k[1], kmin) * W / (4.0 * H)
+    Dy = max(wall_k[2] + wall_k[3], kmin) * H / (4.0 * W)
+    # s = M^-T sigma
+    s0 = Minv[0, 0] * sigma[0] + Minv[1, 0] * sigma[1]
+    s1 = Minv[0, 1] * sigma[0] + Minv[1, 1] * sigma[1]
+    worst = 0.0
+    err[0] = 0.0
+    err[1] = 0.0
+    if stress_mode[0]:
+        err[0] = target[0] - s0
+        worst = max(worst, abs(err[0]))
+    if stress_mode[1]:
+        err[1] = target[1] - s1
+        worst = max(worst, abs(err[1]))
+    # D_m = Minv^T D Minv
+    d00 = Minv[0, 0] * Dx * Minv[0, 0] + Minv[1, 0] * Dy * Minv[1, 0]
+    d01 = Minv[0, 0] * Dx * Minv[0, 1] + Minv[1, 0] * Dy * Minv[1, 1]
+    d11 = Minv[0, 1] * Dx * Minv[0, 1] + Minv[1, 1] * Dy * Minv[1, 1]
+    wa = wparams[0]
+    z0 = 0.0
+    z1 = 0.0
+    if stress_mode[0] and stress_mode[1]:
+        det = d00 * d11 - d01 * d01
+        z0 = wa * (d11 * err[0] - d01 * err[1]) / det
+        z1 = wa * (-d01 * err[0] + d00 * err[1]) / det
+    elif stress_mode[0]:
+        z0 = wa * err[0] / d00
+    elif stress_mode[1]:
+        z1 = wa * err[1] / d11
+    dex = Minv[0, 0] * z0 + Minv[0, 1] * z1
+    dey = Minv[1, 0] * z0 + Minv[1, 1] * z1
+    hx = 0.5 * dex * W  # inward travel of each x wall
+    hy = 0.5 * dey * H
+    big = max(abs(hx), abs(hy))
+    if big > wparams[1]:
+        hx *= wparams[1] / big
+        hy *= wparams[1] / big
+    dwall[0] = hx
+    dwall[1] = -hx
+    dwall[2] = hy
+    dwall[3] = -hy
+    return worst
+
+
+@njit(cache=True)
+def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                    law, slip, du_t):
+    """Move all grains and walls, then update every contact force from the motion of both
+    elements (Eq. 21 for the tangential part) and apply no tension and the Coulomb cap.
+
+    du_t = (dx_i - dx_j).t + r_i dw_i + r_j dw_j with t of the contact before the move;
+    wall motion is along the wall's normal and adds nothing to du_t. `slip` accumulates the
+    Coulomb slip of each pair [cm].
+    """
+    N = x.shape[0]
+    for k in range(dwall.shape[0]):
+        wall_pos[k] += dwall[k]
+    for c in range(n_pairs):
+        i = pi[c]
+        j = pj[c]
+        tx = -ny[c]
+        ty = nx[c]
+        du = dX[i, 0] * tx + dX[i, 1] * ty + dX[i, 2]
+        if j < N:
+            du += -dX[j, 0] * tx - dX[j, 1] * ty + dX[j, 2]
+        du_t[c] = du
+    for a in range(N):
+        x[a, 0] += dX[a, 0]
+        x[a, 1] += dX[a, 1]
+        w[a] += dX[a, 2] / r[a]
+    pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta)
+    for c in range(n_pairs):
+        row = law[contact_class(pj[c], N)]
+        pn, pt, s = apply_law(delta[c], du_t[c], ft[c], row)
+        fn[c] = pn
+        ft[c] = pt
+        slip[c] += abs(s)
+
+
+@njit(cache=True)
+def iterate(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip, du_t, law,
+            wall_pos, has_walls, M, Minv, stress_mode, target, wparams, params, a2,
+            stress_tol, max_iter, x_ref, wall_ref, half_skin,
+            F, S, nc, last_c, wall_force, wall_k, dX, dwall, sigma, err, cases, info):
+    """Run up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
+
+    Each iteration: F and S of all grains from the last positions; stop if every free
+    grain has F^t F <= a2 (Eq. 15) and every stress-controlled mode is within
+    `stress_tol`; otherwise release all grains, update the stress-controlled walls, move,
+    update contact forces. Returns a status (CONVERGED, NEEDS_REBUILD when some element
+    moved more than half the neighbour skin since the pair list was built, BLOCK_DONE,
+    NOT_FINITE) and writes info = (iterations done, max F^t F, worst grain, stress error).
+    """
+    N = x.shape[0]
+    it = 0
+    status = BLOCK_DONE
+    while True:
+        assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
+                 F, S, nc, last_c, wall_force, wall_k)
+        worst = -1
+        fmax = 0.0
+        finite = True
+        for a in range(N):
+            if kinematic[a]:
+                continue
+            f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1] + F[a, 2] * F[a, 2]
+            if not np.isfinite(f2):
+                finite = False
+            if f2 > fmax or worst < 0:
+                fmax = f2
+                worst = a
+        serr = 0.0
+        if has_walls:
+            serr = boundary_step(wall_force, wall_k, wall_pos, M, Minv, stress_mode, target,
+                                 wparams, sigma, err, dwall)
+        info[1] = fmax
+        info[2] = worst
+        info[3] = serr
+        if not finite or not np.isfinite(serr):
+            status = NOT_FINITE
+            break
+        if fmax <= a2 and serr <= stress_tol:
+            status = CONVERGED
+            break
+        if it >= max_iter:
+            status = BLOCK_DONE
+            break
+        release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases)
+        if not has_walls:
+            for k in range(dwall.shape[0]):
+                dwall[k] = 0.0
+        move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                        law, slip, du_t)
+        it += 1
+        # neighbour-list validity: relative approach bounded by the sum of displacements
+        dmax2 = 0.0
+        for a in range(N):
+            ddx = x[a, 0] - x_ref[a, 0]
+            ddy = x[a, 1] - x_ref[a, 1]
+            dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
+        dmax = np.sqrt(dmax2)
+        wmax = 0.0
+        for k in range(wall_pos.shape[0]):
+            wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
+        if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
+            status = NEEDS_REBUILD
+            break
+    info[0] = it
+    return status

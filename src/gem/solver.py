@@ -1,0 +1,167 @@
+"""GEM orchestration: one loading step at a time, in plain Python around the kernels.
+
+Per loading step (paper Fig. 1, as NOTES.md reads it): apply the step's boundary increment
+(strain-controlled walls and boundary discs move, stress-controlled modes get their new
+targets), then iterate the Jacobi release in numba blocks until every free grain has
+F^t F <= a^2 and every stress-controlled mode is within `stress_tol`. Between blocks the
+orchestrator rebuilds the pair list when elements have moved by half the skin, and reports
+progress. Nothing is computed for parts the scene does not declare.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gem import kernels as K
+from granular.contact.kernels import reset_forces, pair_geometry
+from granular.contact.pairs import rebuild
+from granular.errors import ConvergenceError, SolverError
+from granular.protocols import LoadStep
+from granular.scene import Scene
+from granular.state import N_WALLS, State, default_skin, law_table
+
+BLOCK = 4096  # iterations per numba call between progress reports
+
+
+@dataclass(frozen=True)
+class StepStats:
+    """What a solver reports about one loading step.
+
+    iterations; residual: max sqrt(F^t F) over free grains [dyn]; worst_grain; stress_error:
+    largest |target - s| of stress-controlled modes [dyn/cm]; cases: (4,) releases by case
+    a, b, c, d summed over the iterations; rebuilds: pair-list rebuilds; seconds: wall time.
+    """
+    iterations: int
+    residual: float
+    worst_grain: int
+    stress_error: float
+    cases: np.ndarray
+    rebuilds: int
+    seconds: float
+
+
+class GEMSolver:
+    """The granular element method with the simultaneous (Jacobi) release.
+
+    Parameters
+    ----------
+    scene : the validated scene; its `solver` table gives alpha, alpha', beta, beta',
+        a [dyn], stress_tol [dyn/cm], the iteration cap and the wall control settings.
+    """
+
+    name = "gem-jacobi"
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        s = scene.solver
+        self.params = np.array([s.alpha, s.alpha1, s.beta, s.beta1, s.rcond_tol,
+                                scene.materials.disc_disc.kn])
+        self.wparams = np.array([s.wall_alpha, s.wall_step_max, scene.materials.disc_wall.kn])
+        self.a2 = s.accuracy ** 2
+        self._law_key = None
+
+    def _buffers(self, N):
+        if getattr(self, "_N", None) != N:
+            self._N = N
+            self.F = np.zeros((N, 3))
+            self.S = np.zeros((N, 6))
+            self.nc = np.zeros(N, np.int64)
+            self.last_c = np.zeros(N, np.int64)
+            self.dX = np.zeros((N, 3))
+            self.wall_force = np.zeros(N_WALLS)
+            self.wall_k = np.zeros(N_WALLS)
+            self.dwall = np.zeros(N_WALLS)
+            self.sigma = np.zeros(2)
+            self.err = np.zeros(2)
+            self.info = np.zeros(4)
+
+    def solve_step_inplace(self, state: State, step: LoadStep, progress=None) -> StepStats:
+        """Bring `state` to equilibrium under loading step `step`, in place.
+
+        Raises ConvergenceError naming the step, the residual and the worst grain when the
+        iteration cap is reached, and SolverError when a value stops being finite; the state
+        is then left as it was at the failure, and the caller keeps earlier steps.
+        """
+        t0 = time.perf_counter()
+        scene = self.scene
+        N = state.n
+        self._buffers(N)
+        law = law_table(scene, step.friction)
+        skin = scene.solver.skin or default_skin(state.r)
+        n_walls = N_WALLS if state.has_walls else 0
+        p = state.pairs
+        if self._law_key != step.friction:  # a new law: forces obey it from now on
+            reset_forces(p.delta, p.j, p.n, N, law, p.fn, p.ft)
+            self._law_key = step.friction
+        p.slip[:] = 0.0
+        self._apply_boundary_increment_inplace(state, step, law)
+        p = state.pairs = rebuild(state.pairs, state.x, state.r, state.wall_pos, n_walls, skin, law)
+        rebuilds = 1
+        x_ref = state.x.copy()
+        wall_ref = state.wall_pos.copy()
+        Minv = np.linalg.inv(step.M)
+        cases = np.zeros(4, np.int64)
+        total = 0
+        cap = scene.solver.max_iter
+        while True:
+            block = min(BLOCK, cap - total)
+            status = K.iterate(state.x, state.w, state.r, state.body, state.kinematic,
+                               p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.slip, p.du, law,
+                               state.wall_pos, state.has_walls, step.M, Minv, step.stress_mode,
+                               step.target, self.wparams, self.params, self.a2,
+                               scene.solver.stress_tol, block, x_ref, wall_ref, 0.5 * skin,
+                               self.F, self.S, self.nc, self.last_c, self.wall_force,
+                               self.wall_k, self.dX, self.dwall, self.sigma, self.err, cases,
+                               self.info)
+            total += int(self.info[0])
+            residual = float(np.sqrt(self.info[1]))
+            worst = int(self.info[2])
+            serr = float(self.info[3])
+            if progress is not None:
+                progress(total, residual, serr)
+            if status == K.CONVERGED:
+                break
+            if status == K.NOT_FINITE:
+                raise SolverError(f"loading step {state.step + 1}: a force stopped being finite "
+                                  f"after {total} iterations (grain {worst})")
+            if status == K.NEEDS_REBUILD:
+                p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)
+                x_ref[:] = state.x
+                wall_ref[:] = state.wall_pos
+                rebuilds += 1
+                continue
+            if total >= cap:
+                raise ConvergenceError(
+                    f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", step "
+                    f"{step.index + 1}): not converged after {total} iterations: max |F| = "
+                    f"{residual:.4g} dyn at grain {worst} (a = {scene.solver.accuracy:g} dyn), "
+                    f"stress error {serr:.4g} dyn/cm (stress_tol = {scene.solver.stress_tol:g})")
+        state.step += 1
+        return StepStats(total, residual, worst, serr, cases, rebuilds, time.perf_counter() - t0)
+
+    def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
+        """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
+        contact forces from that motion as from any other."""
+        de = step.d_eps
+        state.eps += de
+        if not de.any():
+            return
+        N = state.n
+        dX = np.zeros((N, 3))
+        dwall = np.zeros(N_WALLS)
+        if state.has_walls:
+            W, H = state.box_size()
+            # compression positive: the width shrinks by de_x W (log strain: W' = W exp(-de_x))
+            hx = 0.5 * W * (1.0 - np.exp(-de[0]))
+            hy = 0.5 * H * (1.0 - np.exp(-de[1]))
+            dwall[:] = (hx, -hx, hy, -hy)
+        kin = state.kinematic
+        if kin.any():
+            d = state.x[kin] - state.centre
+            dX[kin, 0] = -(1.0 - np.exp(-de[0])) * d[:, 0]
+            dX[kin, 1] = -(1.0 - np.exp(-de[1])) * d[:, 1]
+        p = state.pairs
+        K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
+                          p.nx, p.ny, p.delta, p.fn, p.ft, law, p.slip, p.du)

@@ -1,0 +1,3 @@
+from gemlab.cli import main
+
+raise SystemExit(main())

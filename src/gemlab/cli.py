@@ -1,0 +1,141 @@
+"""The `gemlab` command (also `python -m gem` and `python -m gemlab`): a thin layer over the API.
+
+Exit status: 0 done; 1 a run that could not finish (the run file keeps every completed
+step and says why); 2 bad input (one line on stderr naming what is wrong).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from granular.errors import GemlabError, InputError
+
+EXAMPLES = {
+    "run": "example:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5",
+    "check": "example:\n  gemlab check scenes/isotropic_paper.toml",
+    "info": "example:\n  gemlab info reports/iso.h5",
+    "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # usage errors: one line, status 2
+        sys.stderr.write(f"gemlab: {message} (see gemlab --help)\n")
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="gemlab", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Granular element method (Kishino) for 2D disc assemblies.",
+                 epilog="example:\n  gemlab run scenes/isotropic_paper.toml --out iso.h5\n"
+                        "  gemlab info iso.h5")
+    sub = ap.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=_Parser)
+    fmt = argparse.RawDescriptionHelpFormatter
+
+    p = sub.add_parser("run", help="run a scene, write an HDF5 run file", epilog=EXAMPLES["run"],
+                       formatter_class=fmt,
+                       description="Bring the scene's packing through its loading programme "
+                                   "and write each loading step's equilibrium state.")
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--out", required=True, help="run file to write (HDF5)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("check", help="validate a scene file", epilog=EXAMPLES["check"],
+                       formatter_class=fmt, description="Validate a scene and build its packing; "
+                       "print the disc count, void ratio and loading steps.")
+    p.add_argument("scene", help="scene file (TOML)")
+
+    p = sub.add_parser("info", help="describe a run file", epilog=EXAMPLES["info"],
+                       formatter_class=fmt,
+                       description="Print a run file's status, versions and its last steps.")
+    p.add_argument("run", help="run file (HDF5)")
+
+    p = sub.add_parser("pack", help="write a scene's packing as CSV", epilog=EXAMPLES["pack"],
+                       formatter_class=fmt, description="Generate the scene's artificial packing "
+                       "and write it as CSV (x, y, r in cm; the wall box in the header).")
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--out", required=True, help="CSV file to write")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = _parser()
+    args = ap.parse_args(argv)
+    if args.cmd is None:
+        ap.print_help()
+        return 2
+    try:
+        return _COMMANDS[args.cmd](args)
+    except InputError as e:
+        sys.stderr.write(f"gemlab: {e}\n")
+        return 2
+    except GemlabError as e:
+        sys.stderr.write(f"gemlab: {e}\n")
+        return 1
+    except KeyboardInterrupt:
+        sys.stderr.write("gemlab: interrupted\n")
+        return 130
+
+
+def _run(args) -> int:
+    from gemlab.api import run
+    from granular.runfile import open_run
+    out = run(args.scene, args.out, progress=not args.quiet, overwrite=args.overwrite)
+    with open_run(out) as rf:
+        last = rf.steps.iloc[-1]
+        print(f"{out}: {rf.n_steps} steps, status {rf.status}; last step: p = {last['p']:.5g} "
+              f"dyn/cm, q = {last['q']:.4g} dyn/cm, e = {last['void_ratio']:.4f}, "
+              f"Z = {last['coordination']:.3f} (non-rattlers {last['coordination_nr']:.3f}), "
+              f"{int(rf.steps['iterations'].sum())} iterations, "
+              f"{rf.steps['seconds'].sum():.1f} s")
+    return 0
+
+
+def _check(args) -> int:
+    from granular.protocols import count_steps
+    from granular.scene import load_scene
+    from granular.state import initial_state
+    from granular import analysis
+    scene = load_scene(args.scene)
+    st = initial_state(scene)
+    free = int((~st.kinematic).sum())
+    print(f"{args.scene}: scene \"{scene.name}\" is valid: {free} discs"
+          f"{f' + {int(st.kinematic.sum())} boundary discs' if st.kinematic.any() else ''}, "
+          f"initial void ratio {analysis.void_ratio(st):.4f}, {len(scene.stages)} stages, "
+          f"{count_steps(scene)} loading steps")
+    return 0
+
+
+def _info(args) -> int:
+    from granular.runfile import open_run
+    with open_run(args.run) as rf:
+        status = rf.status
+        if status == "running":
+            status = f"interrupted after step {rf.n_steps} (the writer never finished)"
+        elif status == "failed":
+            status = f"failed after step {rf.n_steps}: {rf.reason}"
+        print(f"{args.run}: {rf.attrs.get('solver', '?')} run of scene "
+              f"\"{rf.attrs.get('scene_name', '?')}\", {rf.n_grains} discs")
+        print(f"status: {status}; {rf.n_steps} steps recorded")
+        vers = ", ".join(f"{k} {v}" for k, v in rf.attrs.items() if k.endswith("version")
+                         or k in ("python", "numpy", "numba", "scipy", "h5py"))
+        print(f"versions: {vers}")
+        if rf.n_steps:
+            cols = [c for c in ("stage", "iterations", "residual", "p", "q", "void_ratio",
+                                "coordination", "seconds") if c in rf.steps]
+            print(rf.steps[cols].tail(10).to_string())
+    return 0
+
+
+def _pack(args) -> int:
+    from granular.packing import write_csv
+    from granular.scene import load_scene
+    from granular.state import specimen_packing
+    pk = specimen_packing(load_scene(args.scene))
+    write_csv(args.out, pk)
+    print(f"{args.out}: {pk.n} discs")
+    return 0
+
+
+_COMMANDS = {"run": _run, "check": _check, "info": _info, "pack": _pack}

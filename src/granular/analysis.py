@@ -1,0 +1,180 @@
+"""Measurements of a state that every solver's record shares: stresses, fabric, coordination.
+
+Plain numpy on the active pairs; called once per recorded step, not in hot loops.
+Stresses are 2D [dyn/cm], compression positive, symmetric parts (xx, yy, xy).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from granular.contact.kernels import WALL_NX, WALL_NY
+from granular.state import State
+
+
+def _pair_vectors(state: State):
+    p = state.pairs
+    a = p.active()
+    i = p.i[a]
+    j = p.j[a]
+    nx, ny = p.nx[a], p.ny[a]
+    tx, ty = -ny, nx
+    gx = p.fn[a] * nx + p.ft[a] * tx  # g = p_n n + p_t t: minus the force on grain i
+    gy = p.fn[a] * ny + p.ft[a] * ty
+    return a, i, j, gx, gy
+
+
+def _sym(txx, tyy, txy, tyx):
+    return np.array([txx, tyy, 0.5 * (txy + tyx)])
+
+
+def contact_stress(state: State) -> np.ndarray:
+    """Average stress over the contacts of all elements (Love-Weber) [dyn/cm].
+
+    sigma = (1/A) sum_c g (x) l with g = p_n n + p_t t and l the branch vector from grain i
+    to grain j (disc pairs, boundary discs included) or from grain i to its contact point on
+    the wall (wall pairs). At equilibrium it equals the boundary stress of Eq. 19 up to the
+    body-force term, see `body_force_stress`.
+    """
+    a, i, j, gx, gy = _pair_vectors(state)
+    N = state.n
+    disc = j < N
+    lx = np.empty(len(a))
+    ly = np.empty(len(a))
+    jd = j[disc]
+    lx[disc] = state.x[jd, 0] - state.x[i[disc], 0]
+    ly[disc] = state.x[jd, 1] - state.x[i[disc], 1]
+    k = j[~disc] - N
+    gap = state.r[i[~disc]] - state.pairs.delta[a][~disc]  # centre to wall face
+    lx[~disc] = WALL_NX[k] * gap
+    ly[~disc] = WALL_NY[k] * gap
+    A = state.area()
+    return _sym(np.sum(gx * lx), np.sum(gy * ly), np.sum(gx * ly), np.sum(gy * lx)) / A
+
+
+def boundary_stress(state: State) -> np.ndarray:
+    """Stress from the boundary forces, Eq. 19: sigma_ij = -(1/A) sum_B f_(i x_j) [dyn/cm].
+
+    f is the force a boundary element applies to the grains at x, measured from the
+    boundary's centre. Walls apply it at the contact points on their faces; boundary discs at
+    their centres, where f is their fixing force (the external force, paper "Boundary
+    element"). The minus sign makes compression positive.
+    """
+    a, i, j, gx, gy = _pair_vectors(state)
+    N = state.n
+    c0 = state.centre
+    if state.has_walls:
+        wall = j >= N
+        k = j[wall] - N
+        gap = state.r[i[wall]] - state.pairs.delta[a][wall]
+        px = state.x[i[wall], 0] + WALL_NX[k] * gap - c0[0]
+        py = state.x[i[wall], 1] + WALL_NY[k] * gap - c0[1]
+        fx, fy = -gx[wall], -gy[wall]  # force on the grain, applied by the wall
+    else:
+        kin = state.kinematic
+        ext = np.zeros((N, 2))  # external force holding each boundary disc
+        disc = j < N
+        # contact force on i is -g, on j is +g; the external force balances them
+        np.add.at(ext[:, 0], i[disc], gx[disc])
+        np.add.at(ext[:, 1], i[disc], gy[disc])
+        np.add.at(ext[:, 0], j[disc], -gx[disc])
+        np.add.at(ext[:, 1], j[disc], -gy[disc])
+        b = np.flatnonzero(kin)
+        px = state.x[b, 0] - c0[0]
+        py = state.x[b, 1] - c0[1]
+        fx, fy = ext[b, 0], ext[b, 1]
+    A = state.area()
+    return -_sym(np.sum(fx * px), np.sum(fy * py), np.sum(fx * py), np.sum(fy * px)) / A
+
+
+def body_force_stress(state: State) -> np.ndarray:
+    """(1/A) sum_g b (x) (x_g - centre) over free grains [dyn/cm]: at equilibrium,
+    boundary_stress = contact_stress + body_force_stress."""
+    free = ~state.kinematic
+    b = state.body[free]
+    d = state.x[free] - state.centre
+    A = state.area()
+    return _sym(np.sum(b[:, 0] * d[:, 0]), np.sum(b[:, 1] * d[:, 1]),
+                np.sum(b[:, 0] * d[:, 1]), np.sum(b[:, 1] * d[:, 0])) / A
+
+
+def rattlers(state: State) -> np.ndarray:
+    """(N,) bool: free grains with fewer than two force-carrying contacts, removed
+    repeatedly (a grain left with one contact once its rattler neighbours go is a rattler)."""
+    p = state.pairs
+    a = p.active()
+    i, j = p.i[a], p.j[a]
+    N = state.n
+    free = ~state.kinematic
+    rat = np.zeros(N, bool)
+    while True:
+        live = ~(rat[i] | (j < N) & rat[np.minimum(j, N - 1)])
+        cnt = np.bincount(i[live], minlength=N)
+        jd = j[live]
+        cnt += np.bincount(jd[jd < N], minlength=N)
+        new = free & ~rat & (cnt < 2)
+        if not new.any():
+            return rat
+        rat |= new
+
+
+def coordination(state: State, rat: np.ndarray) -> tuple[float, float]:
+    """Mean coordination number of the free grains (contacts with walls and boundary
+    discs counted), and the same over non-rattlers only."""
+    p = state.pairs
+    a = p.active()
+    i, j = p.i[a], p.j[a]
+    N = state.n
+    cnt = np.bincount(i, minlength=N)
+    jd = j[j < N]
+    cnt += np.bincount(jd, minlength=N)
+    free = ~state.kinematic
+    z = float(cnt[free].mean()) if free.any() else 0.0
+    keep = free & ~rat
+    live = ~(rat[i] | (j < N) & rat[np.minimum(j, N - 1)])
+    cnt2 = np.bincount(i[live], minlength=N)
+    jl = j[live]
+    cnt2 += np.bincount(jl[jl < N], minlength=N)
+    znr = float(cnt2[keep].mean()) if keep.any() else 0.0
+    return z, znr
+
+
+def fabric(state: State) -> np.ndarray:
+    """Fabric tensor (1/Nc) sum n (x) n over force-carrying disc-disc contacts (xx, yy, xy)."""
+    p = state.pairs
+    a = p.active()
+    d = a[p.j[a] < state.n]
+    if d.size == 0:
+        return np.zeros(3)
+    nx, ny = p.nx[d], p.ny[d]
+    return np.array([np.mean(nx * nx), np.mean(ny * ny), np.mean(nx * ny)])
+
+
+def void_ratio(state: State) -> float:
+    """e = (A - A_solid) / A_solid inside the boundary. With boundary discs, half of each
+    boundary disc's area counts as inside the polygon through their centres (exact along
+    straight runs of the frame, approximate at its corners)."""
+    free = ~state.kinematic
+    solid = math.pi * float(np.sum(state.r[free] ** 2))
+    solid += 0.5 * math.pi * float(np.sum(state.r[state.kinematic] ** 2))
+    A = state.area()
+    return (A - solid) / solid
+
+
+def residuals(state: State) -> np.ndarray:
+    """(N, 3) fixing-force vectors F = sum_c T_c^t P_c - B (Eq. 5) recomputed from the
+    stored pair forces, independently of any solver's own bookkeeping [dyn]."""
+    a, i, j, gx, gy = _pair_vectors(state)
+    N = state.n
+    F = np.zeros((N, 3))
+    F[:, :2] = -state.body
+    ft = state.pairs.ft[a]
+    np.add.at(F[:, 0], i, gx)
+    np.add.at(F[:, 1], i, gy)
+    np.add.at(F[:, 2], i, ft)
+    disc = j < N
+    np.add.at(F[:, 0], j[disc], -gx[disc])
+    np.add.at(F[:, 1], j[disc], -gy[disc])
+    np.add.at(F[:, 2], j[disc], ft[disc])
+    return F

@@ -1,0 +1,1 @@
+"""Contact detection, geometry, parameters and the force law, shared by every solver."""

@@ -1,0 +1,200 @@
+"""Contact kernels shared by GEM and the DEM reference: detection, geometry, force law.
+
+Flat float64 arrays, preallocated outputs, no Python objects. Geometry (which pairs, n,
+overlap), parameters (the `law` table) and the force law are three separate pieces.
+
+Pair encoding: a pair (i, j) with 0 <= i < j < N is two discs; j >= N is disc i against
+straight wall j - N. Walls are, in this order, left, right, bottom, top; `wall_pos` holds
+their inside-face coordinates [x_left, x_right, y_bottom, y_top] [cm].
+
+Law table: `law[k] = (kn, kt, tan_phi, c)` for contact class k, class 0 disc-disc,
+class 1 disc-wall; kn, kt [dyn/cm], c [dyn].
+
+Sign conventions (shared/paper/NOTES.md): n points from disc i's centre to the contact
+point, t = (-n_y, n_x); the stored forces are p_n = -p.n and p_t = -p.t for the force p
+on disc i, so a compressive normal force is positive.
+"""
+import numpy as np
+from numba import njit
+
+# inward-facing geometry of the four walls: outward normal seen from a disc (the disc's n)
+WALL_NX = np.array([-1.0, 1.0, 0.0, 0.0])
+WALL_NY = np.array([0.0, 0.0, -1.0, 1.0])
+
+
+@njit(cache=True)
+def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j):
+    """Candidate pairs closer than r_i + r_j + skin (discs) or r_i + skin (walls).
+
+    A cell list on the discs' bounding box, cost linear in N. Writes at most
+    `len(out_i)` pairs and returns the number found: a count above the capacity is the
+    overflow signal, and the caller grows the arrays and calls again.
+
+    Parameters
+    ----------
+    x : (N, 2) centres [cm]
+    r : (N,) radii [cm]
+    skin : extra search distance [cm]
+    wall_pos : (4,) wall inside faces [cm]
+    n_walls : 4 for the four-wall box, 0 for none
+    out_i, out_j : (capacity,) int64 outputs, pair members (j >= N for walls)
+    """
+    N = x.shape[0]
+    cap = out_i.shape[0]
+    count = 0
+    if N == 0:
+        return 0
+    rmax = 0.0
+    xmin = x[0, 0]
+    xmax = x[0, 0]
+    ymin = x[0, 1]
+    ymax = x[0, 1]
+    for a in range(N):
+        if r[a] > rmax:
+            rmax = r[a]
+        xmin = min(xmin, x[a, 0])
+        xmax = max(xmax, x[a, 0])
+        ymin = min(ymin, x[a, 1])
+        ymax = max(ymax, x[a, 1])
+    h = 2.0 * rmax + skin
+    nx = int((xmax - xmin) / h) + 1
+    ny = int((ymax - ymin) / h) + 1
+    # bound the grid for scattered inputs; a coarser grid is still correct
+    while nx * ny > 4 * N + 16:
+        h *= 2.0
+        nx = int((xmax - xmin) / h) + 1
+        ny = int((ymax - ymin) / h) + 1
+    head = -np.ones(nx * ny, dtype=np.int64)
+    nxt = -np.ones(N, dtype=np.int64)
+    cell = np.empty(N, dtype=np.int64)
+    for a in range(N - 1, -1, -1):
+        cx = int((x[a, 0] - xmin) / h)
+        cy = int((x[a, 1] - ymin) / h)
+        c = cy * nx + cx
+        cell[a] = c
+        nxt[a] = head[c]
+        head[c] = a
+    for a in range(N):
+        cx = cell[a] % nx
+        cy = cell[a] // nx
+        for dy in range(-1, 2):
+            yy = cy + dy
+            if yy < 0 or yy >= ny:
+                continue
+            for dx in range(-1, 2):
+                xx = cx + dx
+                if xx < 0 or xx >= nx:
+                    continue
+                b = head[yy * nx + xx]
+                while b >= 0:
+                    if b > a:
+                        ddx = x[b, 0] - x[a, 0]
+                        ddy = x[b, 1] - x[a, 1]
+                        lim = r[a] + r[b] + skin
+                        if ddx * ddx + ddy * ddy < lim * lim:
+                            if count < cap:
+                                out_i[count] = a
+                                out_j[count] = b
+                            count += 1
+                    b = nxt[b]
+        for k in range(n_walls):
+            d = wall_gap(x[a, 0], x[a, 1], wall_pos, k)
+            if d < r[a] + skin:
+                if count < cap:
+                    out_i[count] = a
+                    out_j[count] = N + k
+                count += 1
+    return count
+
+
+@njit(cache=True)
+def wall_gap(px, py, wall_pos, k):
+    """Distance [cm] from a point to the inside face of wall k (positive inside the box)."""
+    if k == 0:
+        return px - wall_pos[0]
+    elif k == 1:
+        return wall_pos[1] - px
+    elif k == 2:
+        return py - wall_pos[2]
+    return wall_pos[3] - py
+
+
+@njit(cache=True)
+def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta):
+    """Contact normal n (from disc i to the contact) and overlap delta [cm] of every pair.
+
+    delta > 0 means the two elements overlap (are in contact); the branch length of a disc
+    pair is r_i + r_j - delta.
+    """
+    N = x.shape[0]
+    for c in range(n_pairs):
+        i = pi[c]
+        j = pj[c]
+        if j < N:
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d > 0.0:
+                nx[c] = dx / d
+                ny[c] = dy / d
+            else:  # coincident centres: any direction; validation forbids it on input
+                nx[c] = 1.0
+                ny[c] = 0.0
+            delta[c] = r[i] + r[j] - d
+        else:
+            k = j - N
+            nx[c] = WALL_NX[k]
+            ny[c] = WALL_NY[k]
+            delta[c] = r[i] - wall_gap(x[i, 0], x[i, 1], wall_pos, k)
+
+
+@njit(cache=True)
+def contact_class(j, N):
+    """Law-table row of a pair: 0 disc-disc, 1 disc-wall."""
+    return 1 if j >= N else 0
+
+
+@njit(cache=True)
+def apply_law(delta, du_t, ft, law_row):
+    """Linear spring law for one contact; returns (p_n, p_t, slip).
+
+    p_n = kn * delta (Cundall-Strack total form) and p_t += kt * du_t (incremental, with
+    history), then no tension (delta <= 0 opens the contact: p_n = p_t = 0, paper Eq. 14
+    lead-in, where "tangential component p_n" is a misprint for the normal one) and the
+    Coulomb cap |p_t| <= p_n tan(phi) + c (Eq. 14). `slip` is the part of kt*du_t the cap
+    removed, divided by kt [cm] (0 when kt = 0), for dissipation bookkeeping.
+
+    NOTE: open point "normal force total or incremental" settled as total, kn * overlap;
+    for a linear spring that starts at first touch both agree.
+    """
+    kn = law_row[0]
+    kt = law_row[1]
+    if delta <= 0.0:
+        return 0.0, 0.0, 0.0
+    pn = kn * delta
+    trial = ft + kt * du_t
+    cap = pn * law_row[2] + law_row[3]
+    pt = trial
+    if pt > cap:
+        pt = cap
+    elif pt < -cap:
+        pt = -cap
+    slip = 0.0
+    if kt > 0.0:
+        slip = (trial - pt) / kt
+    return pn, pt, slip
+
+
+@njit(cache=True)
+def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
+    """Normal forces from the overlaps, and the law's limits on the kept tangential forces.
+
+    Used after a pair list is rebuilt or a law changes (e.g. the preparation friction
+    gives way to the test friction): p_n = kn * delta, open pairs lose p_t, and p_t is
+    capped by the (new) Coulomb limit.
+    """
+    for c in range(n_pairs):
+        row = law[contact_class(pj[c], N)]
+        pn, pt, s = apply_law(delta[c], 0.0, ft[c], row)
+        fn[c] = pn
+        ft[c] = pt

@@ -1,0 +1,87 @@
+"""Loading protocols: stages are schedules that yield loading steps, chained.
+
+A loading step says, for each of two boundary modes, whether it is strain-controlled (an
+increment applied at the start of the step, then held) or stress-controlled (a target the
+boundary control meets during the iterations). Modes are z = M eps with conjugate stresses
+s = M^-T sigma (see gem/kernels.py): AXES is (eps_x, eps_y) / (sigma_x, sigma_y); PQ is
+(eps_v, gamma) = (eps_x + eps_y, eps_y - eps_x) / (p, q) = ((sx + sy) / 2, (sy - sx) / 2),
+with y the vertical (sigma_1) axis of the paper. Strains are logarithmic, compression
+positive: d_eps_x = -dW / W.
+
+Solvers take the same steps; nothing here knows which solver runs them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from granular.scene import Scene, Stage
+
+AXES = np.eye(2)
+PQ = np.array([[1.0, 1.0], [-1.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """One loading step.
+
+    stage: index of its stage; index: step number within the stage (0-based); M: (2, 2)
+    mode matrix; stress_mode: (2,) bool, True where the mode is stress-controlled; target:
+    (2,) mode stresses for stress-controlled modes [dyn/cm]; dz: (2,) mode strain increments
+    applied at the step start for strain-controlled modes [-]; friction: "test" or
+    "preparation"; last_of_stage: True on a stage's last step.
+    """
+    stage: int
+    index: int
+    kind: str
+    M: np.ndarray
+    stress_mode: np.ndarray
+    target: np.ndarray
+    dz: np.ndarray
+    friction: str
+    last_of_stage: bool
+
+    @property
+    def d_eps(self) -> np.ndarray:
+        """(2,) axis strain increments applied at the step start [-]."""
+        return np.linalg.solve(self.M, np.where(self.stress_mode, 0.0, self.dz))
+
+
+def stage_steps(stage: Stage, k: int) -> Iterator[LoadStep]:
+    """The loading steps of one stage."""
+    v = stage.values
+
+    def step(n, total, M, mode, target, dz):
+        return LoadStep(k, n, stage.kind, M, np.array(mode, bool), np.asarray(target, float),
+                        np.asarray(dz, float), stage.friction, n == total - 1)
+
+    if stage.kind == "isotropic":
+        ps = v["pressures"]
+        for n, p in enumerate(ps):
+            yield step(n, len(ps), AXES, (True, True), (p, p), (0.0, 0.0))
+    elif stage.kind == "stress":
+        sx, sy = v["sigma_x"], v["sigma_y"]
+        for n in range(len(sx)):
+            yield step(n, len(sx), AXES, (True, True), (sx[n], sy[n]), (0.0, 0.0))
+    elif stage.kind == "strain":
+        for n in range(v["steps"]):
+            yield step(n, v["steps"], AXES, (False, False), (0.0, 0.0),
+                       (v["d_eps_x"], v["d_eps_y"]))
+    elif stage.kind == "mixed_shear":
+        for n in range(v["steps"]):
+            yield step(n, v["steps"], PQ, (True, False), (v["p"], 0.0), (0.0, v["d_gamma"]))
+    else:  # scene validation admits only the kinds above
+        raise ValueError(f"unknown stage kind {stage.kind!r}")
+
+
+def programme(scene: Scene) -> Iterator[LoadStep]:
+    """All loading steps of a scene, stage after stage."""
+    for k, stage in enumerate(scene.stages):
+        yield from stage_steps(stage, k)
+
+
+def count_steps(scene: Scene) -> int:
+    """Number of loading steps in the scene's programme."""
+    return sum(1 for _ in programme(scene))

@@ -1,0 +1,126 @@
+"""The record: what every solver writes for a loading step, the same for all of them.
+
+`fields(scene, state)` declares the run file's datasets for a scene (only what the scene
+needs: no rotations without tangential stiffness, no contact list when the output asks for
+none); `measure(state, step, stats)` produces one step's values. Comparisons and reports
+read these records, never a solver's internals.
+
+Per-step scalars and their units are listed in SCALARS; docs/runfile.md lists them too.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from granular import analysis
+from granular.protocols import LoadStep
+from granular.scene import Scene
+from granular.state import State
+
+# name: (unit, meaning)
+SCALARS = {
+    "stage": ("-", "stage index (0-based)"),
+    "stage_step": ("-", "step index within its stage (0-based)"),
+    "iterations": ("-", "solver iterations of the step"),
+    "residual": ("dyn", "max sqrt(F^t F) over free grains at the end of the step"),
+    "worst_grain": ("-", "grain with the largest residual"),
+    "stress_error": ("dyn/cm", "largest |target - s| over stress-controlled modes"),
+    "case_a": ("-", "releases by case a (S regular), summed over iterations"),
+    "case_b": ("-", "releases by case b (no contact)"),
+    "case_c": ("-", "releases by case c (one contact)"),
+    "case_d": ("-", "releases by case d (S singular, two or more contacts)"),
+    "rebuilds": ("-", "pair-list rebuilds in the step"),
+    "seconds": ("s", "wall time of the step"),
+    "sigma_xx": ("dyn/cm", "boundary stress, Eq. 19, compression positive"),
+    "sigma_yy": ("dyn/cm", "boundary stress, Eq. 19"),
+    "sigma_xy": ("dyn/cm", "boundary stress, Eq. 19"),
+    "sigma_c_xx": ("dyn/cm", "stress averaged over all contacts (Love-Weber)"),
+    "sigma_c_yy": ("dyn/cm", "stress averaged over all contacts"),
+    "sigma_c_xy": ("dyn/cm", "stress averaged over all contacts"),
+    "sigma_b_xx": ("dyn/cm", "body-force term: sigma = sigma_c + sigma_b at equilibrium"),
+    "sigma_b_yy": ("dyn/cm", "body-force term"),
+    "sigma_b_xy": ("dyn/cm", "body-force term"),
+    "p": ("dyn/cm", "mean stress (sigma_xx + sigma_yy) / 2"),
+    "q": ("dyn/cm", "shear stress (sigma_yy - sigma_xx) / 2, y vertical = sigma_1"),
+    "eps_x": ("-", "axis strain, logarithmic, compression positive"),
+    "eps_y": ("-", "axis strain"),
+    "eps_v": ("-", "volumetric strain eps_x + eps_y"),
+    "gamma": ("-", "shear strain eps_y - eps_x"),
+    "area": ("cm^2", "area inside the boundary"),
+    "void_ratio": ("-", "e = (A - A_solid) / A_solid"),
+    "coordination": ("-", "mean contacts per free grain"),
+    "coordination_nr": ("-", "mean contacts per non-rattler"),
+    "rattlers": ("-", "number of rattlers"),
+    "contacts": ("-", "force-carrying contacts"),
+    "sliding": ("-", "contacts at the Coulomb limit"),
+    "fabric_xx": ("-", "fabric tensor of disc-disc contact normals"),
+    "fabric_yy": ("-", "fabric tensor"),
+    "fabric_xy": ("-", "fabric tensor"),
+}
+
+
+def fields(scene: Scene, state: State) -> dict:
+    """Keyword arguments for `RunWriter` declaring this scene's datasets."""
+    scalars = {k: np.int64 if k in ("stage", "stage_step", "iterations", "worst_grain", "case_a",
+                                    "case_b", "case_c", "case_d", "rebuilds", "rattlers",
+                                    "contacts", "sliding") else np.float64
+               for k in SCALARS}
+    grains = {"x": ((2,), np.float64), "rattler": ((), np.bool_)}
+    if scene.needs_rotation:
+        grains["w"] = ((), np.float64)
+    contacts = {}
+    if scene.output.contacts:
+        contacts = {"i": ((), np.int64), "j": ((), np.int64), "fn": ((), np.float64),
+                    "ft": ((), np.float64), "slip": ((), np.float64)}
+    walls = {}
+    if state.has_walls:
+        walls = {"position": ((4,), np.float64), "force": ((4,), np.float64)}
+    static = {"r": state.r, "boundary": state.kinematic.astype(np.int8)}
+    return dict(n_grains=state.n, scalar_fields=scalars, grain_fields=grains,
+                contact_fields=contacts, wall_fields=walls, static=static)
+
+
+def measure(scene: Scene, state: State, step: LoadStep, stats, law) -> dict:
+    """One loading step's record: keyword arguments for `RunWriter.append_step`."""
+    sb = analysis.boundary_stress(state)
+    sc = analysis.contact_stress(state)
+    sbf = analysis.body_force_stress(state)
+    rat = analysis.rattlers(state)
+    z, znr = analysis.coordination(state, rat)
+    fab = analysis.fabric(state)
+    p = state.pairs
+    act = p.active()
+    N = state.n
+    cls = (p.j[act] >= N).astype(int)
+    cap = p.fn[act] * law[cls, 2] + law[cls, 3]
+    sliding = int(np.sum((np.abs(p.ft[act]) >= cap * (1 - 1e-12)) & (cap > 0)))
+    eps = state.eps
+    s = {
+        "stage": step.stage, "stage_step": step.index, "iterations": stats.iterations,
+        "residual": stats.residual, "worst_grain": stats.worst_grain,
+        "stress_error": stats.stress_error, "case_a": int(stats.cases[0]),
+        "case_b": int(stats.cases[1]), "case_c": int(stats.cases[2]),
+        "case_d": int(stats.cases[3]), "rebuilds": stats.rebuilds, "seconds": stats.seconds,
+        "sigma_xx": sb[0], "sigma_yy": sb[1], "sigma_xy": sb[2],
+        "sigma_c_xx": sc[0], "sigma_c_yy": sc[1], "sigma_c_xy": sc[2],
+        "sigma_b_xx": sbf[0], "sigma_b_yy": sbf[1], "sigma_b_xy": sbf[2],
+        "p": 0.5 * (sb[0] + sb[1]), "q": 0.5 * (sb[1] - sb[0]),
+        "eps_x": eps[0], "eps_y": eps[1], "eps_v": eps[0] + eps[1], "gamma": eps[1] - eps[0],
+        "area": state.area(), "void_ratio": analysis.void_ratio(state),
+        "coordination": z, "coordination_nr": znr, "rattlers": int(rat.sum()),
+        "contacts": int(act.size), "sliding": sliding,
+        "fabric_xx": fab[0], "fabric_yy": fab[1], "fabric_xy": fab[2],
+    }
+    grains = {"x": state.x.copy(), "rattler": rat}
+    if scene.needs_rotation:
+        grains["w"] = state.w.copy()
+    contacts = {}
+    if scene.output.contacts:
+        contacts = {"i": p.i[act], "j": p.j[act], "fn": p.fn[act], "ft": p.ft[act],
+                    "slip": p.slip[act]}
+    walls = {}
+    if state.has_walls:
+        force = np.zeros(4)
+        wall = act[p.j[act] >= N]
+        np.add.at(force, p.j[wall] - N, p.fn[wall])
+        walls = {"position": state.wall_pos.copy(), "force": force}
+    return dict(scalars=s, grains=grains, contacts=contacts, walls=walls)

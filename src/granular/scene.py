@@ -1,0 +1,434 @@
+"""Scene files: TOML read with the standard library, validated once, into frozen dataclasses.
+
+A scene declares only the parts it needs. Optional sections (`body_force`, `pore_water`)
+are None when absent, and nothing downstream computes, stores or reports them then.
+Every error is an `InputError` whose one line names the file, the field and the reason.
+
+Units are CGS per unit depth (shared/paper/NOTES.md): lengths [cm], forces [dyn],
+stiffnesses [dyn/cm], 2D stresses [dyn/cm]; compression positive.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from granular.errors import InputError
+
+_MISSING = object()
+
+
+class _Table:
+    """A TOML table being read: every key must be taken, leftovers are unknown keys."""
+
+    def __init__(self, data, where, src):
+        if not isinstance(data, dict):
+            raise InputError(f"{src}: [{where}] must be a table, got {type(data).__name__}")
+        self.data = dict(data)
+        self.where = where
+        self.src = src
+        self.taken = set()
+
+    def _name(self, key):
+        return f"{self.where}.{key}" if self.where else key
+
+    def fail(self, key, why):
+        raise InputError(f"{self.src}: {self._name(key)}: {why}")
+
+    def has(self, key):
+        return key in self.data
+
+    def get(self, key, kind, default=_MISSING):
+        self.taken.add(key)
+        if key not in self.data:
+            if default is _MISSING:
+                self.fail(key, "missing required field")
+            return default
+        v = self.data[key]
+        if kind is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                self.fail(key, f"expected a number, got {_show(v)}")
+            v = float(v)
+            if not math.isfinite(v):
+                self.fail(key, f"must be finite, got {v}")
+        elif kind is int:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or int(v) != v:
+                self.fail(key, f"expected a whole number, got {_show(v)}")
+            v = int(v)
+        elif kind is str:
+            if not isinstance(v, str):
+                self.fail(key, f"expected a string, got {_show(v)}")
+        elif kind is bool:
+            if not isinstance(v, bool):
+                self.fail(key, f"expected true or false, got {_show(v)}")
+        elif kind == "floats":
+            if not isinstance(v, list) or not v:
+                self.fail(key, f"expected a non-empty list of numbers, got {_show(v)}")
+            out = []
+            for e in v:
+                if isinstance(e, bool) or not isinstance(e, (int, float)) or not math.isfinite(e):
+                    self.fail(key, f"expected finite numbers, got {_show(e)}")
+                out.append(float(e))
+            v = tuple(out)
+        elif kind == "table":
+            v = _Table(v, self._name(key), self.src)
+        elif kind == "tables":
+            if not isinstance(v, list) or not v:
+                self.fail(key, "expected a non-empty list of tables ([[...]] entries)")
+            v = [_Table(e, f"{self._name(key)}[{n}]", self.src) for n, e in enumerate(v)]
+        return v
+
+    def positive(self, key, default=_MISSING, zero_ok=False):
+        v = self.get(key, float, default)
+        if v is None:
+            return v
+        if v < 0 or (v == 0 and not zero_ok):
+            self.fail(key, f"must be {'non-negative' if zero_ok else 'positive'}, got {v:g}")
+        return v
+
+    def done(self):
+        extra = sorted(set(self.data) - self.taken)
+        if extra:
+            self.fail(extra[0], "unknown key")
+
+
+def _show(v):
+    s = repr(v)
+    return s if len(s) <= 40 else s[:37] + "..."
+
+
+@dataclass(frozen=True)
+class Material:
+    """Linear spring contact law parameters of one contact class.
+
+    kn: normal contact stiffness [dyn/cm]; kt: tangential contact stiffness [dyn/cm];
+    friction_deg: Coulomb friction angle [deg]; cohesion: c of Eq. 14 [dyn].
+    """
+    kn: float
+    kt: float
+    friction_deg: float
+    cohesion: float = 0.0
+
+    @property
+    def tan_phi(self) -> float:
+        return math.tan(math.radians(self.friction_deg))
+
+
+@dataclass(frozen=True)
+class Materials:
+    """disc_disc and disc_wall laws; preparation_friction_deg [deg] replaces the disc-disc
+    friction during stages marked `friction = "preparation"` (None: the test friction)."""
+    disc_disc: Material
+    disc_wall: Material
+    preparation_friction_deg: float | None = None
+
+
+@dataclass(frozen=True)
+class Specimen:
+    """Where the discs come from: a generator with its parameters, or a packing file.
+
+    generator: "polydisperse" or None; n_discs; diameters [cm]; solid_fraction of the
+    artificial packing; aspect = height / width; seed; packing: CSV path or None.
+    boundary_disc_diameter [cm]: when the boundary is "discs" and the specimen is generated,
+    the diameter of the frame of boundary discs laid around it.
+    """
+    generator: str | None
+    n_discs: int = 0
+    diameters: tuple = ()
+    solid_fraction: float = 0.0
+    aspect: float = 1.0
+    seed: int = 0
+    packing: Path | None = None
+    boundary_disc_diameter: float | None = None
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """kind: "walls" (four straight walls, paper Fig. 5) or "discs" (boundary elements with
+    the shape of grains, paper Fig. 4, moved by Eq. 16)."""
+    kind: str = "walls"
+
+
+@dataclass(frozen=True)
+class BodyForce:
+    """weight_per_area: submerged weight per unit disc face area [dyn/cm^2], acting along -y
+    (NOTES.md: b = weight_per_area * pi r^2 [dyn])."""
+    weight_per_area: float
+
+
+@dataclass(frozen=True)
+class PoreWater:
+    """bulk_modulus: Kw of the pore water [dyn/cm^2]."""
+    bulk_modulus: float
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the loading programme; `values` holds the kind's own parameters."""
+    kind: str
+    values: dict
+    friction: str = "test"
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """GEM settings (paper Table 1 names).
+
+    alpha, alpha1, beta, beta1: modification factors of Eqs. 10-12 (alpha' and beta' are
+    alpha1 and beta1); accuracy: a of Eq. 15 [dyn]; stress_tol: allowed error of every
+    stress-controlled boundary stress [dyn/cm]; max_iter: iteration cap per loading step;
+    wall_alpha: relaxation of the stress-controlled wall update; wall_step_max: largest wall
+    travel in one iteration [cm]; skin: neighbour-list margin [cm] (None: 0.1 of the
+    smallest radius); rcond_tol: reciprocal condition number below which S is singular.
+    """
+    method: str = "jacobi"
+    alpha: float = 0.75
+    alpha1: float = 0.5
+    beta: float = 20.0
+    beta1: float = 20.0
+    accuracy: float = 100.0
+    stress_tol: float = 25.0
+    max_iter: int = 5_000_000
+    wall_alpha: float = 0.5
+    wall_step_max: float = 1e-3
+    skin: float | None = None
+    rcond_tol: float = 1e-10
+
+
+@dataclass(frozen=True)
+class Output:
+    """What the run file stores: contacts (the per-step contact list), every (record every
+    k-th loading step; the last step of each stage is always recorded)."""
+    contacts: bool = True
+    every: int = 1
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    text: str
+    path: Path | None
+    specimen: Specimen
+    materials: Materials
+    boundary: Boundary
+    body_force: BodyForce | None
+    pore_water: PoreWater | None
+    stages: tuple
+    solver: SolverSettings
+    output: Output = field(default_factory=Output)
+
+    @property
+    def needs_rotation(self) -> bool:
+        """Rotations matter only where some contact carries a tangential force."""
+        m = self.materials
+        return m.disc_disc.kt > 0 or m.disc_wall.kt > 0
+
+
+STAGE_KINDS = {
+    # kind: (required list fields, scalar fields with defaults)
+    "isotropic": "stress-controlled isotropic consolidation through the listed pressures",
+    "stress": "stress-controlled biaxial path: sigma_x[k], sigma_y[k] per step",
+    "strain": "strain-controlled: d_eps_x, d_eps_y per step for `steps` steps",
+    "mixed_shear": "strain-controlled shear d_gamma per step at constant mean stress p",
+}
+
+
+def load_scene(path) -> Scene:
+    """Read and validate a scene file; relative packing paths are taken from its folder."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{p}: scene file not found") from None
+    except OSError as e:
+        raise InputError(f"{p}: cannot read scene file ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{p}: not UTF-8 text (byte {e.start})") from None
+    return parse_scene(text, src=str(p), base=p.parent, path=p)
+
+
+def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
+                path: Path | None = None) -> Scene:
+    """Validate scene TOML text; see docs/scene.md for every field."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{src}: not valid TOML ({str(e).splitlines()[0]})") from None
+    top = _Table(data, "", src)
+    sc = top.get("scene", "table", None)
+    name = "scene"
+    if sc is not None:
+        name = sc.get("name", str, "scene")
+        sc.get("description", str, "")
+        sc.done()
+    specimen = _specimen(top.get("specimen", "table"), base)
+    materials = _materials(top.get("materials", "table"))
+    boundary = _boundary(top.get("boundary", "table", None))
+    bf = top.get("body_force", "table", None)
+    body = None
+    if bf is not None:
+        body = BodyForce(bf.positive("weight_per_area", zero_ok=True))
+        bf.done()
+    pw = top.get("pore_water", "table", None)
+    water = None
+    if pw is not None:
+        water = PoreWater(pw.positive("bulk_modulus"))
+        pw.done()
+    stages = tuple(_stage(t) for t in top.get("stages", "tables"))
+    solver = _solver(top.get("solver", "table", None))
+    out = top.get("output", "table", None)
+    output = Output()
+    if out is not None:
+        output = Output(out.get("contacts", bool, True), out.get("every", int, 1))
+        if output.every < 1:
+            out.fail("every", f"must be at least 1, got {output.every}")
+        out.done()
+    top.done()
+    if boundary.kind == "discs":
+        if specimen.generator is not None and specimen.boundary_disc_diameter is None:
+            raise InputError(f"{src}: specimen.boundary_disc_diameter: required when "
+                             "boundary.kind is \"discs\" and the specimen is generated")
+        for n, s in enumerate(stages):
+            if s.kind != "strain":
+                raise InputError(f"{src}: stages[{n}].kind: boundary discs are moved by strain "
+                                 f"control only (Eq. 16); \"{s.kind}\" needs walls")
+    if any(s.friction == "preparation" for s in stages) and materials.preparation_friction_deg is None:
+        raise InputError(f"{src}: materials.preparation_friction_deg: required by a stage with "
+                         "friction = \"preparation\"")
+    if water is not None:
+        raise InputError(f"{src}: pore_water: no loading stage of this version uses pore water "
+                         "(the undrained stages come with the undrained protocol)")
+    return Scene(name, text, path, specimen, materials, boundary, body, water, stages, solver,
+                 output)
+
+
+def _specimen(t: _Table, base) -> Specimen:
+    if t.has("packing"):
+        f = Path(t.get("packing", str))
+        if base is not None and not f.is_absolute():
+            f = base / f
+        bd = t.get("boundary_disc_diameter", float, None)
+        t.done()
+        return Specimen(None, packing=f, boundary_disc_diameter=bd)
+    gen = t.get("generator", str)
+    if gen != "polydisperse":
+        t.fail("generator", f"unknown generator \"{gen}\" (known: polydisperse; or give packing = \"file.csv\")")
+    n = t.get("n_discs", int)
+    if n < 1:
+        t.fail("n_discs", f"must be at least 1, got {n}")
+    if n > 2_000_000:
+        t.fail("n_discs", f"at most 2,000,000 discs, got {n}")
+    d = t.get("diameters", "floats")
+    if any(v <= 0 for v in d):
+        t.fail("diameters", "every diameter must be positive")
+    sf = t.get("solid_fraction", float)
+    if not 0 < sf <= 0.7:
+        t.fail("solid_fraction", f"must be in (0, 0.7] for random placement, got {sf:g}")
+    aspect = t.positive("aspect", 1.0)
+    seed = t.get("seed", int)
+    if seed < 0:
+        t.fail("seed", f"must be non-negative, got {seed}")
+    bd = t.get("boundary_disc_diameter", float, None)
+    if bd is not None and bd <= 0:
+        t.fail("boundary_disc_diameter", f"must be positive, got {bd:g}")
+    t.done()
+    return Specimen(gen, n, d, sf, aspect, seed, None, bd)
+
+
+def _material(t: _Table) -> Material:
+    kn = t.positive("kn")
+    kt = t.positive("kt", zero_ok=True)
+    phi = t.get("friction_deg", float)
+    if not 0 <= phi < 90:
+        t.fail("friction_deg", f"must be in [0, 90), got {phi:g}")
+    c = t.positive("cohesion", 0.0, zero_ok=True)
+    t.done()
+    return Material(kn, kt, phi, c)
+
+
+def _materials(t: _Table) -> Materials:
+    dd = _material(t.get("disc_disc", "table"))
+    dw = _material(t.get("disc_wall", "table"))
+    prep = t.get("preparation_friction_deg", float, None)
+    if prep is not None and not 0 <= prep < 90:
+        t.fail("preparation_friction_deg", f"must be in [0, 90), got {prep:g}")
+    t.done()
+    return Materials(dd, dw, prep)
+
+
+def _boundary(t: _Table | None) -> Boundary:
+    if t is None:
+        return Boundary()
+    kind = t.get("kind", str, "walls")
+    if kind not in ("walls", "discs"):
+        t.fail("kind", f"must be \"walls\" or \"discs\", got \"{kind}\"")
+    t.done()
+    return Boundary(kind)
+
+
+def _stage(t: _Table) -> Stage:
+    kind = t.get("kind", str)
+    if kind not in STAGE_KINDS:
+        t.fail("kind", f"unknown stage kind \"{kind}\" (known: {', '.join(STAGE_KINDS)})")
+    friction = t.get("friction", str, "test")
+    if friction not in ("test", "preparation"):
+        t.fail("friction", f"must be \"test\" or \"preparation\", got \"{friction}\"")
+    v = {}
+    if kind == "isotropic":
+        v["pressures"] = t.get("pressures", "floats")
+        if any(p <= 0 for p in v["pressures"]):
+            t.fail("pressures", "every pressure must be positive [dyn/cm]")
+    elif kind == "stress":
+        v["sigma_x"] = t.get("sigma_x", "floats")
+        v["sigma_y"] = t.get("sigma_y", "floats")
+        if len(v["sigma_x"]) != len(v["sigma_y"]):
+            t.fail("sigma_y", "must have as many entries as sigma_x")
+        if any(s <= 0 for s in v["sigma_x"] + v["sigma_y"]):
+            t.fail("sigma_x", "stresses must be positive (compression) [dyn/cm]")
+    elif kind == "strain":
+        v["d_eps_x"] = t.get("d_eps_x", float, 0.0)
+        v["d_eps_y"] = t.get("d_eps_y", float, 0.0)
+        v["steps"] = _steps(t)
+        for k in ("d_eps_x", "d_eps_y"):
+            if abs(v[k]) > 0.01:
+                t.fail(k, f"a loading step's strain increment must be at most 0.01, got {v[k]:g}")
+    elif kind == "mixed_shear":
+        v["d_gamma"] = t.get("d_gamma", float)
+        v["p"] = t.positive("p")
+        v["steps"] = _steps(t)
+        if abs(v["d_gamma"]) > 0.01:
+            t.fail("d_gamma", f"a loading step's strain increment must be at most 0.01, got {v['d_gamma']:g}")
+    t.done()
+    return Stage(kind, v, friction)
+
+
+def _steps(t: _Table) -> int:
+    n = t.get("steps", int)
+    if not 1 <= n <= 1_000_000:
+        t.fail("steps", f"must be between 1 and 1,000,000, got {n}")
+    return n
+
+
+def _solver(t: _Table | None) -> SolverSettings:
+    if t is None:
+        return SolverSettings()
+    d = SolverSettings()
+    method = t.get("method", str, d.method)
+    if method != "jacobi":
+        t.fail("method", f"unknown method \"{method}\" (known: jacobi)")
+    vals = {}
+    for key in ("alpha", "alpha1", "beta", "beta1", "accuracy", "stress_tol", "wall_alpha",
+                "wall_step_max", "rcond_tol"):
+        vals[key] = t.positive(key, getattr(d, key))
+    for key in ("alpha", "alpha1", "wall_alpha"):
+        if vals[key] > 1.5:
+            t.fail(key, f"must be at most 1.5 (the release diverges above about 1), got {vals[key]:g}")
+    skin = t.positive("skin", None)
+    mi = t.get("max_iter", int, d.max_iter)
+    if mi < 1:
+        t.fail("max_iter", f"must be at least 1, got {mi}")
+    t.done()
+    return SolverSettings(method=method, max_iter=mi, skin=skin, **vals)

@@ -1,0 +1,151 @@
+"""The assembly state, and building the initial state from a scene.
+
+`State` holds everything needed to go on from a loading step: positions, rotations, the
+pair list with tangential history, the walls, the accumulated strain and counters.
+Functions that change a state in place say so with `_inplace` in their name.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from granular import packing as packing_mod
+from granular.contact.pairs import Pairs, rebuild
+from granular.errors import InputError
+from granular.scene import Scene
+
+N_WALLS = 4
+WALL_NAMES = ("left", "right", "bottom", "top")
+
+
+@dataclass
+class State:
+    """Assembly state.
+
+    x: (N, 2) centres [cm]; w: (N,) rotations, counter-clockwise [rad]; r: (N,) radii [cm];
+    kinematic: (N,) bool, boundary discs moved by the boundary control (paper Fig. 4);
+    body: (N, 2) body force [dyn]; wall_pos: (4,) inside faces of the left, right, bottom and
+    top walls [cm] (zeros, unused, when the boundary is discs); has_walls: the four-wall box;
+    pairs: candidate contacts with history; eps: (2,) axis strains eps_x, eps_y
+    (logarithmic, compression positive) [-]; step: loading steps completed; centre: (2,)
+    centre of the boundary at the start, the origin of Eq. 16 and 19 [cm].
+    """
+    x: np.ndarray
+    w: np.ndarray
+    r: np.ndarray
+    kinematic: np.ndarray
+    body: np.ndarray
+    wall_pos: np.ndarray
+    has_walls: bool
+    pairs: Pairs
+    eps: np.ndarray
+    step: int
+    centre: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[0]
+
+    def box_size(self) -> tuple[float, float]:
+        """(W, H) of the wall box [cm]."""
+        return (self.wall_pos[1] - self.wall_pos[0], self.wall_pos[3] - self.wall_pos[2])
+
+    def area(self) -> float:
+        """Area A of the region inside the boundary [cm^2] (Eq. 18): the wall box, or the
+        polygon through the boundary discs' centres (convex hull)."""
+        if self.has_walls:
+            W, H = self.box_size()
+            return W * H
+        return hull_area(self.x[self.kinematic])
+
+
+def hull_area(pts: np.ndarray) -> float:
+    """Area of the convex hull of points [cm^2]."""
+    from scipy.spatial import ConvexHull
+    return float(ConvexHull(pts).volume)
+
+
+def default_skin(r: np.ndarray) -> float:
+    """Neighbour-list skin [cm]: a fifth of the smallest radius."""
+    return 0.2 * float(r.min())
+
+
+def law_table(scene: Scene, friction: str = "test") -> np.ndarray:
+    """(2, 4) law table (kn, kt, tan_phi, c) for disc-disc and disc-wall contacts."""
+    m = scene.materials
+    dd, dw = m.disc_disc, m.disc_wall
+    phi = dd.friction_deg
+    if friction == "preparation":
+        phi = m.preparation_friction_deg
+    return np.array([[dd.kn, dd.kt, math.tan(math.radians(phi)), dd.cohesion],
+                     [dw.kn, dw.kt, dw.tan_phi, dw.cohesion]])
+
+
+def frame_discs(box, diameter: float) -> np.ndarray:
+    """Centres of a closed frame of touching boundary discs just outside a box [cm]."""
+    x0, x1, y0, y1 = box
+    h = diameter / 2.0
+    xs0, xs1, ys0, ys1 = x0 - h, x1 + h, y0 - h, y1 + h
+    nx = max(1, math.ceil((xs1 - xs0) / diameter))
+    ny = max(1, math.ceil((ys1 - ys0) / diameter))
+    bottom = [(xs0 + (xs1 - xs0) * k / nx, ys0) for k in range(nx)]
+    right = [(xs1, ys0 + (ys1 - ys0) * k / ny) for k in range(ny)]
+    top = [(xs1 - (xs1 - xs0) * k / nx, ys1) for k in range(nx)]
+    left = [(xs0, ys1 - (ys1 - ys0) * k / ny) for k in range(ny)]
+    return np.array(bottom + right + top + left)
+
+
+def specimen_packing(scene: Scene) -> packing_mod.Packing:
+    """The scene's packing: generated, or read from its CSV file."""
+    sp = scene.specimen
+    if sp.packing is not None:
+        return packing_mod.read_csv(sp.packing)
+    return packing_mod.polydisperse(sp.n_discs, sp.diameters, solid_fraction=sp.solid_fraction,
+                                    aspect=sp.aspect, seed=sp.seed)
+
+
+def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
+    """Build the state a run starts from: packing, boundary, body forces, pair list."""
+    pk = specimen_packing(scene) if pk is None else pk
+    x = np.array(pk.x, dtype=float)
+    r = np.array(pk.r, dtype=float)
+    kin = np.array(pk.boundary, dtype=bool)
+    src = scene.path or scene.name
+    if scene.boundary.kind == "walls":
+        if kin.any():
+            raise InputError(f"{src}: boundary.kind: the packing has boundary discs but the "
+                             "boundary is \"walls\"; set kind = \"discs\"")
+        if pk.box is None:
+            raise InputError(f"{src}: specimen: the packing has no box line, so the walls "
+                             "are not placed (add '# box: xmin xmax ymin ymax')")
+        wall = np.array(pk.box, dtype=float)
+        if not (wall[1] > wall[0] and wall[3] > wall[2]):
+            raise InputError(f"{src}: specimen: walls overlap (box {tuple(wall)}: need "
+                             "xmin < xmax and ymin < ymax)")
+        has_walls = True
+        centre = np.array([(wall[0] + wall[1]) / 2, (wall[2] + wall[3]) / 2])
+    else:
+        if not kin.any():
+            if pk.box is None or scene.specimen.boundary_disc_diameter is None:
+                raise InputError(f"{src}: boundary.kind: \"discs\" needs boundary discs in the "
+                                 "packing or specimen.boundary_disc_diameter with a box")
+            fx = frame_discs(pk.box, scene.specimen.boundary_disc_diameter)
+            x = np.vstack([x, fx])
+            r = np.concatenate([r, np.full(len(fx), scene.specimen.boundary_disc_diameter / 2)])
+            kin = np.concatenate([kin, np.ones(len(fx), bool)])
+        if kin.sum() < 3:
+            raise InputError(f"{src}: boundary: at least three boundary discs are needed")
+        wall = np.zeros(N_WALLS)
+        has_walls = False
+        centre = x[kin].mean(axis=0)
+    body = np.zeros_like(x)
+    if scene.body_force is not None:
+        body[:, 1] = -scene.body_force.weight_per_area * math.pi * r * r
+        body[kin] = 0.0
+    skin = scene.solver.skin or default_skin(r)
+    law = law_table(scene, scene.stages[0].friction)
+    pairs = rebuild(None, x, r, wall, N_WALLS if has_walls else 0, skin, law)
+    return State(x, np.zeros(len(r)), r, kin, body, wall, has_walls, pairs, np.zeros(2), 0,
+                 centre)
