@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gem import kernels as K
-from granular.contact.kernels import reset_forces, pair_geometry
+from granular.contact.kernels import reset_forces
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, SolverError
 from granular.protocols import LoadStep
@@ -96,6 +96,7 @@ class GEMSolver:
             reset_forces(p.delta, p.j, p.n, N, law, p.fn, p.ft)
             self._law_key = step.friction
         p.slip[:] = 0.0
+        size0 = state.box_size() if state.has_walls else None
         self._apply_boundary_increment_inplace(state, step, law)
         p = state.pairs = rebuild(state.pairs, state.x, state.r, state.wall_pos, n_walls, skin, law)
         rebuilds = 1
@@ -138,6 +139,11 @@ class GEMSolver:
                     f"{step.index + 1}): not converged after {total} iterations: max |F| = "
                     f"{residual:.4g} dyn at grain {worst} (a = {scene.solver.accuracy:g} dyn), "
                     f"stress error {serr:.4g} dyn/cm (stress_tol = {scene.solver.stress_tol:g})")
+        if state.has_walls:  # strain from the walls' travel, stress-controlled modes included
+            W, H = state.box_size()
+            state.eps += np.log([size0[0] / W, size0[1] / H])
+        else:
+            state.eps += step.d_eps
         state.step += 1
         return StepStats(total, residual, worst, serr, cases, rebuilds, time.perf_counter() - t0)
 
@@ -145,7 +151,6 @@ class GEMSolver:
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
         contact forces from that motion as from any other."""
         de = step.d_eps
-        state.eps += de
         if not de.any():
             return
         N = state.n

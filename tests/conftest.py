@@ -1,0 +1,69 @@
+"""Shared test helpers: small scenes built from TOML text and hand-made packings."""
+import numpy as np
+import pytest
+
+from granular.packing import Packing
+from granular.scene import parse_scene
+from granular.state import initial_state
+
+KN = 1e8
+KT = 7e7
+
+
+def scene_text(stages, *, kn=KN, kt=KT, phi=25.0, kn_w=KN, kt_w=KT, phi_w=0.0,
+               weight=None, solver="", boundary="walls", extra=""):
+    body = f"[body_force]\nweight_per_area = {weight}\n" if weight is not None else ""
+    return f"""
+[scene]
+name = "test"
+[specimen]
+packing = "unused.csv"
+[materials]
+disc_disc = {{ kn = {kn}, kt = {kt}, friction_deg = {phi} }}
+disc_wall = {{ kn = {kn_w}, kt = {kt_w}, friction_deg = {phi_w} }}
+{extra}
+{body}
+[boundary]
+kind = "{boundary}"
+{stages}
+[solver]
+{solver}
+"""
+
+
+def make(stages, x, r, box=None, boundary=None, **kw):
+    """(scene, state) for a hand-made packing."""
+    scene = parse_scene(scene_text(stages, **kw))
+    x = np.asarray(x, float).reshape(-1, 2)
+    r = np.asarray(r, float).reshape(-1)
+    b = np.zeros(len(r), bool) if boundary is None else np.asarray(boundary, bool)
+    pk = Packing(x, r, b, box)
+    return scene, initial_state(scene, pk)
+
+
+@pytest.fixture
+def make_case():
+    return make
+
+
+def run_steps(scene, state):
+    """Solve every loading step of the scene in place; returns the StepStats list."""
+    from gem.solver import GEMSolver
+    from granular.protocols import programme
+    solver = GEMSolver(scene)
+    return [solver.solve_step_inplace(state, step) for step in programme(scene)]
+
+
+def strain_stage(dex=0.0, dey=0.0, steps=1):
+    return f"[[stages]]\nkind = \"strain\"\nd_eps_x = {dex}\nd_eps_y = {dey}\nsteps = {steps}\n"
+
+
+def wall_forces(state):
+    """Normal force on each wall [dyn] from the state's pairs."""
+    p = state.pairs
+    a = p.active()
+    N = state.n
+    f = np.zeros(4)
+    w = a[p.j[a] >= N]
+    np.add.at(f, p.j[w] - N, p.fn[w])
+    return f
