@@ -11,7 +11,7 @@ KT = 7e7
 
 
 def scene_text(stages, *, kn=KN, kt=KT, phi=25.0, kn_w=KN, kt_w=KT, phi_w=0.0,
-               weight=None, solver="", boundary="walls", extra=""):
+               weight=None, solver="", boundary_kind="walls", extra=""):
     body = f"[body_force]\nweight_per_area = {weight}\n" if weight is not None else ""
     return f"""
 [scene]
@@ -24,7 +24,7 @@ disc_wall = {{ kn = {kn_w}, kt = {kt_w}, friction_deg = {phi_w} }}
 {extra}
 {body}
 [boundary]
-kind = "{boundary}"
+kind = "{boundary_kind}"
 {stages}
 [solver]
 {solver}

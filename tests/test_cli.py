@@ -1,0 +1,114 @@
+"""The gemlab command end to end: run, info, check, pack; exit statuses; what is left behind."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from granular.runfile import open_run
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
+
+
+def gemlab(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "gemlab", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    scene = d / "small.toml"
+    scene.write_text(PAPER.replace("n_discs = 400 ", "n_discs = 40 "))
+    out = d / "small.h5"
+    res = gemlab("run", scene, "--out", out, "--quiet")
+    return scene, out, res
+
+
+def test_run_writes_a_complete_run_file(small):
+    scene, out, res = small
+    assert res.returncode == 0, res.stderr
+    with open_run(out) as rf:
+        assert rf.status == "complete"
+        assert rf.n_steps == 5
+        st = rf.steps
+        assert (st["residual"] <= 100.0).all()
+        assert (st["stress_error"] <= 25.0).all()
+        assert abs(st["p"].iloc[-1] - 1.5e5) <= 25.0
+        assert "isotropic_paper" in rf.scene_text
+        last = rf.step(-1)
+        assert last["grains"]["x"].shape == (40, 2)
+        assert "w" in last["grains"]                       # kt > 0: rotations stored
+        assert set(last["contacts"]) >= {"i", "j", "fn", "ft"}
+        assert last["walls"]["position"].shape == (4,)
+
+
+def test_info_and_check(small):
+    scene, out, _ = small
+    res = gemlab("info", out)
+    assert res.returncode == 0 and "status: complete" in res.stdout
+    res = gemlab("check", scene)
+    assert res.returncode == 0 and "40 discs" in res.stdout
+
+
+def test_pack_round_trip(small, tmp_path):
+    scene, _, _ = small
+    csv = tmp_path / "p.csv"
+    assert gemlab("pack", scene, "--out", csv).returncode == 0
+    text = PAPER.replace('generator = "polydisperse"', f'packing = "{csv}"')
+    for key in ("n_discs", "diameters", "solid_fraction", "aspect", "seed"):
+        text = "\n".join(l for l in text.splitlines() if not l.startswith(key))
+    s2 = tmp_path / "from_csv.toml"
+    s2.write_text(text)
+    res = gemlab("check", s2)
+    assert res.returncode == 0, res.stderr
+    assert "40 discs" in res.stdout
+
+
+def test_bad_scene_exit_2_one_line_no_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAPER.replace("kn = 1e8, kt = 7e7, friction_deg = 25.0",
+                                 "kn = 1e8, kt = -7e7, friction_deg = 25.0"))
+    out = tmp_path / "out.h5"
+    res = gemlab("run", bad, "--out", out)
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0
+    assert "materials.disc_disc.kt: must be non-negative" in res.stderr
+    assert "Traceback" not in res.stderr
+    assert not out.exists()
+
+
+def test_missing_arguments_and_help():
+    res = gemlab("run")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    for cmd in ("run", "check", "info", "pack"):
+        res = gemlab(cmd, "--help")
+        assert res.returncode == 0 and "example:" in res.stdout
+
+
+def test_unconverged_step_fails_clearly_and_keeps_completed_steps(tmp_path):
+    # step 1 consolidates (about 2e5 iterations); step 2 shears by 1% at once, which the
+    # release does not settle within the cap
+    text = PAPER.replace("n_discs = 400 ", "n_discs = 40 ").replace(
+        "pressures = [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5]", "pressures = [1.875e4]")
+    text = text.replace("[solver]", '[[stages]]\nkind = "mixed_shear"\nd_gamma = 0.01\n'
+                        'p = 1.875e4\nsteps = 1\n\n[solver]')
+    text = text.replace("max_iter = 5000000", "max_iter = 400000")
+    scene = tmp_path / "capped.toml"
+    scene.write_text(text)
+    out = tmp_path / "capped.h5"
+    res = gemlab("run", scene, "--out", out, "--quiet")
+    assert res.returncode == 1
+    assert "loading step 2" in res.stderr and "not converged after 400000 iterations" in res.stderr
+    assert "at grain" in res.stderr and "Traceback" not in res.stderr
+    with open_run(out) as rf:
+        assert rf.status == "failed"
+        assert "not converged" in rf.reason
+        assert rf.n_steps == 1
+        assert rf.steps["residual"].iloc[0] <= 100.0
+
+
+def test_python_dash_m_gem_is_the_same_command():
+    res = subprocess.run([sys.executable, "-m", "gem", "--help"], capture_output=True, text=True)
+    assert res.returncode == 0 and "gemlab" in res.stdout
