@@ -34,7 +34,7 @@ def test_good_scene_and_defaults():
 def test_shipped_scene_is_valid():
     s = load_scene("scenes/isotropic_paper.toml")
     assert s.specimen.n_discs == 400
-    assert s.materials.preparation_friction_deg == 15.0
+    assert s.materials.preparation_friction_deg == 17.5
     assert s.materials.disc_disc.friction_deg == 25.0
 
 

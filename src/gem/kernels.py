@@ -33,6 +33,8 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
     single contact of case c), and per wall the normal force [dyn] the grains push it with
     and the sum of kn of its contacts [dyn/cm] (the boundary's own contact stiffness).
     All grains at once from the same state: the Jacobi reading of the paper.
+    NOTE: kt enters S for every touching contact, sliding ones and frictionless walls
+    included, as S = sum T^t S_c T has no exception in the paper.
     """
     N = F.shape[0]
     for a in range(N):
@@ -94,8 +96,8 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
 def rcond3(s11, s12, s13, s22, s23, s33):
     """Reciprocal 1-norm condition number of a symmetric 3x3 matrix, and its inverse.
 
-    Scale-free: the singular cases of the release are decided on rcond, not on det S
-    (NOTES.md: "det S = 0" needs a scale-free tolerance in floating point).
+    NOTE: "det S = 0" (Eqs. 10-13) is decided on this scale-free rcond against
+    `rcond_tol`, not on det S itself.
     """
     c11 = s22 * s33 - s23 * s23
     c12 = s13 * s23 - s12 * s33
@@ -229,6 +231,8 @@ def boundary_step(wall_force, wall_k, wall_pos, M, Minv, stress_mode, target, wp
     mode space D_m = M^-T D M^-1; the stress-controlled modes solve D_m[f, f] dz_f =
     wall_alpha * err_f with the strain-controlled dz held at zero. The step is capped by
     scaling both components together, so its direction is kept (NOTES.md).
+    NOTE: the paper's "contact stiffness matrix of boundary" is read as this D, built from
+    the kn of the wall's own contacts; a wall without contacts uses one contact's kn.
     Returns the largest |err| over stress-controlled modes [dyn/cm].
     """
     boundary_stresses(wall_force, wall_pos, sigma)

@@ -94,7 +94,9 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
             stats = solver.solve_step_inplace(state, step, progress=report if progress else None)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
                 law = law_table(scene, step.friction)
-                writer.append_step(**record.measure(scene, state, step, stats, law))
+                rec = record.measure(scene, state, step, stats, law)
+                record.check_finite(rec, state.step)
+                writer.append_step(**rec)
             bar.update(1)
         writer.finish("complete")
     except GemlabError as e:

@@ -60,6 +60,8 @@ def boundary_stress(state: State) -> np.ndarray:
     boundary's centre. Walls apply it at the contact points on their faces; boundary discs at
     their centres, where f is their fixing force (the external force, paper "Boundary
     element"). The minus sign makes compression positive.
+    NOTE: with body forces sum_B f != 0, so Eq. 19 depends on the origin; it is the
+    boundary's centre, where the wall-box result is sigma_x = (F_left + F_right) / (2 H).
     """
     a, i, j, gx, gy = _pair_vectors(state)
     N = state.n
@@ -101,7 +103,8 @@ def body_force_stress(state: State) -> np.ndarray:
 
 def rattlers(state: State) -> np.ndarray:
     """(N,) bool: free grains with fewer than two force-carrying contacts, removed
-    repeatedly (a grain left with one contact once its rattler neighbours go is a rattler)."""
+    repeatedly (a grain left with one contact once its rattler neighbours go is a rattler).
+    NOTE: the paper does not define rattlers; this is the usual 2D frictional definition."""
     p = state.pairs
     a = p.active()
     i, j = p.i[a], p.j[a]

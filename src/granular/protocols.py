@@ -7,6 +7,8 @@ s = M^-T sigma (see gem/kernels.py): AXES is (eps_x, eps_y) / (sigma_x, sigma_y)
 (eps_v, gamma) = (eps_x + eps_y, eps_y - eps_x) / (p, q) = ((sx + sy) / 2, (sy - sx) / 2),
 with y the vertical (sigma_1) axis of the paper. Strains are logarithmic, compression
 positive: d_eps_x = -dW / W.
+NOTE: the paper does not say how strain is measured; logarithmic strain of the boundary's
+dimensions is used, and shear strain is gamma = eps_1 - eps_2.
 
 Solvers take the same steps; nothing here knows which solver runs them.
 """

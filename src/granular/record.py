@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from granular import analysis
+from granular.errors import SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.state import State
@@ -124,3 +125,13 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law) -> dict:
         np.add.at(force, p.j[wall] - N, p.fn[wall])
         walls = {"position": state.wall_pos.copy(), "force": force}
     return dict(scalars=s, grains=grains, contacts=contacts, walls=walls)
+
+
+def check_finite(rec: dict, step: int) -> None:
+    """Refuse to record a non-finite value: a solver never writes NaN as a result."""
+    for group, values in rec.items():
+        for name, v in values.items():
+            a = np.asarray(v)
+            if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+                where = "" if a.ndim == 0 else f" (first at index {int(np.flatnonzero(~np.isfinite(a.ravel()))[0])})"
+                raise SolverError(f"loading step {step}: {group} field {name} is not finite{where}")

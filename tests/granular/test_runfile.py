@@ -280,8 +280,8 @@ def test_finish_failed_with_long_reason(tmp_path):
         assert run.status == "failed"
         assert run.reason.startswith("no convergence at step 3 é")
         assert len(run.reason.encode()) <= 1024
-    with pytest.raises(ValueError):
-        S["writer"](tmp_path / "other.h5").finish("done")
+    with S["writer"](tmp_path / "other.h5") as w, pytest.raises(ValueError):
+        w.finish("done")
 
 
 # --------------------------------------------------------------------------- bad files
@@ -327,6 +327,20 @@ def test_format_without_datasets(tmp_path):
         f.attrs["format_version"] = FORMAT_VERSION
     with pytest.raises(InputError, match="corrupted run file"):
         open_run(path)
+
+
+def test_counter_beyond_data_is_not_trusted(tmp_path):
+    path = tmp_path / "run.h5"
+    write_run(path, 4)
+    with h5py.File(path, "a") as f:
+        f["index/n_complete"][0] = 10
+    with open_run(path) as run:
+        assert run.n_steps == 4
+    with h5py.File(path, "a") as f:
+        f["index/contact_offsets"][3] = -1  # as if the step-3 entry never reached the disk
+    with open_run(path) as run:
+        assert run.n_steps == 2
+        assert_step_equal(run, 1)
 
 
 @pytest.mark.parametrize("fraction", [0.1, 0.5, 0.9, 0.99])

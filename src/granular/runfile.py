@@ -1,0 +1,779 @@
+"""Crash-safe run files: one HDF5 file per solver run, appended to step by step.
+
+A run file holds the scene text, the run's attributes, per-grain data written once
+(``static``), and per loading step: scalars (one value per step), grain fields (one row
+per grain), contact fields (a ragged number of rows per step) and wall fields (fixed
+shape).  The layout is documented for h5py users in ``docs/runfile.md``.
+
+Crash safety
+------------
+The writer uses HDF5's single-writer/multiple-reader (SWMR) mode: every dataset is
+created up front (chunked, resizable along axis 0), then the file is switched to SWMR
+mode, in which the library orders its metadata writes so that the file on disk is
+consistent at every moment.  A step is made complete by writing, in this order, all of
+its data (then flush), its entry of ``index/contact_offsets`` (then flush) and finally
+the counter ``index/n_complete`` (then flush).  A reader trusts nothing beyond
+``n_complete`` (and nothing beyond what the offsets and dataset lengths support), so a
+writer killed at any point, even mid-write, leaves every completed step readable and no
+half-written step counted.  The status (``running`` until ``finish``) is a dataset too,
+because attributes cannot be changed in SWMR mode.
+
+Examples
+--------
+>>> with RunWriter("run.h5", scene_text=text, attrs={"solver": "gem"}, n_grains=n,
+...                scalar_fields={"residual": np.float64},
+...                grain_fields={"x": ((2,), np.float64)},
+...                contact_fields={"i": ((), np.int32), "fn": ((), np.float64)},
+...                wall_fields={}, static={"r": radii}) as w:   # doctest: +SKIP
+...     w.append_step(scalars={"residual": 1e-9}, grains={"x": x},
+...                   contacts={"i": i, "fn": fn}, walls={})
+...     w.finish("complete")
+>>> with open_run("run.h5") as run:                              # doctest: +SKIP
+...     run.steps, run.step(-1)["grains"]["x"], run.field("grains", "x")
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pandas as pd
+
+from granular.errors import InputError
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "STATUSES",
+    "RunWriter",
+    "RunFile",
+    "RunIndexError",
+    "open_run",
+]
+
+FORMAT = "gemlab-run"
+FORMAT_VERSION = 1
+
+#: Values of ``status``: ``running`` is written at creation and means, once the writer is
+#: gone, that the run was killed or crashed before it could record an end.
+STATUSES = ("running", "complete", "failed", "interrupted")
+
+_GROUPS = ("scalars", "grains", "contacts", "walls")
+_RESERVED_ATTRS = ("format", "format_version", "n_grains")
+_STATUS_DTYPE = np.dtype("S16")
+_REASON_BYTES = 1024
+_REASON_DTYPE = np.dtype(f"S{_REASON_BYTES}")
+
+# Chunking: per-step datasets aim at ~64 KiB chunks (at least one step, at most 1024
+# steps per chunk); ragged contact datasets at ~256 KiB (1024 to 65536 rows per chunk).
+_STEP_CHUNK_BYTES = 64 * 1024
+_STEP_CHUNK_MAX_ROWS = 1024
+_CONTACT_CHUNK_BYTES = 256 * 1024
+_CONTACT_CHUNK_ROWS = (1024, 65536)
+_CHUNK_CACHE_BYTES = 8 * 1024 * 1024
+# The file format of HDF5 1.10, the oldest that supports SWMR (its "latest" format at
+# the time), pinned so that files stay readable by any HDF5 >= 1.10.
+_LIBVER = ("v110", "v110")
+
+
+class RunIndexError(InputError, IndexError):
+    """A step index outside the complete steps of a run file."""
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _one_line(text: str, limit: int = 300) -> str:
+    """Collapse `text` to one line of at most `limit` characters."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def _encode_reason(reason: str) -> bytes:
+    """UTF-8 bytes of `reason`, cut at a character boundary to fit the reason dataset."""
+    raw = _one_line(reason, limit=_REASON_BYTES).encode("utf-8")
+    if len(raw) > _REASON_BYTES:
+        raw = raw[:_REASON_BYTES].decode("utf-8", errors="ignore").encode("utf-8")
+    return raw
+
+
+def _decode(value) -> str:
+    """Text of a fixed-length bytes value, without its NUL padding."""
+    if isinstance(value, np.ndarray):
+        value = value.reshape(-1)[0]
+    if isinstance(value, bytes | np.bytes_):
+        return bytes(value).rstrip(b"\0").decode("utf-8", errors="replace")
+    return str(value)
+
+
+def _check_name(name, what: str) -> str:
+    if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
+        raise ValueError(f"{what} name {name!r} is not a valid dataset name")
+    return name
+
+
+def _check_fields(fields: dict, what: str) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """Normalise a ``{name: (tail_shape, dtype)}`` declaration."""
+    out = {}
+    for name, spec in dict(fields).items():
+        _check_name(name, what)
+        try:
+            tail, dtype = spec
+            tail = tuple(operator.index(d) for d in tail)
+            dtype = np.dtype(dtype)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"{what} {name!r}: expected (tail_shape, dtype), got {spec!r}"
+            ) from exc
+        if any(d < 1 for d in tail):
+            raise ValueError(f"{what} {name!r}: tail shape {tail} has a dimension < 1")
+        if dtype.hasobject or dtype.kind not in "biufcSV":
+            raise ValueError(f"{what} {name!r}: dtype {dtype} cannot be stored")
+        out[name] = (tail, dtype)
+    return out
+
+
+def _step_chunk_rows(row_bytes: int) -> int:
+    return max(1, min(_STEP_CHUNK_MAX_ROWS, _STEP_CHUNK_BYTES // max(1, row_bytes)))
+
+
+def _contact_chunk_rows(row_bytes: int) -> int:
+    lo, hi = _CONTACT_CHUNK_ROWS
+    return max(lo, min(hi, _CONTACT_CHUNK_BYTES // max(1, row_bytes)))
+
+
+def _as_field(value, shape: tuple, dtype: np.dtype, what: str) -> np.ndarray:
+    """`value` as an array of exactly `shape`, cast to `dtype` (same-kind casts only)."""
+    arr = np.asarray(value)
+    if arr.shape != shape:
+        raise ValueError(f"{what}: expected shape {shape}, got {arr.shape}")
+    if not np.can_cast(arr.dtype, dtype, casting="same_kind"):
+        raise ValueError(f"{what}: cannot store dtype {arr.dtype} as {dtype}")
+    return arr.astype(dtype, copy=False)
+
+
+def _check_keys(given: dict, declared: dict, what: str) -> None:
+    given_keys, declared_keys = set(given), set(declared)
+    if given_keys != declared_keys:
+        missing = sorted(declared_keys - given_keys)
+        extra = sorted(given_keys - declared_keys)
+        raise ValueError(f"{what}: missing fields {missing}, undeclared fields {extra}")
+
+
+def _attr_value(value):
+    """Check a run attribute; return it in a form h5py stores as a plain attribute."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bool | int | float | str):
+        return value
+    raise ValueError(f"run attribute value {value!r} is not a str, int, float or bool")
+
+
+# --------------------------------------------------------------------------- writer
+
+
+class RunWriter:
+    """Append-only, crash-safe writer of one run file.
+
+    The file is created (an existing file at `path` is replaced), every dataset is
+    created, the static data and the scene are written, and the file is switched to
+    SWMR mode, all in the constructor.  From then on a reader may open the file at any
+    time, and a writer killed at any point leaves every completed step readable.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File to create.
+    scene_text : str
+        Full text of the scene the run was made from.
+    attrs : dict
+        Run attributes (package version, solver, ...): str, int, float or bool values,
+        stored as HDF5 attributes of the root group.  The names ``format``,
+        ``format_version`` and ``n_grains`` are reserved.
+    n_grains : int
+        Number of grains (>= 1): the leading dimension of every grain field.
+    scalar_fields : dict of str to dtype
+        One value per step, e.g. ``{"iterations": np.int64, "residual": np.float64}``.
+    grain_fields : dict of str to (tuple, dtype)
+        Per step, shape ``(n_grains, *tail)``, e.g. ``{"x": ((2,), np.float64)}``.
+    contact_fields : dict of str to (tuple, dtype)
+        Per step, shape ``(n_contacts, *tail)`` with ``n_contacts`` varying from step to
+        step but common to all contact fields of one step.
+    wall_fields : dict of str to (tuple, dtype)
+        Per step, fixed shape ``tail``, e.g. ``{"force": ((4, 2), np.float64)}``.
+    static : dict of str to array_like
+        Written once, any shape, e.g. ``{"r": radii}``.
+
+    Raises
+    ------
+    ValueError
+        For an invalid field declaration, attribute or static array (before any file is
+        created).
+    OSError
+        When the file cannot be created.
+
+    Notes
+    -----
+    Any field set may be empty.  Use as a context manager: leaving the block on an
+    exception without `finish` records ``failed`` (``interrupted`` for
+    ``KeyboardInterrupt``/``SystemExit``) with the exception's one-line text.
+    """
+
+    def __init__(
+        self,
+        path,
+        *,
+        scene_text: str,
+        attrs: dict,
+        n_grains: int,
+        scalar_fields: dict,
+        grain_fields: dict,
+        contact_fields: dict,
+        wall_fields: dict,
+        static: dict,
+    ):
+        self.path = Path(path)
+        n_grains = operator.index(n_grains)
+        if n_grains < 1:
+            raise ValueError(f"n_grains must be >= 1, got {n_grains}")
+        if not isinstance(scene_text, str):
+            raise ValueError("scene_text must be a str")
+        run_attrs = {}
+        for key, value in dict(attrs).items():
+            if not isinstance(key, str) or not key:
+                raise ValueError(f"run attribute name {key!r} is not a non-empty str")
+            if key in _RESERVED_ATTRS:
+                raise ValueError(f"run attribute name {key!r} is reserved")
+            run_attrs[key] = _attr_value(value)
+        self._n_grains = n_grains
+        self._scalars = _check_fields(
+            {name: ((), dt) for name, dt in dict(scalar_fields).items()}, "scalar field"
+        )
+        self._grains = _check_fields(grain_fields, "grain field")
+        self._contacts = _check_fields(contact_fields, "contact field")
+        self._walls = _check_fields(wall_fields, "wall field")
+        static_arrays = {}
+        for name, value in dict(static).items():
+            arr = np.asarray(value)
+            if arr.dtype.hasobject or arr.dtype.kind not in "biufcSV":
+                raise ValueError(f"static {name!r}: dtype {arr.dtype} cannot be stored")
+            static_arrays[_check_name(name, "static")] = arr
+
+        self._file = None
+        self._n_complete = 0
+        self._n_rows = 0  # contact rows of the complete steps
+        self._finished = False
+        f = h5py.File(self.path, "w", libver=_LIBVER, rdcc_nbytes=_CHUNK_CACHE_BYTES)
+        self._file = f
+        try:
+            f.attrs["format"] = FORMAT
+            f.attrs["format_version"] = np.int64(FORMAT_VERSION)
+            f.attrs["n_grains"] = np.int64(n_grains)
+            for key, value in run_attrs.items():
+                f.attrs[key] = value
+            f.create_dataset("scene", data=scene_text, dtype=h5py.string_dtype("utf-8"))
+            # Written now so that their storage exists before SWMR mode.
+            self._status = f.create_dataset("status", data=np.array([b"running"], _STATUS_DTYPE))
+            self._reason = f.create_dataset("reason", data=np.array([b""], _REASON_DTYPE))
+            index = f.create_group("index")
+            self._counter = index.create_dataset("n_complete", data=np.zeros(1, np.int64))
+            self._offsets = index.create_dataset(
+                "contact_offsets", shape=(1,), maxshape=(None,), chunks=(1024,),
+                dtype=np.int64, fillvalue=-1,
+            )
+            self._offsets[0] = 0
+            group = f.create_group("static")
+            for name, arr in static_arrays.items():
+                group.create_dataset(name, data=arr)
+            self._ds = {g: {} for g in _GROUPS}
+            for g, fields, lead in (
+                ("scalars", self._scalars, ()),
+                ("grains", self._grains, (n_grains,)),
+                ("walls", self._walls, ()),
+            ):
+                group = f.create_group(g)
+                for name, (tail, dtype) in fields.items():
+                    row = lead + tail
+                    rows = _step_chunk_rows(math.prod(row) * dtype.itemsize)
+                    self._ds[g][name] = group.create_dataset(
+                        name, shape=(0, *row), maxshape=(None, *row),
+                        chunks=(rows, *row), dtype=dtype,
+                    )
+            group = f.create_group("contacts")
+            for name, (tail, dtype) in self._contacts.items():
+                rows = _contact_chunk_rows(math.prod(tail) * dtype.itemsize)
+                self._ds["contacts"][name] = group.create_dataset(
+                    name, shape=(0, *tail), maxshape=(None, *tail),
+                    chunks=(rows, *tail), dtype=dtype,
+                )
+            f.flush()
+            f.swmr_mode = True
+        except BaseException:
+            f.close()
+            self._file = None
+            raise
+
+    # -- properties
+
+    @property
+    def n_steps(self) -> int:
+        """Number of complete steps written so far."""
+        return self._n_complete
+
+    @property
+    def status(self) -> str:
+        """Status recorded in the file (``running`` until `finish`)."""
+        return _decode(self._status[0]) if self._file is not None else "closed"
+
+    # -- writing
+
+    def _require_open(self) -> None:
+        if self._file is None:
+            raise RuntimeError(f"{self.path}: run writer is closed")
+        if self._finished:
+            raise RuntimeError(f"{self.path}: run already finished")
+
+    def append_step(self, *, scalars: dict, grains: dict, contacts: dict, walls: dict) -> int:
+        """Write one step and make it complete.
+
+        Parameters
+        ----------
+        scalars, grains, contacts, walls : dict of str to array_like
+            One entry per declared field of the group, with the declared shape (contact
+            fields: ``(n_contacts, *tail)``, the same ``n_contacts`` for all of them).
+            Values are cast to the declared dtype (same-kind casts only).
+
+        Returns
+        -------
+        int
+            0-based index of the step just made complete.
+
+        Raises
+        ------
+        ValueError
+            When the keys, shapes or dtypes do not match the declaration; nothing is
+            written then.
+        RuntimeError
+            When the writer is closed or the run already finished.
+        """
+        self._require_open()
+        data = {g: {} for g in _GROUPS}
+        _check_keys(scalars, self._scalars, "scalars")
+        _check_keys(grains, self._grains, "grains")
+        _check_keys(contacts, self._contacts, "contacts")
+        _check_keys(walls, self._walls, "walls")
+        for name, (_, dtype) in self._scalars.items():
+            data["scalars"][name] = _as_field(scalars[name], (), dtype, f"scalar {name!r}")
+        for name, (tail, dtype) in self._grains.items():
+            data["grains"][name] = _as_field(
+                grains[name], (self._n_grains, *tail), dtype, f"grain field {name!r}"
+            )
+        for name, (tail, dtype) in self._walls.items():
+            data["walls"][name] = _as_field(walls[name], tail, dtype, f"wall field {name!r}")
+        n_contacts = None
+        for name, (tail, dtype) in self._contacts.items():
+            arr = np.asarray(contacts[name])
+            if n_contacts is None:
+                n_contacts = arr.shape[0] if arr.ndim else -1
+            data["contacts"][name] = _as_field(
+                arr, (n_contacts, *tail), dtype, f"contact field {name!r}"
+            )
+        n_contacts = n_contacts or 0
+
+        k = self._n_complete
+        # 1. The data, at positions derived from the complete steps only (a write cut
+        #    short by an error is overwritten by the next step).  Datasets only grow:
+        #    rows past the complete steps are ignored by readers.
+        for g in ("scalars", "grains", "walls"):
+            for name, arr in data[g].items():
+                ds = self._ds[g][name]
+                if ds.shape[0] < k + 1:
+                    ds.resize(k + 1, axis=0)
+                ds[k] = arr
+        start, stop = self._n_rows, self._n_rows + n_contacts
+        for name, arr in data["contacts"].items():
+            ds = self._ds["contacts"][name]
+            if ds.shape[0] < stop:
+                ds.resize(stop, axis=0)
+            if n_contacts:
+                ds[start:stop] = arr
+        self._file.flush()
+        # 2. The end of the step's contact rows.
+        if self._offsets.shape[0] < k + 2:
+            self._offsets.resize(k + 2, axis=0)
+        self._offsets[k + 1] = stop
+        self._offsets.flush()
+        # 3. Last, the counter that makes the step complete.
+        self._counter[0] = k + 1
+        self._counter.flush()
+        self._n_complete, self._n_rows = k + 1, stop
+        return k
+
+    def finish(self, status: str, reason: str = "") -> None:
+        """Record how the run ended, durably (the file stays open until `close`).
+
+        Parameters
+        ----------
+        status : {"complete", "failed", "interrupted"}
+        reason : str, optional
+            One line explaining the status (kept to 1024 UTF-8 bytes).
+        """
+        if status not in STATUSES[1:]:
+            raise ValueError(f"status must be one of {STATUSES[1:]}, got {status!r}")
+        self._require_open()
+        self._reason[0] = _encode_reason(reason)
+        self._reason.flush()
+        self._status[0] = status.encode("ascii")
+        self._status.flush()
+        self._finished = True
+
+    def close(self) -> None:
+        """Flush and close the file; idempotent.  Without `finish` the status stays
+        ``running``, which readers take for a run that was cut short."""
+        if self._file is not None:
+            try:
+                self._file.flush()
+            finally:
+                self._file.close()
+                self._file = None
+
+    def __enter__(self) -> "RunWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc is not None and self._file is not None and not self._finished:
+                status = (
+                    "interrupted"
+                    if isinstance(exc, KeyboardInterrupt | SystemExit)
+                    else "failed"
+                )
+                text = f"{exc_type.__name__}: {exc}" if str(exc) else exc_type.__name__
+                try:
+                    self.finish(status, text)
+                except Exception:  # the file may be unusable: keep the original error
+                    pass
+        finally:
+            self.close()
+
+    def __repr__(self) -> str:
+        return f"RunWriter({str(self.path)!r}, n_steps={self._n_complete})"
+
+
+# --------------------------------------------------------------------------- reader
+
+
+def open_run(path) -> "RunFile":
+    """Open a run file for reading, whether its writer finished, crashed or still runs.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    RunFile
+
+    Raises
+    ------
+    InputError
+        One line naming the file and the reason: missing, not an HDF5 file, an HDF5 file
+        of another program, an unsupported format version, truncated or corrupted.
+    """
+    return RunFile(path)
+
+
+def _open_h5(path: Path) -> tuple[h5py.File, bool]:
+    """Open `path` read-only; return the file and whether it was closed cleanly."""
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if not path.is_file():
+        raise InputError(f"{path}: not a file")
+    try:
+        is_hdf5 = h5py.is_hdf5(path)
+    except Exception as exc:
+        raise InputError(f"{path}: cannot read ({_one_line(exc)})") from None
+    if not is_hdf5:
+        raise InputError(f"{path}: not an HDF5 file")
+    try:
+        # A cleanly closed file: the library checks it against truncation.
+        return h5py.File(path, "r"), True
+    except Exception as exc:
+        first_error = _one_line(exc)
+    if "truncated file" in first_error:
+        raise InputError(f"{path}: truncated HDF5 file ({first_error})")
+    try:
+        # A file whose SWMR writer still runs or was killed: only SWMR read opens it.
+        return h5py.File(path, "r", swmr=True), False
+    except Exception:
+        # E.g. a writer killed before its first step could be made crash-safe.
+        raise InputError(f"{path}: corrupted or incomplete HDF5 file ({first_error})") from None
+
+
+class RunFile:
+    """A run file opened for reading; see `open_run`.
+
+    Only complete steps are visible: ``n_steps`` is fixed when the file is opened (open
+    it again to see steps a live writer added since).
+
+    Attributes
+    ----------
+    path : pathlib.Path
+    scene_text : str
+    attrs : dict
+        Run attributes given to the writer (without ``format``, ``format_version`` and
+        ``n_grains``).
+    n_grains : int
+    n_steps : int
+        Number of complete steps.
+    status : str
+        ``complete``, ``failed``, ``interrupted``, or ``running`` when the writer never
+        finished (killed or crashed, or still running).
+    reason : str
+    static : dict of str to numpy.ndarray
+    steps : pandas.DataFrame
+        One row per complete step: column ``step`` (0-based, also the index) and one
+        column per scalar field.
+    fields : dict of str to list of str
+        Field names of each group (``scalars``, ``grains``, ``contacts``, ``walls``).
+    contact_offsets : numpy.ndarray
+        int64, length ``n_steps + 1``: the contact rows of step k are
+        ``contact_offsets[k]:contact_offsets[k + 1]``.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self._file = None
+        f, clean = _open_h5(self.path)
+        self._file = f
+        try:
+            self._check_format()
+            self._read(clean)
+        except InputError:
+            self.close()
+            raise
+        except Exception as exc:  # whatever a damaged file makes h5py raise
+            self.close()
+            raise InputError(
+                f"{self.path}: corrupted run file ({type(exc).__name__}: {_one_line(exc)})"
+            ) from None
+
+    def _check_format(self) -> None:
+        attrs = self._file.attrs
+        fmt = attrs.get("format")
+        if fmt is None:
+            raise InputError(f"{self.path}: not a gemlab run file (no 'format' attribute)")
+        fmt = _decode(fmt) if isinstance(fmt, bytes | np.bytes_ | np.ndarray) else str(fmt)
+        if fmt != FORMAT:
+            raise InputError(
+                f"{self.path}: not a gemlab run file (format {fmt!r}, expected {FORMAT!r})"
+            )
+        version = attrs.get("format_version")
+        try:
+            version = operator.index(np.asarray(version).item())
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{self.path}: missing or invalid 'format_version' attribute"
+            ) from None
+        if version != FORMAT_VERSION:
+            raise InputError(
+                f"{self.path}: unsupported run-file format_version {version} "
+                f"(this gemlab reads version {FORMAT_VERSION})"
+            )
+
+    def _read(self, clean: bool) -> None:
+        f = self._file
+        # The counter first: everything it counts was on disk before it was written.
+        counter = f["index/n_complete"]
+        n = int(counter[0])
+        if n < 0:
+            raise InputError(f"{self.path}: corrupted run file (n_complete = {n})")
+        self._ds = {}
+        for g in _GROUPS:
+            self._ds[g] = {}
+            for name, obj in f[g].items():
+                if isinstance(obj, h5py.Dataset):
+                    if not clean:
+                        obj.refresh()
+                    self._ds[g][name] = obj
+        offsets_ds = f["index/contact_offsets"]
+        if not clean:
+            offsets_ds.refresh()
+        for g in ("scalars", "grains", "walls"):
+            for ds in self._ds[g].values():
+                n = min(n, ds.shape[0])
+        offsets = np.asarray(offsets_ds[: n + 1], dtype=np.int64)
+        n = min(n, offsets.shape[0] - 1)
+        # The longest prefix of steps whose contact rows exist.
+        rows = min((ds.shape[0] for ds in self._ds["contacts"].values()), default=None)
+        good = offsets >= 0
+        if offsets.size:
+            good[0] = offsets[0] == 0
+        good[1:] &= np.diff(offsets) >= 0
+        if rows is not None:
+            good &= offsets <= rows
+        bad = np.flatnonzero(~good)
+        if bad.size:
+            n = min(n, int(bad[0]) - 1)
+        if n < 0:
+            raise InputError(f"{self.path}: corrupted run file (inconsistent contact offsets)")
+        self.n_steps = n
+        self.contact_offsets = offsets[: n + 1].copy()
+        if not clean:
+            self._check_data_on_disk()
+
+        self.status = _decode(f["status"][0])
+        self.reason = _decode(f["reason"][0])
+        if self.status not in STATUSES:
+            raise InputError(f"{self.path}: corrupted run file (status {self.status!r})")
+        self.n_grains = int(np.asarray(f.attrs["n_grains"]).item())
+        self.attrs = {
+            key: (value.item() if isinstance(value, np.generic) else value)
+            for key, value in f.attrs.items()
+            if key not in _RESERVED_ATTRS
+        }
+        self.scene_text = f["scene"].asstr()[()]
+        self.static = {name: ds[()] for name, ds in f["static"].items()}
+        self.fields = {g: list(self._ds[g]) for g in _GROUPS}
+        columns = {"step": np.arange(n, dtype=np.int64)}
+        for name, ds in self._ds["scalars"].items():
+            columns[name] = ds[:n]
+        self.steps = pd.DataFrame(columns, index=pd.RangeIndex(n))
+
+    def _check_data_on_disk(self) -> None:
+        """Raise InputError if data of a complete step lies past the end of the file.
+
+        A file never closed by its writer is opened in SWMR mode, in which HDF5 does not
+        compare the file's length with its allocated space and reads zeros past the end
+        of a truncated file.  (A killed writer does not truncate: whatever it wrote is in
+        the file.)  Metadata past the end fails HDF5's checksums; raw data has none, so
+        check that every chunk holding rows of complete steps, and every contiguous
+        dataset, ends inside the file.
+        """
+        f, size = self._file, os.path.getsize(self.path)
+        n_rows = int(self.contact_offsets[-1])
+        chunked = [("index/contact_offsets", f["index/contact_offsets"], self.n_steps + 1)]
+        for g, datasets in self._ds.items():
+            needed = n_rows if g == "contacts" else self.n_steps
+            chunked += [(f"{g}/{name}", ds, needed) for name, ds in datasets.items()]
+        for where, ds, needed in chunked:
+            beyond = []
+
+            def visit(info, beyond=beyond, needed=needed):
+                if info.chunk_offset[0] < needed and info.byte_offset + info.size > size:
+                    beyond.append(info)
+
+            if needed and hasattr(ds.id, "chunk_iter"):
+                ds.id.chunk_iter(visit)
+            elif needed:
+                for i in range(ds.id.get_num_chunks()):
+                    visit(ds.id.get_chunk_info(i))
+            if beyond:
+                self._truncated(where, size)
+        contiguous = [("status", f["status"]), ("reason", f["reason"]),
+                      ("index/n_complete", f["index/n_complete"])]
+        contiguous += [(f"static/{name}", ds) for name, ds in f["static"].items()]
+        for where, ds in contiguous:
+            offset = ds.id.get_offset() if ds.chunks is None else None
+            if offset is not None and offset + ds.id.get_storage_size() > size:
+                self._truncated(where, size)
+
+    def _truncated(self, where: str, size: int):
+        raise InputError(
+            f"{self.path}: truncated run file ({where} has data past the end of the file "
+            f"at {size} bytes)"
+        )
+
+    # -- access
+
+    def _require_open(self) -> None:
+        if self._file is None:
+            raise RuntimeError(f"{self.path}: run file is closed")
+
+    def step(self, k) -> dict:
+        """Data of complete step `k`.
+
+        Parameters
+        ----------
+        k : int
+            0-based step index; negative values count from the end.
+
+        Returns
+        -------
+        dict
+            ``{"grains": {...}, "contacts": {...}, "walls": {...}, "scalars": {...}}``,
+            each a dict of field name to numpy array (scalars as numpy scalars).
+
+        Raises
+        ------
+        RunIndexError
+            (an `InputError` and an `IndexError`) for `k` outside the complete steps.
+        """
+        self._require_open()
+        k_in = operator.index(k)
+        k = k_in + self.n_steps if k_in < 0 else k_in
+        if not 0 <= k < self.n_steps:
+            raise RunIndexError(
+                f"{self.path}: step {k_in} out of range (the run has {self.n_steps} complete steps)"
+            )
+        lo, hi = int(self.contact_offsets[k]), int(self.contact_offsets[k + 1])
+        return {
+            "grains": {name: ds[k] for name, ds in self._ds["grains"].items()},
+            "contacts": {name: ds[lo:hi] for name, ds in self._ds["contacts"].items()},
+            "walls": {name: ds[k] for name, ds in self._ds["walls"].items()},
+            "scalars": {name: ds[k] for name, ds in self._ds["scalars"].items()},
+        }
+
+    def field(self, group: str, name: str) -> np.ndarray:
+        """One field over all complete steps.
+
+        Parameters
+        ----------
+        group : {"grains", "walls", "scalars", "contacts"}
+        name : str
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(n_steps, *shape_of_one_step)``, e.g. ``(n_steps, n_grains, 2)`` for
+            ``field("grains", "x")``.  For ``contacts`` the rows of all complete steps
+            concatenated, ``(contact_offsets[-1], *tail)``: split with
+            ``contact_offsets``.
+
+        Raises
+        ------
+        InputError
+            For an unknown group or field.
+        """
+        self._require_open()
+        if group not in self._ds:
+            raise InputError(f"{self.path}: unknown group {group!r} (one of {list(_GROUPS)})")
+        if name not in self._ds[group]:
+            raise InputError(
+                f"{self.path}: no {group} field {name!r} (fields: {sorted(self._ds[group])})"
+            )
+        stop = int(self.contact_offsets[-1]) if group == "contacts" else self.n_steps
+        return self._ds[group][name][:stop]
+
+    def close(self) -> None:
+        """Close the file; idempotent."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> "RunFile":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (
+            f"RunFile({str(self.path)!r}, n_steps={self.n_steps}, status={self.status!r})"
+            if hasattr(self, "status")
+            else f"RunFile({str(self.path)!r})"
+        )
