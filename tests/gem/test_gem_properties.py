@@ -1,0 +1,55 @@
+"""Properties of the release: the order of grains does not matter (Jacobi, not
+Gauss-Seidel), and the case-c move rolls without tangential relative displacement."""
+import numpy as np
+import pytest
+
+from conftest import make, run_steps, strain_stage
+from gem import kernels as K
+from granular.packing import polydisperse
+
+
+def _run(order):
+    pk = polydisperse(30, [0.6, 0.9, 1.2], solid_fraction=0.55, seed=7)
+    x, r = pk.x[order], pk.r[order]
+    scene, st = make(strain_stage(dex=0.02 / 3, dey=0.02 / 3, steps=3), x, r, box=pk.box,
+                     weight=1.5e3, phi=25.0)
+    stats = run_steps(scene, st)
+    return st, stats
+
+
+def test_release_order_does_not_matter():
+    n = 30
+    perm = np.random.default_rng(0).permutation(n)
+    a, sa = _run(np.arange(n))
+    b, sb = _run(perm)
+    # grain perm[k] of the first run is grain k of the second
+    assert np.allclose(b.x, a.x[perm], rtol=0, atol=1e-9)
+    assert [s.iterations for s in sa] == [s.iterations for s in sb]
+
+
+def test_case_c_move_keeps_du_t_zero_and_releases_the_normal_part():
+    # one grain on one contact with an arbitrary normal: Eq. 12
+    th = 0.7
+    n = np.array([np.cos(th), np.sin(th)])
+    F = np.array([[300.0, -200.0, 50.0]])
+    S = np.zeros((1, 6))
+    body = np.array([[0.0, -500.0]])
+    nc = np.array([1])
+    last_c = np.array([0])
+    pi = np.array([0])
+    pj = np.array([1])          # a wall index (N = 1): the disc-wall row of the law
+    law = np.array([[1e8, 7e7, 0.5, 0.0], [2e8, 7e7, 0.0, 0.0]])
+    params = np.array([0.75, 0.5, 20.0, 20.0, 1e-10, 1e8])
+    dX = np.zeros((1, 3))
+    ft = np.array([123.0])
+    cases = np.zeros(4, np.int64)
+    K.release(F, S, nc, last_c, body, np.zeros(1, bool), pi, np.array([n[0]]), np.array([n[1]]),
+              pj, law, params, dX, ft, cases)
+    t = np.array([-n[1], n[0]])
+    du_n = dX[0, :2] @ n
+    du_t = dX[0, :2] @ t + dX[0, 2]
+    assert cases[2] == 1
+    assert abs(du_t) < 1e-18
+    assert du_n == pytest.approx(-0.5 * (F[0, :2] @ n) / 2e8, rel=1e-14)   # -alpha' f.n / kn
+    assert dX[0, :2] @ t == pytest.approx(20.0 * (body[0] @ t) / 2e8, rel=1e-14)  # beta' b.t / kn
+    assert ft[0] == 0.0                                               # p_t released
