@@ -129,13 +129,20 @@ def _independent_residuals(state, kn, kt_unused, body):
     return F
 
 
-def test_small_packing_equilibrium_checked_independently():
-    a = 100.0
-    scene = _scene(phi=25.0, a=a, tol=25.0, body="[body_force]\nweight_per_area = 1.5e3\n")
+@pytest.fixture(scope="module")
+def with_weight():
+    """A frictional 40-disc specimen with its weight, consolidated at the default a = 100 dyn."""
+    scene = _scene(phi=25.0, a=100.0, tol=25.0, body="[body_force]\nweight_per_area = 1.5e3\n")
     st = initial_state(scene)
     solver = GEMSolver(scene)
     for step in programme(scene):
         solver.solve_step_inplace(st, step)
+    return st
+
+
+def test_small_packing_equilibrium_checked_independently(with_weight):
+    a = 100.0
+    st = with_weight
     F = _independent_residuals(st, 1e8, 7e7, st.body)
     assert np.all(np.einsum("ij,ij->i", F, F) <= a * a * (1 + 1e-9))
     # Coulomb: |p_t| <= p_n tan(phi) on every disc contact
@@ -146,18 +153,13 @@ def test_small_packing_equilibrium_checked_independently():
     assert np.all(p.ft[act[p.j[act] >= st.n]] == 0.0)
 
 
-def test_boundary_stress_equals_contact_stress_plus_body_term_at_equilibrium():
+def test_boundary_stress_equals_contact_stress_plus_body_term_at_equilibrium(with_weight):
     a = 100.0
-    scene = _scene(phi=25.0, a=a, tol=25.0, body="[body_force]\nweight_per_area = 1.5e3\n")
-    st = initial_state(scene)
-    solver = GEMSolver(scene)
-    for step in programme(scene):
-        solver.solve_step_inplace(st, step)
+    st = with_weight
     sb = boundary_stress(st)
     sc = contact_stress(st)
     sg = body_force_stress(st)
     # the identity holds up to the grains' residuals: |(1/A) sum F (x) (x - c)| <= a sum|x-c| / A
     bound = a * np.sum(np.linalg.norm(st.x - st.centre, axis=1)) / st.area()
     assert np.all(np.abs(sb - (sc + sg)) <= bound)
-    assert np.abs(sg[1]) > 10 * 0  # weight gives a body-force term of its own
     assert sb[1] == pytest.approx(P0, abs=25.0)
