@@ -87,20 +87,36 @@ def test_missing_arguments_and_help():
         assert res.returncode == 0 and "example:" in res.stdout
 
 
-def test_unconverged_step_fails_clearly_and_keeps_completed_steps(tmp_path):
-    # step 1 consolidates (about 2e5 iterations); step 2 shears by 1% at once, which the
-    # release does not settle within the cap
-    text = PAPER.replace("n_discs = 400 ", "n_discs = 40 ").replace(
-        "pressures = [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5]", "pressures = [1.875e4]")
-    text = text.replace("[solver]", '[[stages]]\nkind = "mixed_shear"\nd_gamma = 0.01\n'
-                        'p = 1.875e4\nsteps = 1\n\n[solver]')
-    text = text.replace("max_iter = 5000000", "max_iter = 400000")
+def test_unconverged_step_fails_clearly_and_keeps_completed_steps(small, tmp_path):
+    # restart from the consolidated specimen (positions and walls as a packing file): step 1
+    # re-equilibrates at sigma_0, step 2 quadruples the pressure and needs more iterations;
+    # a cap between the two stops step 2
+    import numpy as np
+    from granular.packing import Packing, write_csv
+    _, out0, _ = small
+    with open_run(out0) as rf:
+        last = rf.step(-1)
+        r = rf.static["r"]
+    wall = last["walls"]["position"]
+    csv = tmp_path / "consolidated.csv"
+    write_csv(csv, Packing(last["grains"]["x"], r, np.zeros(len(r), bool), tuple(wall)))
+    text = PAPER.replace("pressures = [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5]",
+                         "pressures = [1.5e5, 6e5]").replace(
+        'generator = "polydisperse"', f'packing = "{csv}"')
+    for key in ("n_discs", "diameters", "solid_fraction", "aspect", "seed"):
+        text = "\n".join(l for l in text.splitlines() if not l.startswith(key))
     scene = tmp_path / "capped.toml"
     scene.write_text(text)
     out = tmp_path / "capped.h5"
-    res = gemlab("run", scene, "--out", out, "--quiet")
+    assert gemlab("run", scene, "--out", out, "--quiet").returncode == 0
+    with open_run(out) as rf:
+        its = list(rf.steps["iterations"])
+    assert its[1] > its[0] + 10, its          # the premise of this test
+    cap = (its[0] + its[1]) // 2
+    scene.write_text(text.replace("max_iter = 5000000", f"max_iter = {cap}"))
+    res = gemlab("run", scene, "--out", out, "--quiet", "--overwrite")
     assert res.returncode == 1
-    assert "loading step 2" in res.stderr and "not converged after 400000 iterations" in res.stderr
+    assert "loading step 2" in res.stderr and f"not converged after {cap} iterations" in res.stderr
     assert "at grain" in res.stderr and "Traceback" not in res.stderr
     with open_run(out) as rf:
         assert rf.status == "failed"

@@ -205,6 +205,16 @@ def test_csv_box_and_flags_read(tmp_path):
     assert p.boundary.tolist() == [True, False]
 
 
+def test_csv_boundary_frame_outside_box_accepted(tmp_path):
+    # boundary discs frame the box from outside and may overlap each other at a corner;
+    # the granular discs inside are checked as usual
+    path = tmp_path / "frame.csv"
+    path.write_text("# box: 0 4 0 4\nx,y,r,boundary\n2,2,1,0\n-0.5,-0.5,0.5,1\n"
+                    "0.1,-0.5,0.5,1\n4.5,2,0.5,1\n")
+    p = read_csv(path)
+    assert p.boundary.tolist() == [False, True, True, True]
+
+
 BAD_CSV = [
     # id, bytes, line number expected in the message, a word of the reason
     ("non-utf8", b"x,y,r\n0,0,1\n\xff\xfe,0,1\n", 3, "UTF-8"),
@@ -221,10 +231,16 @@ BAD_CSV = [
     ("nan", b"0,0,1\n5,nan,1\n", 2, "not finite"),
     ("inf", b"0,0,1\n5,0,inf\n", 2, "not finite"),
     ("nan-after-bad-r", b"0,0,1\n5,nan,1\n9,0,-1\n", 2, "not finite"),
+    ("out-of-range", b"0,0,1\n1e13,0,1\n", 2, "out of range"),
+    ("r-tiny", b"0,0,1e-300\n", 1, "too small"),
     ("r-zero", b"0,0,0\n", 1, "must be > 0"),
+    ("nan-before-bad-flag", b"0,0,1,0\n5,nan,1,0\n9,0,1,7\n", 2, "not finite"),
+    ("nan-before-bad-columns", b"0,0,1\n5,0,inf\n9,0\n", 2, "not finite"),
+    ("underscore-in-flag", b"x,y,r,boundary\n0,0,1,1_0\n", 2, "0 or 1"),
     ("r-negative", b"# c\n0,0,1\n5,0,-0.5\n", 3, "must be > 0"),
     ("boundary-flag", b"x,y,r,boundary\n0,0,1,0\n5,0,1,2\n", 3, "0 or 1"),
     ("duplicate", b"0,0,1\n5,5,1\n0,0,1\n", 3, "duplicate"),
+    ("duplicate-block", b"0,0,1\n5,5,1\n" * 500, 3, "(0.0, 0.0) as the disc on line 1"),
     ("duplicate-centre-other-r", b"0,0,1\n5,5,1\n7,7,1\n5,5,0.5\n", 4, "duplicate"),
     ("overlap", b"0,0,1\n10,0,1\n1.2,0,1\n", 3, "overlaps the disc on line 1"),
     ("overlap-small-in-large", b"0,0,2\n1.0,0,0.5\n", 2, "overlaps"),
@@ -234,11 +250,16 @@ BAD_CSV = [
     ("box-malformed-number", b"# c\n# box: 0 ten 0 10\n5,5,1\n", 2, "xmax"),
     ("box-malformed-order", b"# box: 10 0 0 10\n5,5,1\n", 1, "xmin < xmax"),
     ("box-malformed-inf", b"# box: 0 inf 0 10\n5,5,1\n", 1, "not finite"),
+    ("box-granular-outside", b"# box: 0 4 0 4\n-0.5,2,0.5,1\n2,5,0.5,0\n", 3, "centre outside"),
+    ("boundary-duplicate", b"# box: 0 4 0 4\n-0.5,2,0.5,1\n-0.5,2,0.5,1\n", 3, "duplicate"),
+    ("boundary-granular-overlap", b"x,y,r,boundary\n0,0,1,1\n1,0,1,0\n", 3, "overlaps"),
     ("box-twice", b"# box: 0 10 0 10\n# box: 0 10 0 10\n5,5,1\n", 2, "second box"),
 ]
 
 
-@pytest.mark.parametrize("data, line, reason", [c[1:] for c in BAD_CSV], ids=[c[0] for c in BAD_CSV])
+@pytest.mark.parametrize(
+    "data, line, reason", [c[1:] for c in BAD_CSV], ids=[c[0] for c in BAD_CSV]
+)
 def test_csv_rejects(tmp_path, data, line, reason):
     path = tmp_path / "bad.csv"
     path.write_bytes(data)

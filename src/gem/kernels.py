@@ -20,6 +20,11 @@ CONVERGED = 0
 NEEDS_REBUILD = 1
 BLOCK_DONE = 2
 NOT_FINITE = 3
+CYCLE = 4
+
+CYCLE_COS = -0.999   # cosine of successive moves of the worst grain that counts as a reversal
+CYCLE_KEEP = 0.98    # ... of a squared length at least this share of the previous one
+CYCLE_RUN = 64       # consecutive such reversals that make a two-cycle
 
 CASE_A, CASE_B, CASE_C, CASE_D = 0, 1, 2, 3
 
@@ -322,7 +327,7 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
 def iterate(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip, du_t, law,
             wall_pos, has_walls, M, Minv, stress_mode, target, wparams, params, a2,
             stress_tol, max_iter, x_ref, wall_ref, half_skin,
-            F, S, nc, last_c, wall_force, wall_k, dX, dwall, sigma, err, cases, info):
+            F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info):
     """Run up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
 
     Each iteration: F and S of all grains from the last positions; stop if every free
@@ -330,11 +335,22 @@ def iterate(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, sl
     `stress_tol`; otherwise release all grains, update the stress-controlled walls, move,
     update contact forces. Returns a status (CONVERGED, NEEDS_REBUILD when some element
     moved more than half the neighbour skin since the pair list was built, BLOCK_DONE,
-    NOT_FINITE) and writes info = (iterations done, max F^t F, worst grain, stress error).
+    NOT_FINITE, CYCLE) and writes info = (iterations done, max F^t F, worst grain, stress
+    error).
+
+    CYCLE: the worst grain's move has reversed (cosine below CYCLE_COS) without shrinking
+    in CYCLE_RUN successive iterations. Contacts that open and close in turn can lock the release into
+    an exact two-cycle that no number of iterations resolves; the caller then lowers
+    alpha for the rest of the step (see GEMSolver). `dX_prev` is a work buffer.
     """
     N = x.shape[0]
     it = 0
     status = BLOCK_DONE
+    run = 0
+    for a in range(N):
+        dX_prev[a, 0] = 0.0
+        dX_prev[a, 1] = 0.0
+        dX_prev[a, 2] = 0.0
     while True:
         assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
                  F, S, nc, last_c, wall_force, wall_k)
@@ -367,6 +383,19 @@ def iterate(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, sl
             status = BLOCK_DONE
             break
         release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases)
+        d1 = dX[worst, 0] * dX_prev[worst, 0] + dX[worst, 1] * dX_prev[worst, 1] \
+            + dX[worst, 2] * dX_prev[worst, 2]
+        m1 = dX[worst, 0] ** 2 + dX[worst, 1] ** 2 + dX[worst, 2] ** 2
+        m0 = dX_prev[worst, 0] ** 2 + dX_prev[worst, 1] ** 2 + dX_prev[worst, 2] ** 2
+        # a reversal that does not shrink: a decaying oscillation is convergence, not a cycle
+        if m0 > 0.0 and d1 < CYCLE_COS * np.sqrt(m1 * m0) and m1 >= CYCLE_KEEP * m0:
+            run += 1
+        else:
+            run = 0
+        for a in range(N):
+            dX_prev[a, 0] = dX[a, 0]
+            dX_prev[a, 1] = dX[a, 1]
+            dX_prev[a, 2] = dX[a, 2]
         if not has_walls:
             for k in range(dwall.shape[0]):
                 dwall[k] = 0.0
@@ -385,6 +414,9 @@ def iterate(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, sl
             wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
         if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
             status = NEEDS_REBUILD
+            break
+        if run >= CYCLE_RUN:
+            status = CYCLE
             break
     info[0] = it
     return status

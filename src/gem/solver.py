@@ -23,6 +23,7 @@ from granular.scene import Scene
 from granular.state import N_WALLS, State, default_skin, law_table
 
 BLOCK = 4096  # iterations per numba call between progress reports
+CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,8 @@ class StepStats:
 
     iterations; residual: max sqrt(F^t F) over free grains [dyn]; worst_grain; stress_error:
     largest |target - s| of stress-controlled modes [dyn/cm]; cases: (4,) releases by case
-    a, b, c, d summed over the iterations; rebuilds: pair-list rebuilds; seconds: wall time.
+    a, b, c, d summed over the iterations; rebuilds: pair-list rebuilds; seconds: wall time;
+    alpha: the release factor the step ended with; cycles: two-cycles detected and broken.
     """
     iterations: int
     residual: float
@@ -40,6 +42,8 @@ class StepStats:
     cases: np.ndarray
     rebuilds: int
     seconds: float
+    alpha: float
+    cycles: int
 
 
 class GEMSolver:
@@ -70,6 +74,7 @@ class GEMSolver:
             self.nc = np.zeros(N, np.int64)
             self.last_c = np.zeros(N, np.int64)
             self.dX = np.zeros((N, 3))
+            self.dX_prev = np.zeros((N, 3))
             self.wall_force = np.zeros(N_WALLS)
             self.wall_k = np.zeros(N_WALLS)
             self.dwall = np.zeros(N_WALLS)
@@ -104,6 +109,8 @@ class GEMSolver:
         wall_ref = state.wall_pos.copy()
         Minv = np.linalg.inv(step.M)
         cases = np.zeros(4, np.int64)
+        params = self.params.copy()
+        cycles = 0
         total = 0
         cap = scene.solver.max_iter
         while True:
@@ -111,10 +118,11 @@ class GEMSolver:
             status = K.iterate(state.x, state.w, state.r, state.body, state.kinematic,
                                p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.slip, p.du, law,
                                state.wall_pos, state.has_walls, step.M, Minv, step.stress_mode,
-                               step.target, self.wparams, self.params, self.a2,
+                               step.target, self.wparams, params, self.a2,
                                scene.solver.stress_tol, block, x_ref, wall_ref, 0.5 * skin,
                                self.F, self.S, self.nc, self.last_c, self.wall_force,
-                               self.wall_k, self.dX, self.dwall, self.sigma, self.err, cases,
+                               self.wall_k, self.dX, self.dX_prev, self.dwall, self.sigma,
+                               self.err, cases,
                                self.info)
             total += int(self.info[0])
             residual = float(np.sqrt(self.info[1]))
@@ -127,6 +135,15 @@ class GEMSolver:
             if status == K.NOT_FINITE:
                 raise SolverError(f"loading step {state.step + 1}: a force stopped being finite "
                                   f"after {total} iterations (grain {worst})")
+            if status == K.CYCLE:
+                # NOTE: departure from the paper, which keeps alpha constant. Contacts that
+                # open and close in turn can lock the Jacobi release into an exact two-cycle
+                # (seen at alpha = 0.75 on a restarted packing); alpha is then lowered by
+                # CYCLE_ALPHA for the rest of this step, down to a quarter of its value, and
+                # the record says so (columns alpha, cycles).
+                cycles += 1
+                params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * self.params[0])
+                continue
             if status == K.NEEDS_REBUILD:
                 p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)
                 x_ref[:] = state.x
@@ -145,7 +162,8 @@ class GEMSolver:
         else:
             state.eps += step.d_eps
         state.step += 1
-        return StepStats(total, residual, worst, serr, cases, rebuilds, time.perf_counter() - t0)
+        return StepStats(total, residual, worst, serr, cases, rebuilds, time.perf_counter() - t0,
+                         float(params[0]), cycles)
 
     def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update

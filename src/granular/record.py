@@ -30,6 +30,8 @@ SCALARS = {
     "case_c": ("-", "releases by case c (one contact)"),
     "case_d": ("-", "releases by case d (S singular, two or more contacts)"),
     "rebuilds": ("-", "pair-list rebuilds in the step"),
+    "alpha": ("-", "release factor alpha at the end of the step (lowered after two-cycles)"),
+    "cycles": ("-", "two-cycles of the release detected and broken in the step"),
     "seconds": ("s", "wall time of the step"),
     "sigma_xx": ("dyn/cm", "boundary stress, Eq. 19, compression positive"),
     "sigma_yy": ("dyn/cm", "boundary stress, Eq. 19"),
@@ -63,7 +65,7 @@ def fields(scene: Scene, state: State) -> dict:
     """Keyword arguments for `RunWriter` declaring this scene's datasets."""
     scalars = {k: np.int64 if k in ("stage", "stage_step", "iterations", "worst_grain", "case_a",
                                     "case_b", "case_c", "case_d", "rebuilds", "rattlers",
-                                    "contacts", "sliding") else np.float64
+                                    "contacts", "sliding", "cycles") else np.float64
                for k in SCALARS}
     grains = {"x": ((2,), np.float64), "rattler": ((), np.bool_)}
     if scene.needs_rotation:
@@ -101,6 +103,7 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law) -> dict:
         "stress_error": stats.stress_error, "case_a": int(stats.cases[0]),
         "case_b": int(stats.cases[1]), "case_c": int(stats.cases[2]),
         "case_d": int(stats.cases[3]), "rebuilds": stats.rebuilds, "seconds": stats.seconds,
+        "alpha": stats.alpha, "cycles": stats.cycles,
         "sigma_xx": sb[0], "sigma_yy": sb[1], "sigma_xy": sb[2],
         "sigma_c_xx": sc[0], "sigma_c_yy": sc[1], "sigma_c_xy": sc[2],
         "sigma_b_xx": sbf[0], "sigma_b_yy": sbf[1], "sigma_b_xy": sbf[2],
