@@ -7,7 +7,8 @@ that neighbours overlap as in an artificial packing. It then runs the first isot
 loading step for a fixed number of iterations (pair-list rebuilds included) and prints
 contacts x iterations per second and grain-iterations per second. Linear cost means both
 stay flat as N grows. The first call of each size also pays numba's cache load or
-compilation: printed apart as "first call".
+compilation: printed apart as "first call". B/disc is the solver's array memory (state,
+pair list with its capacity, work buffers) per disc.
 
     python benchmarks/bench_iteration_cost.py [--iterations 2000] [--json out.json]
 """
@@ -66,7 +67,11 @@ def measure(n, iters):
     if done is None:  # converged early: take what the stats say
         raise SystemExit(f"N={n}: converged before {iters} iterations; raise --iterations")
     contacts = int(st.pairs.active().size)
-    return {"n_discs": n, "iterations": done, "seconds": dt, "pairs": int(st.pairs.n),
+    arrays = [v for v in vars(st).values() if isinstance(v, np.ndarray)]
+    arrays += [v for v in vars(st.pairs).values() if isinstance(v, np.ndarray)]
+    arrays += [v for v in vars(solver).values() if isinstance(v, np.ndarray)]
+    mem = sum(a.nbytes for a in arrays)
+    return {"bytes_per_disc": mem / n, "n_discs": n, "iterations": done, "seconds": dt, "pairs": int(st.pairs.n),
             "contacts": contacts,
             "contact_iterations_per_s": contacts * done / dt,
             "grain_iterations_per_s": n * done / dt,
@@ -85,10 +90,11 @@ def main():
     print(f"first call (numba cache load or compile, 50 discs x 10 iterations): {first:.2f} s")
     rows = [measure(n, args.iterations) for n in args.sizes]
     print(f"{'discs':>7} {'pairs':>8} {'contacts':>9} {'us/iter':>9} "
-          f"{'contact-it/s':>13} {'grain-it/s':>12}")
+          f"{'contact-it/s':>13} {'grain-it/s':>12} {'B/disc':>7}")
     for r in rows:
         print(f"{r['n_discs']:7d} {r['pairs']:8d} {r['contacts']:9d} {r['us_per_iteration']:9.1f} "
-              f"{r['contact_iterations_per_s']:13.3e} {r['grain_iterations_per_s']:12.3e}")
+              f"{r['contact_iterations_per_s']:13.3e} {r['grain_iterations_per_s']:12.3e} "
+              f"{r['bytes_per_disc']:7.0f}")
     base = rows[0]["contact_iterations_per_s"]
     print("contact-iterations/s relative to the smallest size: "
           + ", ".join(f"{r['n_discs']}: {r['contact_iterations_per_s'] / base:.2f}" for r in rows))

@@ -78,7 +78,10 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     total = count_steps(scene)
     attrs = {"solver": solver.name, "scene_name": scene.name, **_versions()}
     # the file says "running" until finish(): a crash never leaves it looking complete
-    writer = RunWriter(out, scene_text=scene.text, attrs=attrs, **record.fields(scene, state))
+    try:
+        writer = RunWriter(out, scene_text=scene.text, attrs=attrs, **record.fields(scene, state))
+    except OSError as e:
+        raise InputError(f"{out}: cannot create the run file ({e.strerror or e})") from None
     bar = tqdm(total=total, unit="step", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, desc=scene.name)
     try:

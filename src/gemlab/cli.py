@@ -73,6 +73,10 @@ def main(argv=None) -> int:
     except GemlabError as e:
         sys.stderr.write(f"gemlab: {e}\n")
         return 1
+    except OSError as e:  # the disk, not the input: a file that cannot be read or written
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        sys.stderr.write(f"gemlab: {where}{e.strerror or e}\n")
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write("gemlab: interrupted\n")
         return 130
