@@ -225,29 +225,38 @@ def boundary_stresses(wall_force, wall_pos, sigma):
 
 
 @njit(cache=True)
-def boundary_step(wall_force, wall_k, wall_pos, M, Minv, stress_mode, target, wparams,
-                  sigma, err, dwall):
-    """One stress-control update of the walls from the boundary's own contact stiffness.
+def wall_axis_stiffness(wall_k, wall_pos, kmin):
+    """(D_x, D_y): axis stiffness of the symmetric wall pairs [dyn/cm per unit strain].
 
-    wparams = (wall_alpha, wall_step_max [cm], kn_wall [dyn/cm]). Writes the axis stresses
-    `sigma`, the mode stress errors `err` = target - s (zero for strain-controlled modes)
-    and the wall displacements `dwall` (positive = along +x or +y). The axis stiffness of
-    a wall pair moved symmetrically inwards is D = (K_1 + K_2) L_along / (4 L_across); in
-    mode space D_m = M^-T D M^-1; the stress-controlled modes solve D_m[f, f] dz_f =
-    wall_alpha * err_f with the strain-controlled dz held at zero. The step is capped by
-    scaling both components together, so its direction is kept (NOTES.md).
+    A pair moved inwards by h each changes its mean force by (K_1 + K_2) h / 2, with K the
+    sum of kn over a wall's contacts; with eps = 2 h / L_across the axis stiffness is
+    D = (K_1 + K_2) L_along / (4 L_across). A pair without contacts counts one kn.
     NOTE: the paper's "contact stiffness matrix of boundary" is read as this D, built from
-    the kn of the wall's own contacts; a wall without contacts uses one contact's kn.
-    Returns the largest |err| over stress-controlled modes [dyn/cm].
+    the kn of the walls' own contacts.
     """
-    boundary_stresses(wall_force, wall_pos, sigma)
     W = wall_pos[1] - wall_pos[0]
     H = wall_pos[3] - wall_pos[2]
-    kmin = wparams[2]
     Dx = max(wall_k[0] + wall_k[1], kmin) * W / (4.0 * H)
     Dy = max(wall_k[2] + wall_k[3], kmin) * H / (4.0 * W)
-    # s = M^-T sigma
-    s0 = Minv[0, 0] * sigma[0] + Minv[1, 0] * sigma[1]
+    return Dx, Dy
+
+
+@njit(cache=True)
+def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wparams, err,
+                dwall):
+    """Wall displacements that move the stress-controlled modes towards their targets.
+
+    sigma: (2,) axis stresses the targets refer to [dyn/cm]; D: symmetric 2x2 axis stiffness
+    [dyn/cm]. In mode space D_m = M^-T D M^-1; the stress-controlled modes solve
+    D_m[f, f] dz_f = wall_alpha * err_f with the strain-controlled dz held at zero, a 2x2
+    Newton step when both modes are stress-controlled. The step is capped by scaling both
+    components together, so its direction is kept (NOTES.md). Writes err = target - s (zero
+    for strain-controlled modes) and dwall (positive = along +x or +y); returns the largest
+    |err| [dyn/cm].
+    """
+    W = wall_pos[1] - wall_pos[0]
+    H = wall_pos[3] - wall_pos[2]
+    s0 = Minv[0, 0] * sigma[0] + Minv[1, 0] * sigma[1]  # s = M^-T sigma
     s1 = Minv[0, 1] * sigma[0] + Minv[1, 1] * sigma[1]
     worst = 0.0
     err[0] = 0.0
@@ -259,9 +268,13 @@ def boundary_step(wall_force, wall_k, wall_pos, M, Minv, stress_mode, target, wp
         err[1] = target[1] - s1
         worst = max(worst, abs(err[1]))
     # D_m = Minv^T D Minv
-    d00 = Minv[0, 0] * Dx * Minv[0, 0] + Minv[1, 0] * Dy * Minv[1, 0]
-    d01 = Minv[0, 0] * Dx * Minv[0, 1] + Minv[1, 0] * Dy * Minv[1, 1]
-    d11 = Minv[0, 1] * Dx * Minv[0, 1] + Minv[1, 1] * Dy * Minv[1, 1]
+    a00 = Dxx * Minv[0, 0] + Dxy * Minv[1, 0]
+    a01 = Dxx * Minv[0, 1] + Dxy * Minv[1, 1]
+    a10 = Dxy * Minv[0, 0] + Dyy * Minv[1, 0]
+    a11 = Dxy * Minv[0, 1] + Dyy * Minv[1, 1]
+    d00 = Minv[0, 0] * a00 + Minv[1, 0] * a10
+    d01 = Minv[0, 0] * a01 + Minv[1, 0] * a11
+    d11 = Minv[0, 1] * a01 + Minv[1, 1] * a11
     wa = wparams[0]
     z0 = 0.0
     z1 = 0.0
@@ -275,17 +288,61 @@ def boundary_step(wall_force, wall_k, wall_pos, M, Minv, stress_mode, target, wp
         z1 = wa * err[1] / d11
     dex = Minv[0, 0] * z0 + Minv[0, 1] * z1
     dey = Minv[1, 0] * z0 + Minv[1, 1] * z1
-    hx = 0.5 * dex * W  # inward travel of each x wall
-    hy = 0.5 * dey * H
-    big = max(abs(hx), abs(hy))
+    big = max(abs(0.5 * dex * W), abs(0.5 * dey * H))
     if big > wparams[1]:
-        hx *= wparams[1] / big
-        hy *= wparams[1] / big
+        dex *= wparams[1] / big
+        dey *= wparams[1] / big
+    # inward travel of each wall for logarithmic strain increments: a constant-volume mode
+    # (dex = -dey) keeps W H exactly
+    hx = 0.5 * W * (1.0 - np.exp(-dex))
+    hy = 0.5 * H * (1.0 - np.exp(-dey))
     dwall[0] = hx
     dwall[1] = -hx
     dwall[2] = hy
     dwall[3] = -hy
     return worst
+
+
+@njit(cache=True)
+def boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                  sigma, err, dwall):
+    """Stress control of a dry specimen: the walls move by the boundary's own contact
+    stiffness. wparams = (wall_alpha, wall_step_max [cm], kn_wall [dyn/cm])."""
+    boundary_stresses(wall_force, wall_pos, sigma)
+    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
+    return mode_update(sigma, Dx, 0.0, Dy, wall_pos, Minv, stress_mode, target, wparams, err,
+                       dwall)
+
+
+@njit(cache=True)
+def pore_pressure(wall_pos, water):
+    """Undrained pore pressure u = Kw ln(V_ref / V) [dyn/cm^2], the integral of
+    du = -Kw dV / V_void (no seepage) over the void area V = W H - A_solid [cm^2].
+
+    water = (Kw [dyn/cm^2], A_solid [cm^2], V_ref [cm^2] the void area where u = 0).
+    """
+    V = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2]) - water[1]
+    return water[0] * np.log(water[2] / V), V
+
+
+@njit(cache=True)
+def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                            water, sigma, err, dwall):
+    """Stress control of an undrained specimen: targets are TOTAL stresses, effective stress
+    from the walls plus the pore pressure u (both axes); the water's stiffness Kw / n
+    (n the porosity) couples both axes, dsigma_x = dsigma_y = du = (Kw / n) deps_v, and enters
+    the 2x2 update in both rows (NOTES.md: ignoring it overshoots by far). Writes u into
+    water[3]."""
+    boundary_stresses(wall_force, wall_pos, sigma)
+    u, V = pore_pressure(wall_pos, water)
+    water[3] = u
+    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
+    A = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2])
+    Kn = water[0] * A / V  # Kw / porosity
+    sigma[0] += u
+    sigma[1] += u
+    return mode_update(sigma, Dx + Kn, Kn, Dy + Kn, wall_pos, Minv, stress_mode, target,
+                       wparams, err, dwall)
 
 
 @njit(cache=True)
@@ -324,99 +381,188 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
 
 
 @njit(cache=True)
-def iterate(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip, du_t, law,
-            wall_pos, has_walls, M, Minv, stress_mode, target, wparams, params, a2,
-            stress_tol, max_iter, x_ref, wall_ref, half_skin,
-            F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info):
-    """Run up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
+def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
+              F, S, nc, last_c, wall_force, wall_k):
+    """Assemble F and S; return (max F^t F over free grains, the worst grain, all finite)."""
+    assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
+             F, S, nc, last_c, wall_force, wall_k)
+    N = F.shape[0]
+    worst = -1
+    fmax = 0.0
+    finite = True
+    for a in range(N):
+        if kinematic[a]:
+            continue
+        f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1] + F[a, 2] * F[a, 2]
+        if not np.isfinite(f2):
+            finite = False
+        if f2 > fmax or worst < 0:
+            fmax = f2
+            worst = a
+    return fmax, worst, finite
+
+
+@njit(cache=True)
+def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip,
+                     du_t, law, wall_pos, params, x_ref, wall_ref, half_skin, worst, run,
+                     F, S, nc, last_c, dX, dX_prev, dwall, cases):
+    """Release all grains, move grains and walls, update contact forces. Returns
+    (status, run): NEEDS_REBUILD when some element moved more than half the neighbour skin
+    since the pair list was built, CYCLE when the worst grain's move has reversed without
+    shrinking `CYCLE_RUN` times in a row, else BLOCK_DONE (go on)."""
+    N = x.shape[0]
+    release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases)
+    d1 = dX[worst, 0] * dX_prev[worst, 0] + dX[worst, 1] * dX_prev[worst, 1] \
+        + dX[worst, 2] * dX_prev[worst, 2]
+    m1 = dX[worst, 0] ** 2 + dX[worst, 1] ** 2 + dX[worst, 2] ** 2
+    m0 = dX_prev[worst, 0] ** 2 + dX_prev[worst, 1] ** 2 + dX_prev[worst, 2] ** 2
+    # a reversal that does not shrink: a decaying oscillation is convergence, not a cycle
+    if m0 > 0.0 and d1 < CYCLE_COS * np.sqrt(m1 * m0) and m1 >= CYCLE_KEEP * m0:
+        run += 1
+    else:
+        run = 0
+    for a in range(N):
+        dX_prev[a, 0] = dX[a, 0]
+        dX_prev[a, 1] = dX[a, 1]
+        dX_prev[a, 2] = dX[a, 2]
+    move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                    law, slip, du_t)
+    # neighbour-list validity: relative approach bounded by the sum of displacements
+    dmax2 = 0.0
+    for a in range(N):
+        ddx = x[a, 0] - x_ref[a, 0]
+        ddy = x[a, 1] - x_ref[a, 1]
+        dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
+    dmax = np.sqrt(dmax2)
+    wmax = 0.0
+    for k in range(wall_pos.shape[0]):
+        wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
+    if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
+        return NEEDS_REBUILD, run
+    if run >= CYCLE_RUN:
+        return CYCLE, run
+    return BLOCK_DONE, run
+
+
+@njit(cache=True)
+def _clear(a):
+    for k in range(a.shape[0]):
+        for m in range(a.shape[1]):
+            a[k, m] = 0.0
+
+
+@njit(cache=True)
+def iterate_walls(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip,
+                  du_t, law, wall_pos, Minv, stress_mode, target, wparams, params, a2,
+                  stress_tol, max_iter, x_ref, wall_ref, half_skin,
+                  F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases,
+                  info):
+    """Up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop), four walls.
 
     Each iteration: F and S of all grains from the last positions; stop if every free
-    grain has F^t F <= a2 (Eq. 15) and every stress-controlled mode is within
-    `stress_tol`; otherwise release all grains, update the stress-controlled walls, move,
-    update contact forces. Returns a status (CONVERGED, NEEDS_REBUILD when some element
-    moved more than half the neighbour skin since the pair list was built, BLOCK_DONE,
-    NOT_FINITE, CYCLE) and writes info = (iterations done, max F^t F, worst grain, stress
-    error).
+    grain has F^t F <= a2 (Eq. 15) and every stress-controlled mode is within `stress_tol`;
+    otherwise release all grains, update the stress-controlled walls, move, update contact
+    forces. Returns a status (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE, CYCLE) and
+    writes info = (iterations done, max F^t F, worst grain, stress error).
 
-    CYCLE: the worst grain's move has reversed (cosine below CYCLE_COS) without shrinking
-    in CYCLE_RUN successive iterations. Contacts that open and close in turn can lock the release into
-    an exact two-cycle that no number of iterations resolves; the caller then lowers
-    alpha for the rest of the step (see GEMSolver). `dX_prev` is a work buffer.
+    CYCLE: contacts that open and close in turn can lock the release into an exact
+    two-cycle that no number of iterations resolves; the caller then lowers alpha for the
+    rest of the step (see GEMSolver).
     """
-    N = x.shape[0]
+    _clear(dX_prev)
     it = 0
-    status = BLOCK_DONE
     run = 0
-    for a in range(N):
-        dX_prev[a, 0] = 0.0
-        dX_prev[a, 1] = 0.0
-        dX_prev[a, 2] = 0.0
     while True:
-        assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
-                 F, S, nc, last_c, wall_force, wall_k)
-        worst = -1
-        fmax = 0.0
-        finite = True
-        for a in range(N):
-            if kinematic[a]:
-                continue
-            f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1] + F[a, 2] * F[a, 2]
-            if not np.isfinite(f2):
-                finite = False
-            if f2 > fmax or worst < 0:
-                fmax = f2
-                worst = a
-        serr = 0.0
-        if has_walls:
-            serr = boundary_step(wall_force, wall_k, wall_pos, M, Minv, stress_mode, target,
-                                 wparams, sigma, err, dwall)
+        fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
+                                        ft, law, F, S, nc, last_c, wall_force, wall_k)
+        serr = boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                             sigma, err, dwall)
+        info[0] = it
         info[1] = fmax
         info[2] = worst
         info[3] = serr
         if not finite or not np.isfinite(serr):
-            status = NOT_FINITE
-            break
+            return NOT_FINITE
         if fmax <= a2 and serr <= stress_tol:
-            status = CONVERGED
-            break
+            return CONVERGED
         if it >= max_iter:
-            status = BLOCK_DONE
-            break
-        release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases)
-        d1 = dX[worst, 0] * dX_prev[worst, 0] + dX[worst, 1] * dX_prev[worst, 1] \
-            + dX[worst, 2] * dX_prev[worst, 2]
-        m1 = dX[worst, 0] ** 2 + dX[worst, 1] ** 2 + dX[worst, 2] ** 2
-        m0 = dX_prev[worst, 0] ** 2 + dX_prev[worst, 1] ** 2 + dX_prev[worst, 2] ** 2
-        # a reversal that does not shrink: a decaying oscillation is convergence, not a cycle
-        if m0 > 0.0 and d1 < CYCLE_COS * np.sqrt(m1 * m0) and m1 >= CYCLE_KEEP * m0:
-            run += 1
-        else:
-            run = 0
-        for a in range(N):
-            dX_prev[a, 0] = dX[a, 0]
-            dX_prev[a, 1] = dX[a, 1]
-            dX_prev[a, 2] = dX[a, 2]
-        if not has_walls:
-            for k in range(dwall.shape[0]):
-                dwall[k] = 0.0
-        move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                        law, slip, du_t)
+            return BLOCK_DONE
+        status, run = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
+                                       delta, fn, ft, slip, du_t, law, wall_pos, params, x_ref,
+                                       wall_ref, half_skin, worst, run, F, S, nc, last_c, dX,
+                                       dX_prev, dwall, cases)
         it += 1
-        # neighbour-list validity: relative approach bounded by the sum of displacements
-        dmax2 = 0.0
-        for a in range(N):
-            ddx = x[a, 0] - x_ref[a, 0]
-            ddy = x[a, 1] - x_ref[a, 1]
-            dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
-        dmax = np.sqrt(dmax2)
-        wmax = 0.0
-        for k in range(wall_pos.shape[0]):
-            wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
-        if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
-            status = NEEDS_REBUILD
-            break
-        if run >= CYCLE_RUN:
-            status = CYCLE
-            break
-    info[0] = it
-    return status
+        info[0] = it
+        if status != BLOCK_DONE:
+            return status
+
+
+@njit(cache=True)
+def iterate_walls_undrained(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                            slip, du_t, law, wall_pos, Minv, stress_mode, target, wparams,
+                            water, params, a2, stress_tol, max_iter, x_ref, wall_ref,
+                            half_skin, F, S, nc, last_c, wall_force, wall_k, dX, dX_prev,
+                            dwall, sigma, err, cases, info):
+    """`iterate_walls` for an undrained specimen: the targets are total stresses and the
+    walls' update carries the pore water's stiffness (`boundary_step_undrained`)."""
+    _clear(dX_prev)
+    it = 0
+    run = 0
+    while True:
+        fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
+                                        ft, law, F, S, nc, last_c, wall_force, wall_k)
+        serr = boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode,
+                                       target, wparams, water, sigma, err, dwall)
+        info[0] = it
+        info[1] = fmax
+        info[2] = worst
+        info[3] = serr
+        if not finite or not np.isfinite(serr):
+            return NOT_FINITE
+        if fmax <= a2 and serr <= stress_tol:
+            return CONVERGED
+        if it >= max_iter:
+            return BLOCK_DONE
+        status, run = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
+                                       delta, fn, ft, slip, du_t, law, wall_pos, params, x_ref,
+                                       wall_ref, half_skin, worst, run, F, S, nc, last_c, dX,
+                                       dX_prev, dwall, cases)
+        it += 1
+        info[0] = it
+        if status != BLOCK_DONE:
+            return status
+
+
+@njit(cache=True)
+def iterate_fixed_boundary(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                           slip, du_t, law, wall_pos, params, a2, max_iter, x_ref, wall_ref,
+                           half_skin, F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall,
+                           cases, info):
+    """`iterate_walls` for a boundary of discs held where the step put them (strain control):
+    no boundary update inside the loop."""
+    _clear(dX_prev)
+    for k in range(dwall.shape[0]):
+        dwall[k] = 0.0
+    it = 0
+    run = 0
+    while True:
+        fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
+                                        ft, law, F, S, nc, last_c, wall_force, wall_k)
+        info[0] = it
+        info[1] = fmax
+        info[2] = worst
+        info[3] = 0.0
+        if not finite:
+            return NOT_FINITE
+        if fmax <= a2:
+            return CONVERGED
+        if it >= max_iter:
+            return BLOCK_DONE
+        status, run = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
+                                       delta, fn, ft, slip, du_t, law, wall_pos, params, x_ref,
+                                       wall_ref, half_skin, worst, run, F, S, nc, last_c, dX,
+                                       dX_prev, dwall, cases)
+        it += 1
+        info[0] = it
+        if status != BLOCK_DONE:
+            return status

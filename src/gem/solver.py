@@ -46,6 +46,20 @@ class StepStats:
     cycles: int
 
 
+def _drainage_inplace(state: State, undrained: bool) -> None:
+    """Pore water between steps: a drained step lets u go to zero; the first undrained step
+    after it takes the current void area as the reference where u = 0 (paper: zero pore
+    pressure in the initial state)."""
+    w = state.water
+    if not undrained:
+        w[2] = np.nan
+        w[3] = 0.0
+    elif np.isnan(w[2]):
+        W, H = state.box_size()
+        w[2] = W * H - w[1]
+        w[3] = 0.0
+
+
 class GEMSolver:
     """The granular element method with the simultaneous (Jacobi) release.
 
@@ -101,6 +115,8 @@ class GEMSolver:
             reset_forces(p.delta, p.j, p.n, N, law, p.fn, p.ft)
             self._law_key = step.friction
         p.slip[:] = 0.0
+        if state.water is not None:
+            _drainage_inplace(state, step.undrained)
         size0 = state.box_size() if state.has_walls else None
         self._apply_boundary_increment_inplace(state, step, law)
         p = state.pairs = rebuild(state.pairs, state.x, state.r, state.wall_pos, n_walls, skin, law)
@@ -115,15 +131,8 @@ class GEMSolver:
         cap = scene.solver.max_iter
         while True:
             block = min(BLOCK, cap - total)
-            status = K.iterate(state.x, state.w, state.r, state.body, state.kinematic,
-                               p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.slip, p.du, law,
-                               state.wall_pos, state.has_walls, step.M, Minv, step.stress_mode,
-                               step.target, self.wparams, params, self.a2,
-                               scene.solver.stress_tol, block, x_ref, wall_ref, 0.5 * skin,
-                               self.F, self.S, self.nc, self.last_c, self.wall_force,
-                               self.wall_k, self.dX, self.dX_prev, self.dwall, self.sigma,
-                               self.err, cases,
-                               self.info)
+            status = self._iterate(state, step, law, Minv, params, block, x_ref, wall_ref,
+                                   0.5 * skin, cases)
             total += int(self.info[0])
             residual = float(np.sqrt(self.info[1]))
             worst = int(self.info[2])
@@ -164,6 +173,27 @@ class GEMSolver:
         state.step += 1
         return StepStats(total, residual, worst, serr, cases, rebuilds, time.perf_counter() - t0,
                          float(params[0]), cycles)
+
+    def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
+                 cases):
+        """One block of iterations with the kernel for the parts this step has: walls or
+        boundary discs, drained or undrained."""
+        p = state.pairs
+        grains = (state.x, state.w, state.r, state.body, state.kinematic, p.i, p.j, p.n, p.nx,
+                  p.ny, p.delta, p.fn, p.ft, p.slip, p.du, law, state.wall_pos)
+        work = (self.F, self.S, self.nc, self.last_c, self.wall_force, self.wall_k, self.dX,
+                self.dX_prev, self.dwall)
+        tol = self.scene.solver.stress_tol
+        if not state.has_walls:
+            return K.iterate_fixed_boundary(*grains, params, self.a2, block, x_ref, wall_ref,
+                                            half_skin, *work, cases, self.info)
+        control = (Minv, step.stress_mode, step.target, self.wparams)
+        if step.undrained:
+            return K.iterate_walls_undrained(*grains, *control, state.water, params, self.a2,
+                                             tol, block, x_ref, wall_ref, half_skin, *work,
+                                             self.sigma, self.err, cases, self.info)
+        return K.iterate_walls(*grains, *control, params, self.a2, tol, block, x_ref, wall_ref,
+                               half_skin, *work, self.sigma, self.err, cases, self.info)
 
     def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update

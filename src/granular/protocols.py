@@ -33,7 +33,8 @@ class LoadStep:
     mode matrix; stress_mode: (2,) bool, True where the mode is stress-controlled; target:
     (2,) mode stresses for stress-controlled modes [dyn/cm]; dz: (2,) mode strain increments
     applied at the step start for strain-controlled modes [-]; friction: "test" or
-    "preparation"; last_of_stage: True on a stage's last step.
+    "preparation"; last_of_stage: True on a stage's last step; undrained: the targets are
+    total stresses and the pore water takes its share (needs the scene's pore water).
     """
     stage: int
     index: int
@@ -44,6 +45,7 @@ class LoadStep:
     dz: np.ndarray
     friction: str
     last_of_stage: bool
+    undrained: bool = False
 
     @property
     def d_eps(self) -> np.ndarray:
@@ -55,9 +57,9 @@ def stage_steps(stage: Stage, k: int) -> Iterator[LoadStep]:
     """The loading steps of one stage."""
     v = stage.values
 
-    def step(n, total, M, mode, target, dz):
+    def step(n, total, M, mode, target, dz, undrained=False):
         return LoadStep(k, n, stage.kind, M, np.array(mode, bool), np.asarray(target, float),
-                        np.asarray(dz, float), stage.friction, n == total - 1)
+                        np.asarray(dz, float), stage.friction, n == total - 1, undrained)
 
     if stage.kind == "isotropic":
         ps = v["pressures"]
@@ -74,8 +76,35 @@ def stage_steps(stage: Stage, k: int) -> Iterator[LoadStep]:
     elif stage.kind == "mixed_shear":
         for n in range(v["steps"]):
             yield step(n, v["steps"], PQ, (True, False), (v["p"], 0.0), (0.0, v["d_gamma"]))
+    elif stage.kind == "constant_volume_shear":
+        qs = shear_programme(v)
+        for n, q in enumerate(qs):
+            yield step(n, len(qs), PQ, (False, True), (0.0, q), (0.0, 0.0))
+    elif stage.kind == "undrained_shear":
+        qs = shear_programme(v)
+        for n, q in enumerate(qs):
+            yield step(n, len(qs), PQ, (True, True), (v["p"], q), (0.0, 0.0), undrained=True)
     else:  # scene validation admits only the kinds above
         raise ValueError(f"unknown stage kind {stage.kind!r}")
+
+
+def cyclic_targets(increment: float, amplitude: float, cycles: int) -> list[float]:
+    """Shear-stress targets of a cyclic programme [dyn/cm]: from 0 up to +amplitude, down to
+    -amplitude and back to 0 in steps of `increment`, `cycles` times (the paper: +-2.5e3 a
+    step, amplitude 2.5e4, 40 steps a cycle)."""
+    m = int(round(amplitude / increment))
+    one = [increment * k for k in range(1, m + 1)]
+    one += [amplitude - increment * k for k in range(1, 2 * m + 1)]
+    one += [-amplitude + increment * k for k in range(1, m + 1)]
+    return one * cycles
+
+
+def shear_programme(v: dict) -> list[float]:
+    """The q targets of a shear stage: its list, or its cyclic programme."""
+    if "q" in v:
+        return list(v["q"])
+    c = v["cyclic"]
+    return cyclic_targets(c["increment"], c["amplitude"], c["cycles"])
 
 
 def programme(scene: Scene) -> Iterator[LoadStep]:

@@ -60,6 +60,12 @@ SCALARS = {
     "fabric_xy": ("-", "fabric tensor"),
 }
 
+# only in scenes with pore water
+WATER_SCALARS = {
+    "u": ("dyn/cm", "pore pressure (per unit depth); 0 in drained steps"),
+    "p_total": ("dyn/cm", "total mean stress p + u (p, q, sigma_* are effective stresses)"),
+}
+
 
 def fields(scene: Scene, state: State) -> dict:
     """Keyword arguments for `RunWriter` declaring this scene's datasets."""
@@ -67,6 +73,8 @@ def fields(scene: Scene, state: State) -> dict:
                                     "case_b", "case_c", "case_d", "rebuilds", "rattlers",
                                     "contacts", "sliding", "cycles") else np.float64
                for k in SCALARS}
+    if state.water is not None:
+        scalars.update({k: np.float64 for k in WATER_SCALARS})
     grains = {"x": ((2,), np.float64), "rattler": ((), np.bool_)}
     if scene.needs_rotation:
         grains["w"] = ((), np.float64)
@@ -114,6 +122,10 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law) -> dict:
         "contacts": int(act.size), "sliding": sliding,
         "fabric_xx": fab[0], "fabric_yy": fab[1], "fabric_xy": fab[2],
     }
+    if state.water is not None:
+        u = float(state.water[3])
+        s["u"] = u
+        s["p_total"] = s["p"] + u
     grains = {"x": state.x.copy(), "rattler": rat}
     if scene.needs_rotation:
         grains["w"] = state.w.copy()

@@ -231,6 +231,8 @@ STAGE_KINDS = {
     "stress": "stress-controlled biaxial path: sigma_x[k], sigma_y[k] per step",
     "strain": "strain-controlled: d_eps_x, d_eps_y per step for `steps` steps",
     "mixed_shear": "strain-controlled shear d_gamma per step at constant mean stress p",
+    "constant_volume_shear": "stress-controlled shear q at constant volume (q list or cyclic)",
+    "undrained_shear": "stress-controlled shear q at constant total mean stress p, undrained",
 }
 
 
@@ -298,9 +300,13 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
     if any(s.friction == "preparation" for s in stages) and materials.preparation_friction_deg is None:
         raise InputError(f"{src}: materials.preparation_friction_deg: required by a stage with "
                          "friction = \"preparation\"")
-    if water is not None:
-        raise InputError(f"{src}: pore_water: no loading stage of this version uses pore water "
-                         "(the undrained stages come with the undrained protocol)")
+    undrained = [n for n, s in enumerate(stages) if s.kind == "undrained_shear"]
+    if undrained and water is None:
+        raise InputError(f"{src}: stages[{undrained[0]}].kind: an undrained stage needs the "
+                         "scene's [pore_water] (bulk_modulus)")
+    if water is not None and not undrained:
+        raise InputError(f"{src}: pore_water: declared, but no stage is undrained; remove it or "
+                         "add an undrained_shear stage")
     return Scene(name, text, path, specimen, materials, boundary, body, water, stages, solver,
                  output)
 
@@ -395,6 +401,27 @@ def _stage(t: _Table) -> Stage:
         for k in ("d_eps_x", "d_eps_y"):
             if abs(v[k]) > 0.01:
                 t.fail(k, f"a loading step's strain increment must be at most 0.01, got {v[k]:g}")
+    elif kind in ("constant_volume_shear", "undrained_shear"):
+        if kind == "undrained_shear":
+            v["p"] = t.positive("p")
+        if t.has("q") == t.has("cyclic"):
+            t.fail("q", "give either q = [...] (targets) or a cyclic = {...} table, not both or neither")
+        if t.has("q"):
+            v["q"] = t.get("q", "floats")
+        else:
+            c = t.get("cyclic", "table")
+            inc = c.positive("increment")
+            amp = c.positive("amplitude")
+            cyc = c.get("cycles", int)
+            m = amp / inc
+            if abs(m - round(m)) > 1e-9 * m:
+                c.fail("amplitude", f"must be a whole number of increments ({amp:g} / {inc:g} = {m:g})")
+            if not 1 <= round(m) <= 10_000:
+                c.fail("increment", f"gives {m:g} steps to the amplitude; 1 to 10,000 allowed")
+            if not 1 <= cyc <= 10_000:
+                c.fail("cycles", f"must be between 1 and 10,000, got {cyc}")
+            c.done()
+            v["cyclic"] = {"increment": inc, "amplitude": amp, "cycles": cyc}
     elif kind == "mixed_shear":
         v["d_gamma"] = t.get("d_gamma", float)
         v["p"] = t.positive("p")

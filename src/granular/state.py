@@ -30,7 +30,9 @@ class State:
     top walls [cm] (zeros, unused, when the boundary is discs); has_walls: the four-wall box;
     pairs: candidate contacts with history; eps: (2,) axis strains eps_x, eps_y
     (logarithmic, compression positive) [-]; step: loading steps completed; centre: (2,)
-    centre of the boundary at the start, the origin of Eq. 16 and 19 [cm].
+    centre of the boundary at the start, the origin of Eq. 16 and 19 [cm]; water: None for a
+    dry scene, else (Kw [dyn/cm^2], A_solid [cm^2], V_ref [cm^2] the void area where u = 0,
+    NaN while drained, u [dyn/cm^2] the pore pressure).
     """
     x: np.ndarray
     w: np.ndarray
@@ -43,6 +45,7 @@ class State:
     eps: np.ndarray
     step: int
     centre: np.ndarray
+    water: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -147,5 +150,9 @@ def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
     skin = scene.solver.skin or default_skin(r)
     law = law_table(scene, scene.stages[0].friction)
     pairs = rebuild(None, x, r, wall, N_WALLS if has_walls else 0, skin, law)
+    water = None
+    if scene.pore_water is not None:
+        solid = math.pi * float(np.sum(r[~kin] ** 2))
+        water = np.array([scene.pore_water.bulk_modulus, solid, np.nan, 0.0])
     return State(x, np.zeros(len(r)), r, kin, body, wall, has_walls, pairs, np.zeros(2), 0,
-                 centre)
+                 centre, water)

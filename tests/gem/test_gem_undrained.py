@@ -1,0 +1,106 @@
+"""Undrained loading: the pore water takes its share of a total-stress increment."""
+import copy
+
+import numpy as np
+import pytest
+
+from gem.solver import GEMSolver
+from granular.analysis import boundary_stress
+from granular.protocols import cyclic_targets, programme
+from granular.scene import parse_scene
+from granular.state import initial_state
+
+P0 = 5e4
+DP = 2e3
+BASE = """
+[specimen]
+generator = "polydisperse"
+n_discs = 40
+diameters = [0.6, 0.9, 1.2]
+solid_fraction = 0.55
+seed = 2
+[materials]
+disc_disc = {{ kn = 1e8, kt = 7e7, friction_deg = 80.0 }}
+disc_wall = {{ kn = 1e8, kt = 7e7, friction_deg = 0.0 }}
+preparation_friction_deg = 20.0
+{water}
+[[stages]]
+kind = "isotropic"
+friction = "preparation"
+pressures = [2.5e4, 5e4]
+{stages}
+[solver]
+accuracy = 0.5
+stress_tol = 0.5
+"""
+
+
+def _scene(stages="", kw=None):
+    water = f"[pore_water]\nbulk_modulus = {float(kw)!r}\n" if kw else ""
+    return parse_scene(BASE.format(stages=stages, water=water))
+
+
+@pytest.fixture(scope="module")
+def consolidated():
+    """Consolidated with 20 deg, tested with 80 deg: no contact is near its Coulomb limit,
+    so a small increment is elastic."""
+    scene = _scene()
+    st = initial_state(scene)
+    solver = GEMSolver(scene)
+    for step in programme(scene):
+        solver.solve_step_inplace(st, step)
+    return st
+
+
+def _continue(state, stages, kw=None):
+    scene = _scene(stages, kw)
+    st = copy.deepcopy(state)
+    st.eps[:] = 0.0
+    if kw:
+        st.water = initial_state(scene, _packing_of(st)).water
+    solver = GEMSolver(scene)
+    for step in programme(scene):
+        if step.stage > 0:
+            solver.solve_step_inplace(st, step)
+    return st
+
+
+def _packing_of(st):
+    from granular.packing import Packing
+    return Packing(st.x, st.r, st.kinematic, tuple(st.wall_pos))
+
+
+def test_undrained_increment_splits_as_water_and_skeleton_stiffness(consolidated):
+    # drained: the skeleton's bulk stiffness K = dp / deps_v of this packing
+    dr = _continue(consolidated, f'[[stages]]\nkind = "isotropic"\npressures = [{P0 + DP}]\n')
+    K = DP / dr.eps.sum()
+    W, H = consolidated.box_size()
+    solid = np.pi * np.sum(consolidated.r ** 2)
+    n = (W * H - solid) / (W * H)
+    kw = K * n                       # Kw / n = K: the increment should split in halves
+    un = _continue(consolidated, f'[[stages]]\nkind = "undrained_shear"\np = {P0 + DP}\nq = [0.0]\n',
+                   kw=kw)
+    u = un.water[3]
+    s = boundary_stress(un)
+    dp_eff = 0.5 * (s[0] + s[1]) - P0
+    assert u + dp_eff == pytest.approx(DP, abs=1.0)            # total stress held
+    assert u / DP == pytest.approx(0.5, rel=0.01)               # (Kw/n) / (Kw/n + K)
+    # at the paper's Kw nearly all of it goes to the water
+    un2 = _continue(consolidated, f'[[stages]]\nkind = "undrained_shear"\np = {P0 + DP}\nq = [0.0]\n',
+                    kw=1e10)
+    expect = (1e10 / n) / (1e10 / n + K)
+    assert un2.water[3] / DP == pytest.approx(expect, rel=0.01)
+
+
+def test_constant_volume_shear_holds_the_volume_and_reaches_q(consolidated):
+    st = _continue(consolidated, '[[stages]]\nkind = "constant_volume_shear"\nq = [1e3, 2e3]\n')
+    s = boundary_stress(st)
+    assert 0.5 * (s[1] - s[0]) == pytest.approx(2e3, abs=0.5)
+    assert st.eps.sum() == pytest.approx(0.0, abs=1e-12)
+
+
+def test_cyclic_programme():
+    q = cyclic_targets(2.5e3, 2.5e4, 4)
+    assert len(q) == 160
+    assert q[9] == 2.5e4 and q[29] == -2.5e4 and q[39] == 0.0
+    assert max(abs(b - a) for a, b in zip([0.0] + q, q)) == 2.5e3
