@@ -303,11 +303,25 @@ def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wpara
     return worst
 
 
+# The boundary updates share one signature, so that `iterate` takes whichever the
+# orchestrator chooses: (wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+# water, sigma, err, dwall) -> largest stress error [dyn/cm].
+
 @njit(cache=True)
-def boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+def boundary_hold(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams, water,
+                  sigma, err, dwall):
+    """No boundary update: boundary discs stay where the step's increment put them."""
+    for k in range(dwall.shape[0]):
+        dwall[k] = 0.0
+    return 0.0
+
+
+@njit(cache=True)
+def boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams, water,
                   sigma, err, dwall):
     """Stress control of a dry specimen: the walls move by the boundary's own contact
-    stiffness. wparams = (wall_alpha, wall_step_max [cm], kn_wall [dyn/cm])."""
+    stiffness. wparams = (wall_alpha, wall_step_max [cm], kn_wall [dyn/cm]); `water` is
+    not used."""
     boundary_stresses(wall_force, wall_pos, sigma)
     Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
     return mode_update(sigma, Dx, 0.0, Dy, wall_pos, Minv, stress_mode, target, wparams, err,
@@ -452,16 +466,16 @@ def _clear(a):
 
 
 @njit(cache=True)
-def iterate_walls(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip,
-                  du_t, law, wall_pos, Minv, stress_mode, target, wparams, params, a2,
-                  stress_tol, max_iter, x_ref, wall_ref, half_skin,
-                  F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases,
-                  info):
-    """Up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop), four walls.
+def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip,
+            du_t, law, wall_pos, Minv, stress_mode, target, wparams, water, params, a2,
+            stress_tol, max_iter, x_ref, wall_ref, half_skin,
+            F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info):
+    """Up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
 
     Each iteration: F and S of all grains from the last positions; stop if every free
     grain has F^t F <= a2 (Eq. 15) and every stress-controlled mode is within `stress_tol`;
-    otherwise release all grains, update the stress-controlled walls, move, update contact
+    otherwise release all grains, update the boundary with the kernel `boundary`
+    (`boundary_step`, `boundary_step_undrained` or `boundary_hold`), move, update contact
     forces. Returns a status (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE, CYCLE) and
     writes info = (iterations done, max F^t F, worst grain, stress error).
 
@@ -475,8 +489,8 @@ def iterate_walls(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, 
     while True:
         fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
                                         ft, law, F, S, nc, last_c, wall_force, wall_k)
-        serr = boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
-                             sigma, err, dwall)
+        serr = boundary(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                        water, sigma, err, dwall)
         info[0] = it
         info[1] = fmax
         info[2] = worst
@@ -484,77 +498,6 @@ def iterate_walls(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, 
         if not finite or not np.isfinite(serr):
             return NOT_FINITE
         if fmax <= a2 and serr <= stress_tol:
-            return CONVERGED
-        if it >= max_iter:
-            return BLOCK_DONE
-        status, run = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
-                                       delta, fn, ft, slip, du_t, law, wall_pos, params, x_ref,
-                                       wall_ref, half_skin, worst, run, F, S, nc, last_c, dX,
-                                       dX_prev, dwall, cases)
-        it += 1
-        info[0] = it
-        if status != BLOCK_DONE:
-            return status
-
-
-@njit(cache=True)
-def iterate_walls_undrained(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                            slip, du_t, law, wall_pos, Minv, stress_mode, target, wparams,
-                            water, params, a2, stress_tol, max_iter, x_ref, wall_ref,
-                            half_skin, F, S, nc, last_c, wall_force, wall_k, dX, dX_prev,
-                            dwall, sigma, err, cases, info):
-    """`iterate_walls` for an undrained specimen: the targets are total stresses and the
-    walls' update carries the pore water's stiffness (`boundary_step_undrained`)."""
-    _clear(dX_prev)
-    it = 0
-    run = 0
-    while True:
-        fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
-                                        ft, law, F, S, nc, last_c, wall_force, wall_k)
-        serr = boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode,
-                                       target, wparams, water, sigma, err, dwall)
-        info[0] = it
-        info[1] = fmax
-        info[2] = worst
-        info[3] = serr
-        if not finite or not np.isfinite(serr):
-            return NOT_FINITE
-        if fmax <= a2 and serr <= stress_tol:
-            return CONVERGED
-        if it >= max_iter:
-            return BLOCK_DONE
-        status, run = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
-                                       delta, fn, ft, slip, du_t, law, wall_pos, params, x_ref,
-                                       wall_ref, half_skin, worst, run, F, S, nc, last_c, dX,
-                                       dX_prev, dwall, cases)
-        it += 1
-        info[0] = it
-        if status != BLOCK_DONE:
-            return status
-
-
-@njit(cache=True)
-def iterate_fixed_boundary(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                           slip, du_t, law, wall_pos, params, a2, max_iter, x_ref, wall_ref,
-                           half_skin, F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall,
-                           cases, info):
-    """`iterate_walls` for a boundary of discs held where the step put them (strain control):
-    no boundary update inside the loop."""
-    _clear(dX_prev)
-    for k in range(dwall.shape[0]):
-        dwall[k] = 0.0
-    it = 0
-    run = 0
-    while True:
-        fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
-                                        ft, law, F, S, nc, last_c, wall_force, wall_k)
-        info[0] = it
-        info[1] = fmax
-        info[2] = worst
-        info[3] = 0.0
-        if not finite:
-            return NOT_FINITE
-        if fmax <= a2:
             return CONVERGED
         if it >= max_iter:
             return BLOCK_DONE

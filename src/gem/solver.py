@@ -78,6 +78,7 @@ class GEMSolver:
                                 scene.materials.disc_disc.kn])
         self.wparams = np.array([s.wall_alpha, s.wall_step_max, scene.materials.disc_wall.kn])
         self.a2 = s.accuracy ** 2
+        self._no_water = np.zeros(4)  # the dry boundary kernels take and ignore it
         self._law_key = None
 
     def _buffers(self, N):
@@ -176,24 +177,22 @@ class GEMSolver:
 
     def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
                  cases):
-        """One block of iterations with the kernel for the parts this step has: walls or
-        boundary discs, drained or undrained."""
-        p = state.pairs
-        grains = (state.x, state.w, state.r, state.body, state.kinematic, p.i, p.j, p.n, p.nx,
-                  p.ny, p.delta, p.fn, p.ft, p.slip, p.du, law, state.wall_pos)
-        work = (self.F, self.S, self.nc, self.last_c, self.wall_force, self.wall_k, self.dX,
-                self.dX_prev, self.dwall)
-        tol = self.scene.solver.stress_tol
+        """One block of iterations with the boundary kernel for the parts this step has:
+        walls drained or undrained, or boundary discs held in place."""
         if not state.has_walls:
-            return K.iterate_fixed_boundary(*grains, params, self.a2, block, x_ref, wall_ref,
-                                            half_skin, *work, cases, self.info)
-        control = (Minv, step.stress_mode, step.target, self.wparams)
-        if step.undrained:
-            return K.iterate_walls_undrained(*grains, *control, state.water, params, self.a2,
-                                             tol, block, x_ref, wall_ref, half_skin, *work,
-                                             self.sigma, self.err, cases, self.info)
-        return K.iterate_walls(*grains, *control, params, self.a2, tol, block, x_ref, wall_ref,
-                               half_skin, *work, self.sigma, self.err, cases, self.info)
+            boundary, water = K.boundary_hold, self._no_water
+        elif step.undrained:
+            boundary, water = K.boundary_step_undrained, state.water
+        else:
+            boundary, water = K.boundary_step, self._no_water
+        p = state.pairs
+        return K.iterate(boundary, state.x, state.w, state.r, state.body, state.kinematic,
+                         p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.slip, p.du, law,
+                         state.wall_pos, Minv, step.stress_mode, step.target, self.wparams,
+                         water, params, self.a2, self.scene.solver.stress_tol, block, x_ref,
+                         wall_ref, half_skin, self.F, self.S, self.nc, self.last_c,
+                         self.wall_force, self.wall_k, self.dX, self.dX_prev, self.dwall,
+                         self.sigma, self.err, cases, self.info)
 
     def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
