@@ -22,9 +22,8 @@ BLOCK_DONE = 2
 NOT_FINITE = 3
 CYCLE = 4
 
-CYCLE_COS = -0.999   # cosine of successive moves of the worst grain that counts as a reversal
-CYCLE_KEEP = 0.98    # ... of a squared length at least this share of the previous one
-CYCLE_RUN = 64       # consecutive such reversals that make a two-cycle
+CYCLE_RATIO = 0.05   # |dX_k + dX_k-1| / |dX_k| (sum over supported grains) below this ...
+CYCLE_RUN = 64       # ... in this many successive iterations is a two-cycle
 
 CASE_A, CASE_B, CASE_C, CASE_D = 0, 1, 2, 3
 
@@ -418,27 +417,27 @@ def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
 
 @njit(cache=True)
 def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip,
-                     du_t, law, wall_pos, params, x_ref, wall_ref, half_skin, worst, run,
+                     du_t, law, wall_pos, params, x_ref, wall_ref, half_skin,
                      F, S, nc, last_c, dX, dX_prev, dwall, cases):
-    """Release all grains, move grains and walls, update contact forces. Returns
-    (status, run): NEEDS_REBUILD when some element moved more than half the neighbour skin
-    since the pair list was built, CYCLE when the worst grain's move has reversed without
-    shrinking `CYCLE_RUN` times in a row, else BLOCK_DONE (go on)."""
+    """Release all grains, move grains and walls, update contact forces.
+
+    Returns (status, back): status NEEDS_REBUILD when some element moved more than half the
+    neighbour skin since the pair list was built, else BLOCK_DONE (go on); back is
+    sum |dX_k + dX_k-1| / sum |dX_k| over the grains with two or more contacts, small when
+    the release goes back and forth (`dX_prev` keeps the last moves).
+    """
     N = x.shape[0]
     release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases)
-    d1 = dX[worst, 0] * dX_prev[worst, 0] + dX[worst, 1] * dX_prev[worst, 1] \
-        + dX[worst, 2] * dX_prev[worst, 2]
-    m1 = dX[worst, 0] ** 2 + dX[worst, 1] ** 2 + dX[worst, 2] ** 2
-    m0 = dX_prev[worst, 0] ** 2 + dX_prev[worst, 1] ** 2 + dX_prev[worst, 2] ** 2
-    # a reversal that does not shrink: a decaying oscillation is convergence, not a cycle
-    if m0 > 0.0 and d1 < CYCLE_COS * np.sqrt(m1 * m0) and m1 >= CYCLE_KEEP * m0:
-        run += 1
-    else:
-        run = 0
+    num = 0.0
+    den = 0.0
     for a in range(N):
-        dX_prev[a, 0] = dX[a, 0]
-        dX_prev[a, 1] = dX[a, 1]
-        dX_prev[a, 2] = dX[a, 2]
+        if nc[a] >= 2:
+            for m in range(3):
+                num += abs(dX[a, m] + dX_prev[a, m])
+                den += abs(dX[a, m])
+        for m in range(3):
+            dX_prev[a, m] = dX[a, m]
+    back = num / den if den > 0.0 else 1.0
     move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
                     law, slip, du_t)
     # neighbour-list validity: relative approach bounded by the sum of displacements
@@ -452,17 +451,8 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
     for k in range(wall_pos.shape[0]):
         wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
     if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
-        return NEEDS_REBUILD, run
-    if run >= CYCLE_RUN:
-        return CYCLE, run
-    return BLOCK_DONE, run
-
-
-@njit(cache=True)
-def _clear(a):
-    for k in range(a.shape[0]):
-        for m in range(a.shape[1]):
-            a[k, m] = 0.0
+        return NEEDS_REBUILD, back
+    return BLOCK_DONE, back
 
 
 @njit(cache=True)
@@ -479,11 +469,16 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
     forces. Returns a status (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE, CYCLE) and
     writes info = (iterations done, max F^t F, worst grain, stress error).
 
-    CYCLE: contacts that open and close in turn can lock the release into an exact
-    two-cycle that no number of iterations resolves; the caller then lowers alpha for the
-    rest of the step (see GEMSolver).
+    CYCLE: contacts that open and close in turn can lock the release into a two-cycle that
+    no number of iterations resolves (seen at alpha = 0.75): the supported grains' moves
+    have nearly undone the previous ones (`back` < CYCLE_RATIO) in CYCLE_RUN successive
+    iterations. A steady creep gives back near 2, a decaying oscillation of factor -l gives
+    (1 - l) / l. The caller then lowers alpha for the rest of the step (see GEMSolver).
+    `dX_prev` is a work buffer.
     """
-    _clear(dX_prev)
+    for a in range(dX_prev.shape[0]):
+        for m in range(3):
+            dX_prev[a, m] = 0.0
     it = 0
     run = 0
     while True:
@@ -501,11 +496,14 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
             return CONVERGED
         if it >= max_iter:
             return BLOCK_DONE
-        status, run = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
-                                       delta, fn, ft, slip, du_t, law, wall_pos, params, x_ref,
-                                       wall_ref, half_skin, worst, run, F, S, nc, last_c, dX,
-                                       dX_prev, dwall, cases)
+        status, back = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
+                                        delta, fn, ft, slip, du_t, law, wall_pos, params,
+                                        x_ref, wall_ref, half_skin, F, S, nc, last_c, dX,
+                                        dX_prev, dwall, cases)
         it += 1
         info[0] = it
+        run = run + 1 if back < CYCLE_RATIO else 0
+        if run >= CYCLE_RUN:
+            return CYCLE
         if status != BLOCK_DONE:
             return status

@@ -147,12 +147,13 @@ class GEMSolver:
                                   f"after {total} iterations (grain {worst})")
             if status == K.CYCLE:
                 # NOTE: departure from the paper, which keeps alpha constant. Contacts that
-                # open and close in turn can lock the Jacobi release into an exact two-cycle
-                # (seen at alpha = 0.75 on a restarted packing); alpha is then lowered by
-                # CYCLE_ALPHA for the rest of this step, down to a quarter of its value, and
-                # the record says so (columns alpha, cycles).
+                # open and close in turn can lock the Jacobi release into an exact cycle
+                # (period 2 seen at alpha = 0.75); alpha is then lowered by CYCLE_ALPHA for
+                # the rest of this step, down to a quarter of its value, and the record says
+                # so (columns alpha, cycles).
                 cycles += 1
-                params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * self.params[0])
+                if scene.solver.cycle_guard:
+                    params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * self.params[0])
                 continue
             if status == K.NEEDS_REBUILD:
                 p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)

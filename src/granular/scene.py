@@ -180,7 +180,9 @@ class SolverSettings:
     stress-controlled boundary stress [dyn/cm]; max_iter: iteration cap per loading step;
     wall_alpha: relaxation of the stress-controlled wall update; wall_step_max: largest wall
     travel in one iteration [cm]; skin: neighbour-list margin [cm] (None: 0.1 of the
-    smallest radius); rcond_tol: reciprocal condition number below which S is singular.
+    smallest radius); rcond_tol: reciprocal condition number below which S is singular;
+    cycle_guard: lower alpha for the rest of a step when the release is caught in a
+    two-cycle (false: the paper's constant alpha, whatever happens).
     """
     method: str = "jacobi"
     alpha: float = 0.75
@@ -194,6 +196,7 @@ class SolverSettings:
     wall_step_max: float = 1e-3
     skin: float | None = None
     rcond_tol: float = 1e-10
+    cycle_guard: bool = True
 
 
 @dataclass(frozen=True)
@@ -454,8 +457,9 @@ def _solver(t: _Table | None) -> SolverSettings:
         if vals[key] > 1.5:
             t.fail(key, f"must be at most 1.5 (the release diverges above about 1), got {vals[key]:g}")
     skin = t.positive("skin", None)
+    guard = t.get("cycle_guard", bool, d.cycle_guard)
     mi = t.get("max_iter", int, d.max_iter)
     if mi < 1:
         t.fail("max_iter", f"must be at least 1, got {mi}")
     t.done()
-    return SolverSettings(method=method, max_iter=mi, skin=skin, **vals)
+    return SolverSettings(method=method, max_iter=mi, skin=skin, cycle_guard=guard, **vals)

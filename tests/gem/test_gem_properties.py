@@ -53,3 +53,42 @@ def test_case_c_move_keeps_du_t_zero_and_releases_the_normal_part():
     assert du_n == pytest.approx(-0.5 * (F[0, :2] @ n) / 2e8, rel=1e-14)   # -alpha' f.n / kn
     assert dX[0, :2] @ t == pytest.approx(20.0 * (body[0] @ t) / 2e8, rel=1e-14)  # beta' b.t / kn
     assert ft[0] == 0.0                                               # p_t released
+
+
+def _two_cycle_state(guard, max_iter):
+    """The stored state on which the paper's release locks into a two-cycle (see
+    tests/data/make_two_cycle_state.py for its provenance)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from gem.solver import GEMSolver
+    from granular.packing import Packing
+    from granular.protocols import programme
+    from granular.scene import load_scene
+    from granular.state import initial_state
+
+    data = Path(__file__).resolve().parents[1] / "data"
+    scene = load_scene(data / "two_cycle_scene.toml")
+    scene = replace(scene, solver=replace(scene.solver, cycle_guard=guard, max_iter=max_iter))
+    d = np.load(data / "two_cycle_state.npz")
+    st = initial_state(scene, Packing(d["x"], d["r"], np.zeros(len(d["r"]), bool),
+                                      tuple(d["wall_pos"])))
+    st.w[:] = d["w"]
+    keys = d["i"] * (st.n + 4) + d["j"]
+    p = st.pairs
+    pos = np.searchsorted(keys, p.keys(st.n))
+    hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == p.keys(st.n))
+    p.ft[:p.n][hit] = d["ft"][pos[hit]]
+    step = list(programme(scene))[1]
+    return GEMSolver(scene), st, step
+
+
+def test_release_two_cycle_is_broken_by_the_guard():
+    from granular.errors import ConvergenceError
+    solver, st, step = _two_cycle_state(False, 50_000)
+    with pytest.raises(ConvergenceError, match="not converged"):
+        solver.solve_step_inplace(st, step)         # the paper's constant alpha: stuck
+    solver, st, step = _two_cycle_state(True, 50_000)
+    stats = solver.solve_step_inplace(st, step)
+    assert stats.cycles >= 1 and stats.alpha < 0.75
+    assert stats.residual <= 100.0
