@@ -104,3 +104,26 @@ def test_cyclic_programme():
     assert len(q) == 160
     assert q[9] == 2.5e4 and q[29] == -2.5e4 and q[39] == 0.0
     assert max(abs(b - a) for a, b in zip([0.0] + q, q)) == 2.5e3
+
+
+def test_undrained_cyclic_holds_total_mean_stress_every_step(consolidated):
+    """The paper's Kw = 1e10: the water is about a thousand times stiffer than the skeleton,
+    yet every step ends with the total mean stress and q within stress_tol."""
+    scene = _scene('[[stages]]\nkind = "undrained_shear"\np = 5e4\n'
+                   'cyclic = { increment = 1e3, amplitude = 2e3, cycles = 1 }\n', kw=1e10)
+    st = copy.deepcopy(consolidated)
+    st.water = initial_state(scene, _packing_of(st)).water
+    solver = GEMSolver(scene)
+    tol = scene.solver.stress_tol
+    n = 0
+    for step in programme(scene):
+        if step.stage == 0:
+            continue
+        stats = solver.solve_step_inplace(st, step)
+        s = boundary_stress(st)
+        u = st.water[3]
+        assert abs(0.5 * (s[0] + s[1]) + u - P0) <= tol
+        assert abs(0.5 * (s[1] - s[0]) - step.target[1]) <= tol
+        assert stats.residual <= scene.solver.accuracy
+        n += 1
+    assert n == 8
