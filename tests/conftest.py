@@ -67,3 +67,33 @@ def wall_forces(state):
     w = a[p.j[a] >= N]
     np.add.at(f, p.j[w] - N, p.fn[w])
     return f
+
+
+def solve_all(scene):
+    """Build a scene's initial state and solve every loading step; returns the state."""
+    from gem.solver import GEMSolver
+    from granular.protocols import programme
+    st = initial_state(scene)
+    solver = GEMSolver(scene)
+    for step in programme(scene):
+        solver.solve_step_inplace(st, step)
+    return st
+
+
+def continue_from(state, scene):
+    """Solve the loading steps after the first stage of `scene` on a copy of `state` (a
+    state that went through that first stage), strain counted from the copy; returns the
+    copy and the StepStats list. Pore water, if the scene has it, starts drained."""
+    import copy
+
+    from gem.solver import GEMSolver
+    from granular.packing import Packing
+    from granular.protocols import programme
+    st = copy.deepcopy(state)
+    st.eps[:] = 0.0
+    if scene.pore_water is not None:
+        pk = Packing(st.x, st.r, st.kinematic, tuple(st.wall_pos))
+        st.water = initial_state(scene, pk).water
+    solver = GEMSolver(scene)
+    stats = [solver.solve_step_inplace(st, step) for step in programme(scene) if step.stage > 0]
+    return st, stats

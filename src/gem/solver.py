@@ -147,10 +147,10 @@ class GEMSolver:
                                   f"after {total} iterations (grain {worst})")
             if status == K.CYCLE:
                 # NOTE: departure from the paper, which keeps alpha constant. Contacts that
-                # open and close in turn can lock the Jacobi release into an exact cycle
-                # (period 2 seen at alpha = 0.75); alpha is then lowered by CYCLE_ALPHA for
-                # the rest of this step, down to a quarter of its value, and the record says
-                # so (columns alpha, cycles).
+                # open and close in turn can lock the Jacobi release into a two-cycle at
+                # alpha = 0.75; with solver.cycle_guard alpha is then lowered by CYCLE_ALPHA
+                # for the rest of this step, down to a quarter of its value, and the record
+                # says so (columns alpha, cycles).
                 cycles += 1
                 if scene.solver.cycle_guard:
                     params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * self.params[0])

@@ -1,17 +1,14 @@
 """Boundary control: stress- and mixed-controlled walls reach their targets and agree with a
 strain-controlled run of the same packing driven to the strain they ended at; stresses from
 the boundary (Eq. 19) agree with the contact average; equilibrium checked independently."""
-import copy
 import math
 
 import numpy as np
 import pytest
 
-from gem.solver import GEMSolver
 from granular.analysis import boundary_stress, body_force_stress, contact_stress
-from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import initial_state
+from conftest import continue_from, solve_all
 
 P0 = 5e4
 BASE = """
@@ -44,26 +41,12 @@ def _scene(stages="", phi=0.0, a=1.0, tol=1.0, body=""):
 @pytest.fixture(scope="module")
 def consolidated():
     """A frictionless 40-disc specimen at p = 5e4 dyn/cm (frictionless: no path dependence)."""
-    scene = _scene()
-    st = initial_state(scene)
-    solver = GEMSolver(scene)
-    for step in programme(scene):
-        solver.solve_step_inplace(st, step)
-    return st
+    return solve_all(_scene())
 
 
 def _continue(state, stages, **kw):
     """Run only the extra stages of a scene on a copy of a consolidated state."""
-    scene = _scene(stages, **kw)
-    st = copy.deepcopy(state)
-    st.eps[:] = 0.0
-    solver = GEMSolver(scene)
-    out = []
-    for step in programme(scene):
-        if step.stage == 0:
-            continue
-        out.append(solver.solve_step_inplace(st, step))
-    return st, out
+    return continue_from(state, _scene(stages, **kw))
 
 
 def test_stress_control_reaches_target_and_matches_strain_control(consolidated):
@@ -132,12 +115,8 @@ def _independent_residuals(state, kn, kt_unused, body):
 @pytest.fixture(scope="module")
 def with_weight():
     """A frictional 40-disc specimen with its weight, consolidated at the default a = 100 dyn."""
-    scene = _scene(phi=25.0, a=100.0, tol=25.0, body="[body_force]\nweight_per_area = 1.5e3\n")
-    st = initial_state(scene)
-    solver = GEMSolver(scene)
-    for step in programme(scene):
-        solver.solve_step_inplace(st, step)
-    return st
+    return solve_all(_scene(phi=25.0, a=100.0, tol=25.0,
+                            body="[body_force]\nweight_per_area = 1.5e3\n"))
 
 
 def test_small_packing_equilibrium_checked_independently(with_weight):

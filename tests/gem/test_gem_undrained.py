@@ -8,7 +8,10 @@ from gem.solver import GEMSolver
 from granular.analysis import boundary_stress
 from granular.protocols import cyclic_targets, programme
 from granular.scene import parse_scene
+from granular.packing import Packing
 from granular.state import initial_state
+
+from conftest import continue_from, solve_all
 
 P0 = 5e4
 DP = 2e3
@@ -44,30 +47,11 @@ def _scene(stages="", kw=None):
 def consolidated():
     """Consolidated with 20 deg, tested with 80 deg: no contact is near its Coulomb limit,
     so a small increment is elastic."""
-    scene = _scene()
-    st = initial_state(scene)
-    solver = GEMSolver(scene)
-    for step in programme(scene):
-        solver.solve_step_inplace(st, step)
-    return st
+    return solve_all(_scene())
 
 
 def _continue(state, stages, kw=None):
-    scene = _scene(stages, kw)
-    st = copy.deepcopy(state)
-    st.eps[:] = 0.0
-    if kw:
-        st.water = initial_state(scene, _packing_of(st)).water
-    solver = GEMSolver(scene)
-    for step in programme(scene):
-        if step.stage > 0:
-            solver.solve_step_inplace(st, step)
-    return st
-
-
-def _packing_of(st):
-    from granular.packing import Packing
-    return Packing(st.x, st.r, st.kinematic, tuple(st.wall_pos))
+    return continue_from(state, _scene(stages, kw))[0]
 
 
 def test_undrained_increment_splits_as_water_and_skeleton_stiffness(consolidated):
@@ -112,7 +96,7 @@ def test_undrained_cyclic_holds_total_mean_stress_every_step(consolidated):
     scene = _scene('[[stages]]\nkind = "undrained_shear"\np = 5e4\n'
                    'cyclic = { increment = 1e3, amplitude = 2e3, cycles = 1 }\n', kw=1e10)
     st = copy.deepcopy(consolidated)
-    st.water = initial_state(scene, _packing_of(st)).water
+    st.water = initial_state(scene, Packing(st.x, st.r, st.kinematic, tuple(st.wall_pos))).water
     solver = GEMSolver(scene)
     tol = scene.solver.stress_tol
     n = 0
