@@ -29,5 +29,7 @@ def test_kt_zero_scene_declares_no_rotations_and_no_body_force():
 def test_every_recorded_scalar_is_documented():
     from pathlib import Path
     doc = (Path(__file__).resolve().parents[1] / "docs" / "runfile.md").read_text()
-    missing = [k for k in {**record.SCALARS, **record.WATER_SCALARS} if f"| `{k}` |" not in doc]
+    every = {**record.SCALARS, **record.WATER_SCALARS, **record.ENERGY_SCALARS,
+             **record.ENERGY_WATER_SCALARS}
+    missing = [k for k in every if f"| `{k}` |" not in doc]
     assert not missing, missing

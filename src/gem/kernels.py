@@ -14,7 +14,7 @@ M = I gives the axes; M = [[1, 1], [-1, 1]] gives (eps_v, gamma) with conjugates
 import numpy as np
 from numba import njit
 
-from granular.contact.kernels import apply_law, contact_class, pair_geometry
+from granular.contact.kernels import DISSIP, SLIP, UT, apply_law, contact_class, pair_geometry
 
 CONVERGED = 0
 NEEDS_REBUILD = 1
@@ -122,7 +122,8 @@ def rcond3(s11, s12, s13, s22, s23, s33):
 
 
 @njit(cache=True)
-def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases):
+def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc,
+            cases):
     """Release of all fixing forces at once: dX per grain by the paper's four cases.
 
     params = (alpha, alpha', beta, beta', rcond_tol, kn_ref).
@@ -136,7 +137,8 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
         NOTE: the paper is silent when S' is singular too (two contacts on one line, kt = 0);
         we release along the line (pseudo-inverse) and carry the free direction by the body
         force as in case b.
-    Kinematic grains (boundary discs) are not released. `cases` counts the cases used.
+    Kinematic grains (boundary discs) are not released. `cases` counts the cases used;
+    the tangential energy p_t^2 / 2 kt that case c releases goes into acc[c, DISSIP].
     """
     N = F.shape[0]
     alpha = params[0]
@@ -170,6 +172,9 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
             dX[a, 0] = cx * un - sy * ut
             dX[a, 1] = sy * un + cx * ut
             dX[a, 2] = -ut
+            kt = law[contact_class(pj[c], N), 1]
+            if kt > 0.0:
+                acc[c, DISSIP] += 0.5 * ft[c] * ft[c] / kt
             ft[c] = 0.0
             cases[CASE_C] += 1
             continue
@@ -360,13 +365,15 @@ def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, tar
 
 @njit(cache=True)
 def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, slip, du_t):
+                    law, acc, du_t):
     """Move all grains and walls, then update every contact force from the motion of both
     elements (Eq. 21 for the tangential part) and apply no tension and the Coulomb cap.
 
     du_t = (dx_i - dx_j).t + r_i dw_i + r_j dw_j with t of the contact before the move;
-    wall motion is along the wall's normal and adds nothing to du_t. `slip` accumulates the
-    Coulomb slip of each pair [cm].
+    wall motion is along the wall's normal and adds nothing to du_t. `acc` accumulates per
+    pair the Coulomb slip, the energy dissipated (cap * slip; p_t^2 / 2 kt when an opening
+    contact drops its tangential force) and du_t while in contact (columns SLIP, DISSIP,
+    UT); `du_t` is a work buffer.
     """
     N = x.shape[0]
     for k in range(dwall.shape[0]):
@@ -380,6 +387,8 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
         if j < N:
             du += -dX[j, 0] * tx - dX[j, 1] * ty + dX[j, 2]
         du_t[c] = du
+        if delta[c] > 0.0:
+            acc[c, UT] += du
     for a in range(N):
         x[a, 0] += dX[a, 0]
         x[a, 1] += dX[a, 1]
@@ -388,9 +397,12 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
     for c in range(n_pairs):
         row = law[contact_class(pj[c], N)]
         pn, pt, s = apply_law(delta[c], du_t[c], ft[c], row)
+        if delta[c] <= 0.0 and ft[c] != 0.0 and row[1] > 0.0:
+            acc[c, DISSIP] += 0.5 * ft[c] * ft[c] / row[1]
+        acc[c, SLIP] += abs(s)
+        acc[c, DISSIP] += abs(pt) * abs(s)
         fn[c] = pn
         ft[c] = pt
-        slip[c] += abs(s)
 
 
 @njit(cache=True)
@@ -416,7 +428,7 @@ def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
 
 
 @njit(cache=True)
-def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip,
+def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
                      du_t, law, wall_pos, params, x_ref, wall_ref, half_skin,
                      F, S, nc, last_c, dX, dX_prev, dwall, cases):
     """Release all grains, move grains and walls, update contact forces.
@@ -427,7 +439,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
     the release goes back and forth (`dX_prev` keeps the last moves).
     """
     N = x.shape[0]
-    release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, cases)
+    release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc, cases)
     num = 0.0
     den = 0.0
     for a in range(N):
@@ -439,7 +451,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
             dX_prev[a, m] = dX[a, m]
     back = num / den if den > 0.0 else 1.0
     move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, slip, du_t)
+                    law, acc, du_t)
     # neighbour-list validity: relative approach bounded by the sum of displacements
     dmax2 = 0.0
     for a in range(N):
@@ -456,7 +468,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
 
 
 @njit(cache=True)
-def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, slip,
+def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
             du_t, law, wall_pos, Minv, stress_mode, target, wparams, water, params, a2,
             stress_tol, max_iter, x_ref, wall_ref, half_skin,
             F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info):
@@ -497,7 +509,7 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
         if it >= max_iter:
             return BLOCK_DONE
         status, back = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
-                                        delta, fn, ft, slip, du_t, law, wall_pos, params,
+                                        delta, fn, ft, acc, du_t, law, wall_pos, params,
                                         x_ref, wall_ref, half_skin, F, S, nc, last_c, dX,
                                         dX_prev, dwall, cases)
         it += 1

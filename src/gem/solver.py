@@ -115,7 +115,7 @@ class GEMSolver:
         if self._law_key != step.friction:  # a new law: forces obey it from now on
             reset_forces(p.delta, p.j, p.n, N, law, p.fn, p.ft)
             self._law_key = step.friction
-        p.slip[:] = 0.0
+        p.reset_accumulators_inplace()
         if state.water is not None:
             _drainage_inplace(state, step.undrained)
         size0 = state.box_size() if state.has_walls else None
@@ -188,7 +188,7 @@ class GEMSolver:
             boundary, water = K.boundary_step, self._no_water
         p = state.pairs
         return K.iterate(boundary, state.x, state.w, state.r, state.body, state.kinematic,
-                         p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.slip, p.du, law,
+                         p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
                          state.wall_pos, Minv, step.stress_mode, step.target, self.wparams,
                          water, params, self.a2, self.scene.solver.stress_tol, block, x_ref,
                          wall_ref, half_skin, self.F, self.S, self.nc, self.last_c,
@@ -217,4 +217,4 @@ class GEMSolver:
             dX[kin, 1] = -(1.0 - np.exp(-de[1])) * d[:, 1]
         p = state.pairs
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
-                          p.nx, p.ny, p.delta, p.fn, p.ft, law, p.slip, p.du)
+                          p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from granular import record
+from granular import energy, record
 from granular.errors import GemlabError, InputError
 from granular.protocols import count_steps, programme
 from granular.runfile import RunWriter, open_run
@@ -94,10 +94,13 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
                     shown[0] = now
                     bar.set_postfix_str(f"stage {step.stage + 1} {step.kind}: {it} it, "
                                         f"|F| {res:.3g} dyn, stress err {serr:.3g}")
+            law = law_table(scene, step.friction)
+            start = energy.snapshot(state, law)
+            water_e0 = energy.water_energy(state) if state.water is not None else 0.0
             stats = solver.solve_step_inplace(state, step, progress=report if progress else None)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
-                law = law_table(scene, step.friction)
-                rec = record.measure(scene, state, step, stats, law)
+                en = energy.step_energy(start, state, law, water_e0)
+                rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)
                 writer.append_step(**rec)
             bar.update(1)

@@ -60,11 +60,30 @@ SCALARS = {
     "fabric_xy": ("-", "fabric tensor"),
 }
 
+# energy of the step (granular.energy; paper Eqs. 21-26), densities per area inside the boundary
+ENERGY_SCALARS = {
+    "dD": ("dyn/cm", "dissipation of the step, Eq. 25 (sum of Eq. 24 over contacts) / A"),
+    "dD_iter": ("dyn/cm", "dissipation of the step from the slip summed per iteration / A"),
+    "dD_balance": ("dyn/cm", "work minus change of stored energy: dW + dW_body (+ dW_water) - de_contacts (- de_water)"),
+    "dW": ("dyn/cm", "external work of the boundary forces on the grains, Eq. 26"),
+    "dW_body": ("dyn/cm", "work of the body forces"),
+    "e_contacts": ("dyn/cm", "elastic energy of the contact springs / A at the step's end"),
+    "de_contacts": ("dyn/cm", "its change over the step"),
+}
+ENERGY_WATER_SCALARS = {
+    "dW_water": ("dyn/cm", "work of the boundary on the pore water, -u dV / A"),
+    "e_water": ("dyn/cm", "energy stored in the pore water / A"),
+    "de_water": ("dyn/cm", "its change over the step"),
+}
+
 # only in scenes with pore water
 WATER_SCALARS = {
     "u": ("dyn/cm", "pore pressure (per unit depth); 0 in drained steps"),
     "p_total": ("dyn/cm", "total mean stress p + u (p, q, sigma_* are effective stresses)"),
 }
+
+
+CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
 
 
 def fields(scene: Scene, state: State) -> dict:
@@ -73,15 +92,16 @@ def fields(scene: Scene, state: State) -> dict:
                                     "case_b", "case_c", "case_d", "rebuilds", "rattlers",
                                     "contacts", "sliding", "cycles") else np.float64
                for k in SCALARS}
+    scalars.update({k: np.float64 for k in ENERGY_SCALARS})
     if state.water is not None:
-        scalars.update({k: np.float64 for k in WATER_SCALARS})
+        scalars.update({k: np.float64 for k in {**WATER_SCALARS, **ENERGY_WATER_SCALARS}})
     grains = {"x": ((2,), np.float64), "rattler": ((), np.bool_)}
     if scene.needs_rotation:
         grains["w"] = ((), np.float64)
     contacts = {}
     if scene.output.contacts:
-        contacts = {"i": ((), np.int64), "j": ((), np.int64), "fn": ((), np.float64),
-                    "ft": ((), np.float64), "slip": ((), np.float64)}
+        contacts = {"i": ((), np.int64), "j": ((), np.int64), "kind": ((), np.int8)}
+        contacts.update({k: ((), np.float64) for k in CONTACT_FLOATS})
     walls = {}
     if state.has_walls:
         walls = {"position": ((4,), np.float64), "force": ((4,), np.float64)}
@@ -90,8 +110,13 @@ def fields(scene: Scene, state: State) -> dict:
                 contact_fields=contacts, wall_fields=walls, static=static)
 
 
-def measure(scene: Scene, state: State, step: LoadStep, stats, law) -> dict:
-    """One loading step's record: keyword arguments for `RunWriter.append_step`."""
+def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> dict:
+    """One loading step's record: keyword arguments for `RunWriter.append_step`.
+
+    `energy` is what `granular.energy.step_energy` returned for the step: its contact rows
+    become the step's contact list (every contact of the step, those that opened included,
+    with fn = ft = 0), its scalars join the step's scalars.
+    """
     sb = analysis.boundary_stress(state)
     sc = analysis.contact_stress(state)
     sbf = analysis.body_force_stress(state)
@@ -122,6 +147,8 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law) -> dict:
         "contacts": int(act.size), "sliding": sliding,
         "fabric_xx": fab[0], "fabric_yy": fab[1], "fabric_xy": fab[2],
     }
+    rows, esc = energy
+    s.update(esc)
     if state.water is not None:
         u = float(state.water[3])
         s["u"] = u
@@ -131,8 +158,8 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law) -> dict:
         grains["w"] = state.w.copy()
     contacts = {}
     if scene.output.contacts:
-        contacts = {"i": p.i[act], "j": p.j[act], "fn": p.fn[act], "ft": p.ft[act],
-                    "slip": p.slip[act]}
+        contacts = {k: rows[k] for k in ("i", "j", *CONTACT_FLOATS)}
+        contacts["kind"] = rows["kind"].astype(np.int8)
     walls = {}
     if state.has_walls:
         force = np.zeros(4)

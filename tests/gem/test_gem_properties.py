@@ -42,9 +42,10 @@ def test_case_c_move_keeps_du_t_zero_and_releases_the_normal_part():
     params = np.array([0.75, 0.5, 20.0, 20.0, 1e-10, 1e8])
     dX = np.zeros((1, 3))
     ft = np.array([123.0])
+    acc = np.zeros((1, 3))
     cases = np.zeros(4, np.int64)
     K.release(F, S, nc, last_c, body, np.zeros(1, bool), pi, np.array([n[0]]), np.array([n[1]]),
-              pj, law, params, dX, ft, cases)
+              pj, law, params, dX, ft, acc, cases)
     t = np.array([-n[1], n[0]])
     du_n = dX[0, :2] @ n
     du_t = dX[0, :2] @ t + dX[0, 2]
@@ -53,6 +54,7 @@ def test_case_c_move_keeps_du_t_zero_and_releases_the_normal_part():
     assert du_n == pytest.approx(-0.5 * (F[0, :2] @ n) / 2e8, rel=1e-14)   # -alpha' f.n / kn
     assert dX[0, :2] @ t == pytest.approx(20.0 * (body[0] @ t) / 2e8, rel=1e-14)  # beta' b.t / kn
     assert ft[0] == 0.0                                               # p_t released
+    assert acc[0, 1] == pytest.approx(0.5 * 123.0 ** 2 / 7e7, rel=1e-14)  # and its energy
 
 
 def _two_cycle_state(guard, max_iter):

@@ -17,6 +17,12 @@ on disc i, so a compressive normal force is positive.
 import numpy as np
 from numba import njit
 
+# columns of a pair's per-step accumulator `acc` (pairs, 3)
+SLIP = 0     # Coulomb slip |du_t| removed by the cap [cm]
+DISSIP = 1   # energy dissipated at the contact: cap * slip, plus p_t^2 / 2 kt released when
+             # the tangential force is dropped (the contact opens, case c) [dyn cm]
+UT = 2       # tangential relative displacement while in contact, Eq. 21 summed [cm]
+
 # inward-facing geometry of the four walls: outward normal seen from a disc (the disc's n)
 WALL_NX = np.array([-1.0, 1.0, 0.0, 0.0])
 WALL_NY = np.array([0.0, 0.0, -1.0, 1.0])

@@ -1,15 +1,15 @@
 """The pair list: candidate contacts with a capacity, an overflow signal and history.
 
 A `Pairs` holds every candidate pair closer than the neighbour skin, sorted by the key
-i * (N + 4) + j, with each pair's tangential force history `ft` [dyn] and accumulated
-Coulomb slip `slip` [cm], plus geometry and normal-force buffers that the kernels
-overwrite. `rebuild` makes a new list from the current positions and carries every pair's
+i * (N + 4) + j, with each pair's tangential force history `ft` [dyn] and its per-step
+accumulator `acc` (slip, dissipated energy, tangential displacement while in contact), plus
+geometry and normal-force buffers that the kernels overwrite. `rebuild` makes a new list from the current positions and carries every pair's
 history over by matching (i, j); a touching pair can never be dropped (it is always inside
 the skin), and `rebuild` checks that none was.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,19 +22,25 @@ class Pairs:
     """Candidate contacts; arrays have length `capacity`, the first `n` are in use.
 
     i, j: (cap,) int64 pair members (j >= N: wall j - N); ft: tangential force p_t [dyn];
-    slip: Coulomb slip accumulated since it was last reset [cm]; nx, ny: contact normal;
-    delta: overlap [cm]; fn: normal force p_n [dyn]; du: work buffer [cm].
+    acc: (cap, 3) accumulated since the step began: Coulomb slip [cm], dissipated energy
+    [dyn cm] and tangential relative displacement while in contact [cm] (columns SLIP,
+    DISSIP, UT of granular.contact.kernels); nx, ny: contact normal; delta: overlap [cm];
+    fn: normal force p_n [dyn]; du: work buffer [cm]; retired_keys, retired_acc: the
+    accumulators of pairs that left the list during the step (sorted keys, (k, 3)), so
+    that no dissipation is lost with them.
     """
     i: np.ndarray
     j: np.ndarray
     ft: np.ndarray
-    slip: np.ndarray
+    acc: np.ndarray
     nx: np.ndarray
     ny: np.ndarray
     delta: np.ndarray
     fn: np.ndarray
     du: np.ndarray
     n: int
+    retired_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    retired_acc: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def capacity(self) -> int:
@@ -42,9 +48,16 @@ class Pairs:
 
     @classmethod
     def empty(cls, capacity: int) -> "Pairs":
-        z = lambda: np.zeros(capacity)
-        return cls(np.zeros(capacity, np.int64), np.zeros(capacity, np.int64), z(), z(), z(),
-                   z(), z(), z(), z(), 0)
+        def z():
+            return np.zeros(capacity)
+        return cls(np.zeros(capacity, np.int64), np.zeros(capacity, np.int64), z(),
+                   np.zeros((capacity, 3)), z(), z(), z(), z(), z(), 0)
+
+    def reset_accumulators_inplace(self) -> None:
+        """Start a step: zero every pair's accumulator and forget retired pairs."""
+        self.acc[:] = 0.0
+        self.retired_keys = np.zeros(0, np.int64)
+        self.retired_acc = np.zeros((0, 3))
 
     def keys(self, N: int) -> np.ndarray:
         return self.i[:self.n] * (N + 4) + self.j[:self.n]
@@ -88,7 +101,14 @@ def rebuild(old: Pairs | None, x, r, wall_pos, n_walls: int, skin: float, law) -
             raise SolverError(f"contact ({old.i[c]}, {old.j[c]}) in contact but missing from the "
                               "rebuilt pair list (neighbour skin too small)")
         new.ft[pos_c[found]] = old.ft[:old.n][found]
-        new.slip[pos_c[found]] = old.slip[:old.n][found]
+        new.acc[pos_c[found]] = old.acc[:old.n][found]
+        gone = np.flatnonzero(~found & np.any(old.acc[:old.n] != 0.0, axis=1))
+        rk = np.concatenate([old.retired_keys, okeys[gone]])
+        ra = np.concatenate([old.retired_acc, old.acc[:old.n][gone]])
+        order = np.argsort(rk, kind="stable")
+        new.retired_keys, new.retired_acc = rk[order], ra[order]
+    elif old is not None:
+        new.retired_keys, new.retired_acc = old.retired_keys, old.retired_acc
     pair_geometry(x, r, wall_pos, new.i, new.j, new.n, new.nx, new.ny, new.delta)
     reset_forces(new.delta, new.j, new.n, N, law, new.fn, new.ft)
     return new
