@@ -307,9 +307,10 @@ def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wpara
     return worst
 
 
-# The boundary updates share one signature, so that `iterate` takes whichever the
-# orchestrator chooses: (wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
-# water, sigma, err, dwall) -> largest stress error [dyn/cm].
+# The boundary updates share one signature, (wall_force, wall_k, wall_pos, Minv,
+# stress_mode, target, wparams, water, sigma, err, dwall) -> largest stress error [dyn/cm];
+# the orchestrator picks one by its code (HOLD, WALLS, WALLS_UNDRAINED) for `iterate`.
+HOLD, WALLS, WALLS_UNDRAINED = 0, 1, 2
 
 @njit(cache=True)
 def boundary_hold(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams, water,
@@ -361,6 +362,25 @@ def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, tar
     sigma[1] += u
     return mode_update(sigma, Dx + Kn, Kn, Dy + Kn, wall_pos, Minv, stress_mode, target,
                        wparams, err, dwall)
+
+
+@njit(cache=True)
+def boundary_update(kind, wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                    water, sigma, err, dwall):
+    """The boundary kernel the orchestrator chose for this step (`kind`).
+
+    NOTE: numba's cache does not keep functions that take other jitted functions as
+    arguments across processes (each process recompiles them), so the choice is an integer
+    code and this is the only place that branches on it.
+    """
+    if kind == WALLS:
+        return boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                             water, sigma, err, dwall)
+    if kind == WALLS_UNDRAINED:
+        return boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode,
+                                       target, wparams, water, sigma, err, dwall)
+    return boundary_hold(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                         water, sigma, err, dwall)
 
 
 @njit(cache=True)
@@ -476,8 +496,8 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
 
     Each iteration: F and S of all grains from the last positions; stop if every free
     grain has F^t F <= a2 (Eq. 15) and every stress-controlled mode is within `stress_tol`;
-    otherwise release all grains, update the boundary with the kernel `boundary`
-    (`boundary_step`, `boundary_step_undrained` or `boundary_hold`), move, update contact
+    otherwise release all grains, update the boundary with the kernel whose code is
+    `boundary` (HOLD, WALLS, WALLS_UNDRAINED: `boundary_update`), move, update contact
     forces. Returns a status (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE, CYCLE) and
     writes info = (iterations done, max F^t F, worst grain, stress error).
 
@@ -496,8 +516,8 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
     while True:
         fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
                                         ft, law, F, S, nc, last_c, wall_force, wall_k)
-        serr = boundary(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
-                        water, sigma, err, dwall)
+        serr = boundary_update(boundary, wall_force, wall_k, wall_pos, Minv, stress_mode,
+                               target, wparams, water, sigma, err, dwall)
         info[0] = it
         info[1] = fmax
         info[2] = worst

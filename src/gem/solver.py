@@ -181,11 +181,11 @@ class GEMSolver:
         """One block of iterations with the boundary kernel for the parts this step has:
         walls drained or undrained, or boundary discs held in place."""
         if not state.has_walls:
-            boundary, water = K.boundary_hold, self._no_water
+            boundary, water = K.HOLD, self._no_water
         elif step.undrained:
-            boundary, water = K.boundary_step_undrained, state.water
+            boundary, water = K.WALLS_UNDRAINED, state.water
         else:
-            boundary, water = K.boundary_step, self._no_water
+            boundary, water = K.WALLS, self._no_water
         p = state.pairs
         return K.iterate(boundary, state.x, state.w, state.r, state.body, state.kinematic,
                          p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,

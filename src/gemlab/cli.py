@@ -15,6 +15,8 @@ EXAMPLES = {
     "check": "example:\n  gemlab check scenes/isotropic_paper.toml",
     "info": "example:\n  gemlab info reports/iso.h5",
     "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
+    "report": "example:\n  gemlab report reports/paper/undrained_cyclic_paper.h5 --out reports/paper",
+    "paper": "example:\n  gemlab paper --out reports/paper",
 }
 
 
@@ -56,6 +58,21 @@ def _parser() -> argparse.ArgumentParser:
                        "and write it as CSV (x, y, r in cm; the wall box in the header).")
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("--out", required=True, help="CSV file to write")
+
+    p = sub.add_parser("report", help="figures and tables of a finished cyclic run",
+                       epilog=EXAMPLES["report"], formatter_class=fmt,
+                       description="Rebuild the paper's figures (5-10), Table 2 and summary.md "
+                       "from a run file, without rerunning it.")
+    p.add_argument("run", help="run file (HDF5) of a scene ending in a cyclic stage")
+    p.add_argument("--out", help="folder for the report (default: beside the run file)")
+
+    p = sub.add_parser("paper", help="run the paper's undrained cyclic test and report it",
+                       epilog=EXAMPLES["paper"], formatter_class=fmt,
+                       description="Run scenes/undrained_cyclic_paper.toml (or --scene) with "
+                       "progress shown, then write its figures, Table 2 and summary.md.")
+    p.add_argument("--out", default="reports/paper", help="output folder (default reports/paper)")
+    p.add_argument("--scene", default=None, help="scene to run instead of the paper's")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
 
@@ -142,4 +159,41 @@ def _pack(args) -> int:
     return 0
 
 
-_COMMANDS = {"run": _run, "check": _check, "info": _info, "pack": _pack}
+def _report(args) -> int:
+    from pathlib import Path
+    from gemlab.report import cyclic_report
+    out = Path(args.out) if args.out else Path(args.run).with_suffix("")
+    n = cyclic_report(args.run, out)
+    _print_report(out, n)
+    return 0
+
+
+def _print_report(out, n):
+    def at(key):
+        k = n[key]
+        return f"step {k} (cycle {n[key + '_cycle']})" if k else "not reached"
+    print(f"{out}: report written; u/sigma_0 >= 0.9 at {at('ru_0.9')}, double-amplitude "
+          f"shear strain >= 5% at {at('da_5pct')}, first large shear strain at "
+          f"{at('large_strain')}; top steps of Table 2: "
+          + ", ".join(str(r["step"]) for r in n["table2_top3"]))
+
+
+def _paper(args) -> int:
+    from pathlib import Path
+    from gemlab.api import run
+    from gemlab.report import cyclic_report
+    scene = Path(args.scene or "scenes/undrained_cyclic_paper.toml")
+    if not scene.exists():
+        raise InputError(f"{scene}: scene not found (run from the repository root, or pass "
+                         "--scene)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    h5 = out / (scene.stem + ".h5")
+    run(scene, h5, progress=not args.quiet, overwrite=True)
+    n = cyclic_report(h5, out)
+    _print_report(out, n)
+    return 0
+
+
+_COMMANDS = {"run": _run, "check": _check, "info": _info, "pack": _pack, "report": _report,
+             "paper": _paper}

@@ -94,3 +94,27 @@ def test_release_two_cycle_is_broken_by_the_guard():
     stats = solver.solve_step_inplace(st, step)
     assert stats.cycles >= 1 and stats.alpha < 0.75
     assert stats.residual <= 100.0
+
+
+def test_numba_cache_is_reused_across_processes():
+    """A second process loads the compiled iteration from numba's cache instead of adding a
+    new entry (kernels that take jitted functions as arguments recompile in every process)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import gem.kernels
+
+    cache = Path(gem.kernels.__file__).parent / "__pycache__"
+    code = ("from conftest import make, run_steps, strain_stage\n"
+            "s, st = make(strain_stage(dex=1e-4), [[0.5, 1.0], [1.5, 1.0]], [0.5, 0.5], "
+            "box=(0.0, 2.0, -5.0, 5.0))\nrun_steps(s, st)\n")
+    tests = Path(__file__).resolve().parents[1]
+
+    def entries():
+        return sorted(p.name for p in cache.glob("kernels.iterate-*.nbc"))
+
+    subprocess.run([sys.executable, "-c", code], cwd=tests, check=True)
+    first = entries()
+    subprocess.run([sys.executable, "-c", code], cwd=tests, check=True)
+    assert entries() == first and first

@@ -1,0 +1,349 @@
+"""Figures and tables of an undrained cyclic run, rebuilt from its run file alone.
+
+`cyclic_report(run_path, out_dir)` writes the paper's figures and Table 2 for a run of
+`scenes/undrained_cyclic_paper.toml` (or any scene whose last stage is an undrained or
+constant-volume cyclic shear): PNG figures with units, CSV and Markdown tables, and
+`summary.md` that puts each result beside the paper's statement. It reads the record only.
+
+Definitions used (also printed in summary.md):
+- steps are numbered from 1 at the first step of the cyclic stage, as in the paper;
+- shear strain gamma = eps_y - eps_x counted from the start of the cyclic stage;
+- onset of liquefaction: the first step with u/sigma_0 >= 0.9 (and 0.95), and separately the
+  first with double-amplitude shear strain >= 5% within a cycle;
+- the first large shear strain: the first step whose |d gamma| exceeds 1e-3 and ten times
+  the median |d gamma| of the steps before it (the paper's step 110; Fig. 8a shows the step
+  before it);
+- P: a contact's share (%) of its step's dissipation, over the contacts with positive Eq. 24
+  dissipation (Eq. 24 can be slightly negative at elastic contacts whose normal turns);
+  N(P): the number of contacts whose share exceeds P; P_max: the largest share.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granular.errors import InputError
+from granular.runfile import open_run
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+SHEAR_KINDS = ("undrained_shear", "constant_volume_shear")
+
+
+def cyclic_table(rf) -> pd.DataFrame:
+    """One row per step of the run's last stage, with the derived columns of the report."""
+    from granular.scene import parse_scene
+    kinds = [s.kind for s in parse_scene(rf.scene_text, src=str(rf.path)).stages]
+    if kinds[-1] not in SHEAR_KINDS:
+        raise InputError(f"{rf.path}: the run's last stage is \"{kinds[-1]}\"; a cyclic "
+                         f"report needs one of {', '.join(SHEAR_KINDS)}")
+    st = rf.steps
+    last = int(st["stage"].max())
+    if last != len(kinds) - 1:
+        raise InputError(f"{rf.path}: the run stopped before its cyclic stage "
+                         f"({rf.n_steps} steps recorded, status {rf.status})")
+    d = st[st["stage"] == last].copy()
+    if len(d) < 2:
+        raise InputError(f"{rf.path}: the last stage has fewer than two recorded steps")
+    before = st[st["stage"] < last]
+    g0 = float(before["gamma"].iloc[-1]) if len(before) else 0.0
+    d["k"] = np.arange(1, len(d) + 1)
+    d["gamma_c"] = d["gamma"] - g0
+    sigma0 = float(d["p_total"].iloc[0]) if "p_total" in d else float(d["p"].iloc[0])
+    d.attrs["sigma0"] = sigma0
+    d["ru"] = d["u"] / sigma0 if "u" in d else 0.0
+    # cycles: q returns to 0 after a full programme cycle; the cycle of a step from the
+    # count of q's upward zero crossings
+    q = d["q"].to_numpy()
+    qs = np.concatenate([[0.0], q])
+    up = np.cumsum((qs[:-1] <= 0) & (qs[1:] > 0))
+    d["cycle"] = np.maximum(up, 1)
+    dg = np.abs(np.diff(np.concatenate([[0.0], d["gamma_c"].to_numpy()])))
+    d["dgamma"] = dg
+    da = np.zeros(len(d))
+    for c in np.unique(d["cycle"]):
+        m = (d["cycle"] == c).to_numpy()
+        g = d["gamma_c"].to_numpy()[m]
+        da[m] = np.maximum.accumulate(g) - np.minimum.accumulate(g)
+    d["double_amplitude"] = da
+    fab = np.sqrt((d["fabric_xx"] - d["fabric_yy"]) ** 2 + 4 * d["fabric_xy"] ** 2)
+    d["fabric_anisotropy"] = fab
+    return d
+
+
+def first_step(d, mask):
+    k = d["k"][mask]
+    return int(k.iloc[0]) if len(k) else None
+
+
+def events(d) -> dict:
+    """Onset steps and the first large shear strain (see the module docstring)."""
+    ev = {"ru_0.9": first_step(d, d["ru"] >= 0.9), "ru_0.95": first_step(d, d["ru"] >= 0.95),
+          "da_5pct": first_step(d, d["double_amplitude"] >= 0.05)}
+    dg = d["dgamma"].to_numpy()
+    big = None
+    for n in range(1, len(dg)):
+        if dg[n] > 1e-3 and dg[n] > 10 * np.median(dg[:n]):
+            big = n + 1
+            break
+    ev["large_strain"] = big
+    for key in list(ev):
+        k = ev[key]
+        ev[key + "_cycle"] = int(d["cycle"].iloc[k - 1]) if k else None
+    return ev
+
+
+def shares(dd) -> np.ndarray:
+    """Contacts' shares (%) of the positive Eq. 24 dissipation of a step, largest first."""
+    pos = dd[dd > 0]
+    if pos.size == 0:
+        return np.zeros(0)
+    return np.sort(pos / pos.sum() * 100.0)[::-1]
+
+
+def powerlaw_fit(P):
+    """Slope and R^2 of log N(P) against log P over the shares >= 0.1% (N = rank)."""
+    P = P[P >= 0.1]
+    if P.size < 5:
+        return None, None
+    N = np.arange(1, P.size + 1)
+    x, y = np.log10(P), np.log10(N)
+    A = np.vstack([x, np.ones_like(x)]).T
+    (slope, icpt), res, *_ = np.linalg.lstsq(A, y, rcond=None)
+    ss = np.sum((y - y.mean()) ** 2)
+    r2 = 1 - (res[0] / ss if res.size and ss > 0 else 0.0)
+    return float(slope), float(r2)
+
+
+def table2(rf, d, top=20) -> pd.DataFrame:
+    """The steps with the largest dD / sigma_0, with cycle and P_max (paper Table 2)."""
+    sigma0 = d.attrs["sigma0"]
+    t = d.sort_values("dD", ascending=False).head(top)
+    rows = []
+    for rank, (idx, r) in enumerate(t.iterrows(), 1):
+        dd = rf.step(int(idx))["contacts"]["dd"]
+        P = shares(dd)
+        rows.append({"ranking": rank, "step": int(r["k"]), "cycle": int(r["cycle"]),
+                     "dD/sigma0": r["dD"] / sigma0, "P_max %": float(P[0]) if P.size else 0.0,
+                     "dD_iter/sigma0": r["dD_iter"] / sigma0,
+                     "dD_balance/sigma0": r["dD_balance"] / sigma0})
+    return pd.DataFrame(rows)
+
+
+def _force_network(ax, rf, idx, title):
+    """Bars through the contact points, thickness proportional to the normal force (Fig. 5)."""
+    from matplotlib.collections import LineCollection, PatchCollection
+    from matplotlib.patches import Circle
+    s = rf.step(int(idx))
+    x = s["grains"]["x"]
+    r = rf.static["r"]
+    c = s["contacts"]
+    N = len(r)
+    keep = c["fn"] > 0
+    i, j, fn = c["i"][keep], c["j"][keep], c["fn"][keep]
+    ax.add_collection(PatchCollection([Circle(p, q) for p, q in zip(x, r)], facecolor="none",
+                                      edgecolor="0.7", linewidth=0.4))
+    segs = []
+    for a, b in zip(i, j):
+        if b < N:
+            d = x[b] - x[a]
+            L = np.hypot(*d)
+            n = d / L
+            cp = x[a] + n * (r[a] - 0.5 * (r[a] + r[b] - L))
+            half = 0.5 * (r[a] + r[b])  # bar length = sum of radii (paper, answer A1)
+            segs.append([cp - n * half, cp + n * half])
+        else:
+            wall = s["walls"]["position"]
+            k = b - N
+            nv = [(-1, 0), (1, 0), (0, -1), (0, 1)][k]
+            cp = x[a].copy()
+            cp[k // 2] = wall[k]
+            segs.append([cp - np.array(nv) * r[a], cp])
+    fmax = fn.max() if fn.size else 1.0
+    ax.add_collection(LineCollection(segs, linewidths=0.2 + 3.0 * fn / fmax, colors="k"))
+    w = s["walls"]["position"]
+    ax.plot([w[0], w[1], w[1], w[0], w[0]], [w[2], w[2], w[3], w[3], w[2]], "k-", lw=1)
+    ax.set_aspect("equal")
+    ax.set_xlim(w[0] - 0.5, w[1] + 0.5)
+    ax.set_ylim(w[2] - 0.5, w[3] + 0.5)
+    ax.set_title(f"{title}\nmax normal force {fmax:.3g} dyn (bar width proportional to force)",
+                 fontsize=9)
+    ax.set_xlabel("x [cm]")
+    ax.set_ylabel("y [cm]")
+
+
+def _numbered(ax, xv, yv, ks, every=10):
+    for xx, yy, k in zip(xv, yv, ks):
+        if k % every == 0 or k == 1:
+            ax.annotate(str(k), (xx, yy), fontsize=6, color="C3")
+
+
+def cyclic_report(run_path, out_dir) -> dict:
+    """Write the figures, Table 2 and summary.md of a cyclic run; returns the key numbers."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plt = _plt()
+    with open_run(run_path) as rf:
+        if rf.n_steps < 3:
+            raise InputError(f"{run_path}: {rf.n_steps} complete steps; a report needs a cyclic stage")
+        d = cyclic_table(rf)
+        sigma0 = d.attrs["sigma0"]
+        ev = events(d)
+        d.to_csv(out / "steps.csv", index=False)
+        # Fig. 6 and 7
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        ax.plot(d["p"], d["q"], "-o", ms=2, lw=0.8)
+        _numbered(ax, d["p"], d["q"], d["k"])
+        ax.set_xlabel("effective mean stress p' = (s1' + s2')/2 [dyn/cm]")
+        ax.set_ylabel("shear stress q = (s1 - s2)/2 [dyn/cm]")
+        ax.set_title("Effective stress path (Fig. 6); numbers: loading steps")
+        ax.set_xlim(left=0)
+        fig.tight_layout()
+        fig.savefig(out / "fig6_stress_path.png", dpi=150)
+        plt.close(fig)
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        ax.plot(100 * d["gamma_c"], d["q"], "-o", ms=2, lw=0.8)
+        _numbered(ax, 100 * d["gamma_c"], d["q"], d["k"])
+        ax.set_xlabel("shear strain gamma = eps1 - eps2 from the start of cycling [%]")
+        ax.set_ylabel("shear stress q [dyn/cm]")
+        ax.set_title("Stress-strain relationship (Fig. 7); numbers: loading steps")
+        fig.tight_layout()
+        fig.savefig(out / "fig7_stress_strain.png", dpi=150)
+        plt.close(fig)
+        # Fig. 9
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        ax.plot(d["k"], np.cumsum(d["dD_balance"]) / sigma0, label="dissipation: work - stored energy")
+        ax.plot(d["k"], np.cumsum(d["dD"]) / sigma0, label="dissipation: Eq. 25 (sum of Eq. 24)")
+        ax.plot(d["k"], np.cumsum(d["dD_iter"]) / sigma0, ":", label="dissipation: slip per iteration")
+        wt = d["dW"] + d["dW_body"] + (d["dW_water"] if "dW_water" in d else 0.0)
+        ax.plot(d["k"], np.cumsum(wt) / sigma0, "k-", label="total external work (walls, weight, water)")
+        ax.set_xlabel("loading step")
+        ax.set_ylabel("energy per unit area / sigma_0 [-]")
+        ax.set_title("Evolution of dissipation and work (Fig. 9)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "fig9_energy.png", dpi=150)
+        plt.close(fig)
+        # u / sigma0, coordination, fabric
+        fig, axs = plt.subplots(3, 1, figsize=(6, 7), sharex=True)
+        axs[0].plot(d["k"], d["ru"])
+        axs[0].axhline(0.9, color="0.6", ls="--", lw=0.8)
+        axs[0].set_ylabel("u / sigma_0 [-]")
+        axs[0].set_title("Pore pressure, coordination and fabric against loading step")
+        axs[1].plot(d["k"], d["coordination"], label="all grains")
+        axs[1].plot(d["k"], d["coordination_nr"], label="without rattlers")
+        axs[1].set_ylabel("coordination number [-]")
+        ax2 = axs[1].twinx()
+        ax2.plot(d["k"], d["rattlers"], "C2:", label="rattlers")
+        ax2.set_ylabel("rattlers [-]")
+        axs[1].legend(fontsize=7, loc="lower left")
+        axs[2].plot(d["k"], d["fabric_anisotropy"])
+        axs[2].set_ylabel("fabric anisotropy [-]")
+        axs[2].set_xlabel("loading step")
+        fig.tight_layout()
+        fig.savefig(out / "pore_pressure_fabric.png", dpi=150)
+        plt.close(fig)
+        # force networks
+        idx_all = d.index.to_list()
+        first_idx = int(d.index[0]) - 1 if d.index[0] > 0 else int(d.index[0])
+        pre = ev["large_strain"] - 1 if ev["large_strain"] and ev["large_strain"] > 1 else None
+        nets = [(first_idx, "Initial state (Fig. 5)")]
+        if pre:
+            nets.append((idx_all[pre - 1], f"End of step {pre}, before the first large shear strain (Fig. 8a)"))
+        nets.append((idx_all[-1], f"Final state, step {int(d['k'].iloc[-1])} (Fig. 8b)"))
+        fig, axs = plt.subplots(1, len(nets), figsize=(5 * len(nets), 5.2))
+        for ax, (i, t) in zip(np.atleast_1d(axs), nets):
+            _force_network(ax, rf, i, t)
+        fig.tight_layout()
+        fig.savefig(out / "fig5_fig8_force_networks.png", dpi=150)
+        plt.close(fig)
+        # Table 2 and Fig. 10
+        t2 = table2(rf, d)
+        t2.to_csv(out / "table2.csv", index=False)
+        (out / "table2.md").write_text(_markdown(t2))
+        sel = list(t2["step"].head(6))
+        for k in (2, ev["large_strain"]):
+            if k and k not in sel and k <= len(d):
+                sel.append(k)
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        fits = {}
+        for k in sel:
+            P = shares(rf.step(int(idx_all[k - 1]))["contacts"]["dd"])
+            if P.size == 0:
+                continue
+            ax.loglog(P, np.arange(1, P.size + 1), ".-", ms=3, lw=0.7, label=f"step {k}")
+            fits[k] = powerlaw_fit(P)
+        ax.set_xlabel("P: share of the step's dissipation at one contact [%]")
+        ax.set_ylabel("N(P): contacts whose share exceeds P [-]")
+        ax.set_title("Distribution of step dissipation (Fig. 10), positive Eq. 24 shares")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "fig10_dissipation_distribution.png", dpi=150)
+        plt.close(fig)
+        # global friction angle in cyclic mobility
+        phi = None
+        if ev["ru_0.9"]:
+            after = d[(d["k"] >= ev["ru_0.9"]) & (d["p"] > 0.02 * sigma0)]
+            if len(after):
+                phi = math.degrees(math.asin(min(1.0, float((after["q"].abs() / after["p"]).max()))))
+        numbers = {"sigma0": sigma0, "steps": int(len(d)), **ev, "phi_global_deg": phi,
+                   "final_ru": float(d["ru"].iloc[-1]), "fits": fits,
+                   "table2_top3": t2.head(3)[["step", "cycle", "dD/sigma0", "P_max %"]].to_dict("records"),
+                   "iterations": int(d["iterations"].sum()), "seconds": float(d["seconds"].sum()),
+                   "max_iterations": int(d["iterations"].max()),
+                   "pmax_over_50": int((t2["P_max %"] > 50).sum())}
+        (out / "summary.md").write_text(_summary(rf, d, numbers))
+    return numbers
+
+
+def _markdown(df) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in df.iterrows():
+        cells = []
+        for c in cols:
+            v = r[c]
+            cells.append(f"{v:.4g}" if isinstance(v, float) else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _summary(rf, d, n) -> str:
+    def step(k):
+        return f"step {k} (cycle {int(d['cycle'].iloc[k - 1])})" if k else "not reached"
+    top = n["table2_top3"]
+    fits = "; ".join(f"step {k}: slope {s:.2f}, R^2 {r2:.3f}" for k, (s, r2) in n["fits"].items()
+                     if s is not None)
+    wt = d["dW"] + d["dW_body"] + (d["dW_water"] if "dW_water" in d else 0.0)
+    dis = float(np.sum(d["dD_balance"]))
+    work = float(np.sum(wt))
+    phi = f"{n['phi_global_deg']:.1f} deg" if n["phi_global_deg"] is not None else "not reached"
+    return f"""# Undrained cyclic test: our run beside the paper
+
+Run file: `{rf.path}` ({rf.attrs.get('solver', '?')}, scene "{rf.attrs.get('scene_name', '?')}",
+{rf.n_grains} discs), {n['steps']} cyclic steps, sigma_0 = {n['sigma0']:.4g} dyn/cm;
+{n['iterations']:,} iterations in {n['seconds']:.0f} s (largest step: {n['max_iterations']:,}).
+
+| the paper says | our run | agree? |
+|---|---|---|
+| onset of liquefaction (first large changes of p' and gamma) in the third cycle | u/sigma_0 >= 0.9 first at {step(n['ru_0.9'])}; >= 0.95 at {step(n['ru_0.95'])}; double-amplitude gamma >= 5% at {step(n['da_5pct'])}; first large shear strain at {step(n['large_strain'])} | {"yes" if n['ru_0.9_cycle'] == 3 else ("no: onset in cycle " + str(n['ru_0.9_cycle']) if n['ru_0.9_cycle'] else "no: no onset")} |
+| cyclic mobility at the end, global friction angle below the grains' 25 deg | u/sigma_0 at the end {n['final_ru']:.3f}; largest q/p' after the onset gives {phi} | {"yes" if n['phi_global_deg'] is not None and n['phi_global_deg'] < 25 else "see the numbers"} |
+| dissipation grows monotonically and exceeds the external work | total dissipation (work - stored energy) {dis / n['sigma0']:.4g} sigma_0, total work {work / n['sigma0']:.4g} sigma_0 | {"yes" if dis > work else "no"} |
+| largest step dissipation at the onset step (110, cycle 3) | top three steps: {", ".join(f"{r['step']} (cycle {r['cycle']}, dD/sigma_0 {r['dD/sigma0']:.3g}, P_max {r['P_max %']:.1f}%)" for r in top)} | {"yes" if n['large_strain'] and top and abs(top[0]['step'] - n['large_strain']) <= 1 else "no"} |
+| in several steps one contact takes over 50% of the step's dissipation | {n['pmax_over_50']} of the 20 steps of Table 2 have P_max > 50% | {"yes" if n['pmax_over_50'] >= 2 else "no"} |
+| early steps: N(P) log-log linear (power law) | {fits or "no fit"} | see fig10 |
+
+Definitions: {__doc__.split('Definitions used (also printed in summary.md):')[1].strip()}
+
+In collapse steps GEM's end state depends on its iteration path (alpha, wall relaxation):
+GEM's iterations are not dynamics (NOTES.md).
+"""

@@ -1,0 +1,55 @@
+"""`gemlab paper` end to end on a small, short cyclic run: every figure, table and summary."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_paper_command_writes_every_part(tmp_path):
+    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
+    text = text.replace("n_discs = 400 ", "n_discs = 60 ").replace(
+        "cyclic = { increment = 2.5e3, amplitude = 2.5e4, cycles = 4 }",
+        "cyclic = { increment = 2.5e3, amplitude = 1e4, cycles = 2 }")
+    scene = tmp_path / "small_cyclic.toml"
+    scene.write_text(text)
+    out = tmp_path / "paper"
+    res = subprocess.run([sys.executable, "-m", "gemlab", "paper", "--scene", str(scene),
+                          "--out", str(out), "--quiet"], capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr
+    for f in ("fig5_fig8_force_networks.png", "fig6_stress_path.png", "fig7_stress_strain.png",
+              "fig9_energy.png", "fig10_dissipation_distribution.png",
+              "pore_pressure_fabric.png"):
+        data = (out / f).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, f
+    t2 = pd.read_csv(out / "table2.csv")
+    assert len(t2) == 20 and list(t2["ranking"]) == list(range(1, 21))
+    assert (t2["dD/sigma0"].diff().dropna() <= 0).all()          # ranked by dD
+    assert ((t2["P_max %"] > 0) & (t2["P_max %"] <= 100)).all()
+    steps = pd.read_csv(out / "steps.csv")
+    assert len(steps) == 32 and steps["k"].iloc[0] == 1
+    assert (abs(steps["p_total"] - 1.5e5) <= 25.0).all()       # total mean stress held
+    summary = (out / "summary.md").read_text()
+    assert "the paper says" in summary and "third cycle" in summary
+    # the report alone, from the run file
+    res = subprocess.run([sys.executable, "-m", "gemlab", "report",
+                          str(out / "small_cyclic.h5"), "--out", str(tmp_path / "again")],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "again" / "table2.md").read_text() == (out / "table2.md").read_text()
+
+
+def test_report_refuses_a_run_without_a_cyclic_stage(tmp_path):
+    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
+        "n_discs = 400 ", "n_discs = 30 ")
+    scene = tmp_path / "iso.toml"
+    scene.write_text(text)
+    h5 = tmp_path / "iso.h5"
+    assert subprocess.run([sys.executable, "-m", "gemlab", "run", str(scene), "--out", str(h5),
+                           "--quiet"], capture_output=True).returncode == 0
+    res = subprocess.run([sys.executable, "-m", "gemlab", "report", str(h5)],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "cyclic report needs" in res.stderr
