@@ -22,7 +22,7 @@ BLOCK_DONE = 2
 NOT_FINITE = 3
 CYCLE = 4
 
-CYCLE_RATIO = 0.05   # |dX_k + dX_k-1| / |dX_k| (sum over supported grains) below this ...
+CYCLE_RATIO = 0.1    # |dX_k + dX_k-1| / |dX_k| (sum over supported grains) below this ...
 CYCLE_RUN = 64       # ... in this many successive iterations is a two-cycle
 
 CASE_A, CASE_B, CASE_C, CASE_D = 0, 1, 2, 3
