@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import continue_from, make, solve_all, strain_stage, wall_forces
+from conftest import make, solve_all, strain_stage, wall_forces
 from gem.solver import GEMSolver
 from granular import energy
 from granular.protocols import programme

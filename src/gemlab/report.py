@@ -181,6 +181,12 @@ def _force_network(ax, rf, idx, title):
     ax.set_ylabel("y [cm]")
 
 
+def _save(plt, fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
 def _numbered(ax, xv, yv, ks, every=10):
     for xx, yy, k in zip(xv, yv, ks):
         if k % every == 0 or k == 1:
@@ -207,18 +213,14 @@ def cyclic_report(run_path, out_dir) -> dict:
         ax.set_ylabel("shear stress q = (s1 - s2)/2 [dyn/cm]")
         ax.set_title("Effective stress path (Fig. 6); numbers: loading steps")
         ax.set_xlim(left=0)
-        fig.tight_layout()
-        fig.savefig(out / "fig6_stress_path.png", dpi=150)
-        plt.close(fig)
+        _save(plt, fig, out / "fig6_stress_path.png")
         fig, ax = plt.subplots(figsize=(6, 4.5))
         ax.plot(100 * d["gamma_c"], d["q"], "-o", ms=2, lw=0.8)
         _numbered(ax, 100 * d["gamma_c"], d["q"], d["k"])
         ax.set_xlabel("shear strain gamma = eps1 - eps2 from the start of cycling [%]")
         ax.set_ylabel("shear stress q [dyn/cm]")
         ax.set_title("Stress-strain relationship (Fig. 7); numbers: loading steps")
-        fig.tight_layout()
-        fig.savefig(out / "fig7_stress_strain.png", dpi=150)
-        plt.close(fig)
+        _save(plt, fig, out / "fig7_stress_strain.png")
         # Fig. 9
         fig, ax = plt.subplots(figsize=(6, 4.5))
         ax.plot(d["k"], np.cumsum(d["dD_balance"]) / sigma0, label="dissipation: work - stored energy")
@@ -230,9 +232,7 @@ def cyclic_report(run_path, out_dir) -> dict:
         ax.set_ylabel("energy per unit area / sigma_0 [-]")
         ax.set_title("Evolution of dissipation and work (Fig. 9)")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / "fig9_energy.png", dpi=150)
-        plt.close(fig)
+        _save(plt, fig, out / "fig9_energy.png")
         # u / sigma0, coordination, fabric
         fig, axs = plt.subplots(3, 1, figsize=(6, 7), sharex=True)
         axs[0].plot(d["k"], d["ru"])
@@ -249,9 +249,7 @@ def cyclic_report(run_path, out_dir) -> dict:
         axs[2].plot(d["k"], d["fabric_anisotropy"])
         axs[2].set_ylabel("fabric anisotropy [-]")
         axs[2].set_xlabel("loading step")
-        fig.tight_layout()
-        fig.savefig(out / "pore_pressure_fabric.png", dpi=150)
-        plt.close(fig)
+        _save(plt, fig, out / "pore_pressure_fabric.png")
         # force networks
         idx_all = d.index.to_list()
         first_idx = int(d.index[0]) - 1 if d.index[0] > 0 else int(d.index[0])
@@ -263,9 +261,7 @@ def cyclic_report(run_path, out_dir) -> dict:
         fig, axs = plt.subplots(1, len(nets), figsize=(5 * len(nets), 5.2))
         for ax, (i, t) in zip(np.atleast_1d(axs), nets):
             _force_network(ax, rf, i, t)
-        fig.tight_layout()
-        fig.savefig(out / "fig5_fig8_force_networks.png", dpi=150)
-        plt.close(fig)
+        _save(plt, fig, out / "fig5_fig8_force_networks.png")
         # Table 2 and Fig. 10
         t2 = table2(rf, d)
         t2.to_csv(out / "table2.csv", index=False)
@@ -286,9 +282,7 @@ def cyclic_report(run_path, out_dir) -> dict:
         ax.set_ylabel("N(P): contacts whose share exceeds P [-]")
         ax.set_title("Distribution of step dissipation (Fig. 10), positive Eq. 24 shares")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / "fig10_dissipation_distribution.png", dpi=150)
-        plt.close(fig)
+        _save(plt, fig, out / "fig10_dissipation_distribution.png")
         # global friction angle in cyclic mobility
         phi = None
         if ev["ru_0.9"]:
