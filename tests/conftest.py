@@ -60,13 +60,8 @@ def strain_stage(dex=0.0, dey=0.0, steps=1):
 
 def wall_forces(state):
     """Normal force on each wall [dyn] from the state's pairs."""
-    p = state.pairs
-    a = p.active()
-    N = state.n
-    f = np.zeros(4)
-    w = a[p.j[a] >= N]
-    np.add.at(f, p.j[w] - N, p.fn[w])
-    return f
+    from granular.analysis import boundary_forces
+    return boundary_forces(state)
 
 
 def solve_all(scene):

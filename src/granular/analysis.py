@@ -53,6 +53,27 @@ def contact_stress(state: State) -> np.ndarray:
     return _sym(np.sum(gx * lx), np.sum(gy * ly), np.sum(gx * ly), np.sum(gy * lx)) / A
 
 
+def boundary_forces(state: State) -> np.ndarray:
+    """Walls: (4,) normal force on each wall [dyn]; boundary discs: (N, 2) external force
+    holding each one (minus the contact forces on it) [dyn], zero for free grains."""
+    a, i, j, gx, gy = _pair_vectors(state)
+    N = state.n
+    if state.has_walls:
+        f = np.zeros(4)
+        wall = j >= N
+        np.add.at(f, j[wall] - N, state.pairs.fn[a][wall])
+        return f
+    ext = np.zeros((N, 2))
+    disc = j < N
+    # the contact force on i is -g, on j +g; the external force balances them
+    np.add.at(ext[:, 0], i[disc], gx[disc])
+    np.add.at(ext[:, 1], i[disc], gy[disc])
+    np.add.at(ext[:, 0], j[disc], -gx[disc])
+    np.add.at(ext[:, 1], j[disc], -gy[disc])
+    ext[~state.kinematic] = 0.0
+    return ext
+
+
 def boundary_stress(state: State) -> np.ndarray:
     """Stress from the boundary forces, Eq. 19: sigma_ij = -(1/A) sum_B f_(i x_j) [dyn/cm].
 
@@ -74,15 +95,8 @@ def boundary_stress(state: State) -> np.ndarray:
         py = state.x[i[wall], 1] + WALL_NY[k] * gap - c0[1]
         fx, fy = -gx[wall], -gy[wall]  # force on the grain, applied by the wall
     else:
-        kin = state.kinematic
-        ext = np.zeros((N, 2))  # external force holding each boundary disc
-        disc = j < N
-        # contact force on i is -g, on j is +g; the external force balances them
-        np.add.at(ext[:, 0], i[disc], gx[disc])
-        np.add.at(ext[:, 1], i[disc], gy[disc])
-        np.add.at(ext[:, 0], j[disc], -gx[disc])
-        np.add.at(ext[:, 1], j[disc], -gy[disc])
-        b = np.flatnonzero(kin)
+        b = np.flatnonzero(state.kinematic)
+        ext = boundary_forces(state)
         px = state.x[b, 0] - c0[0]
         py = state.x[b, 1] - c0[1]
         fx, fy = ext[b, 0], ext[b, 1]

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from granular.analysis import boundary_forces
 from granular.contact.kernels import DISSIP, SLIP, UT
 from granular.state import State
 
@@ -57,30 +58,6 @@ class Snapshot:
     e_contacts: float
     u: float | None
     void: float | None
-
-
-def boundary_forces(state: State) -> np.ndarray:
-    """Walls: (4,) normal force on each wall [dyn]; boundary discs: (N, 2) external force
-    holding each one (minus the contact forces on it) [dyn], zero for free grains."""
-    p = state.pairs
-    a = p.active()
-    N = state.n
-    if state.has_walls:
-        f = np.zeros(4)
-        wall = a[p.j[a] >= N]
-        np.add.at(f, p.j[wall] - N, p.fn[wall])
-        return f
-    ext = np.zeros((N, 2))
-    disc = a[p.j[a] < N]
-    gx = p.fn[disc] * p.nx[disc] - p.ft[disc] * p.ny[disc]
-    gy = p.fn[disc] * p.ny[disc] + p.ft[disc] * p.nx[disc]
-    # the contact force on i is -g, on j +g; the external force balances them
-    np.add.at(ext[:, 0], p.i[disc], gx)
-    np.add.at(ext[:, 1], p.i[disc], gy)
-    np.add.at(ext[:, 0], p.j[disc], -gx)
-    np.add.at(ext[:, 1], p.j[disc], -gy)
-    ext[~state.kinematic] = 0.0
-    return ext
 
 
 def contact_energy(state: State, law: np.ndarray) -> float:

@@ -162,10 +162,7 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         contacts["kind"] = rows["kind"].astype(np.int8)
     walls = {}
     if state.has_walls:
-        force = np.zeros(4)
-        wall = act[p.j[act] >= N]
-        np.add.at(force, p.j[wall] - N, p.fn[wall])
-        walls = {"position": state.wall_pos.copy(), "force": force}
+        walls = {"position": state.wall_pos.copy(), "force": analysis.boundary_forces(state)}
     return dict(scalars=s, grains=grains, contacts=contacts, walls=walls)
 
 
