@@ -19,9 +19,8 @@ def _solve_with_energy(scene, st, steps, solver=None):
     for step in steps:
         law = law_table(scene, step.friction)
         s0 = energy.snapshot(st, law)
-        we0 = energy.water_energy(st) if st.water is not None else 0.0
         solver.solve_step_inplace(st, step)
-        out.append(energy.step_energy(s0, st, law, we0))
+        out.append(energy.step_energy(s0, st, law))
     return out
 
 

@@ -96,10 +96,9 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
                                         f"|F| {res:.3g} dyn, stress err {serr:.3g}")
             law = law_table(scene, step.friction)
             start = energy.snapshot(state, law)
-            water_e0 = energy.water_energy(state) if state.water is not None else 0.0
             stats = solver.solve_step_inplace(state, step, progress=report if progress else None)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
-                en = energy.step_energy(start, state, law, water_e0)
+                en = energy.step_energy(start, state, law)
                 rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)
                 writer.append_step(**rec)

@@ -43,7 +43,8 @@ class Snapshot:
     x: (N, 2) [cm]; w: (N,) [rad]; wall_pos: (4,) [cm]; bforce: boundary forces (walls:
     (4,) normal force the grains push each wall with [dyn]; boundary discs: (N, 2) external
     force holding each disc [dyn]); keys, fn, ft, nx, ny: the pairs in contact [dyn]; area
-    [cm^2]; e_contacts [dyn cm]; u [dyn/cm^2] and void area [cm^2] (None when dry).
+    [cm^2]; e_contacts [dyn cm]; u [dyn/cm^2], void area [cm^2] and e_water [dyn cm] (None
+    when dry).
     """
     x: np.ndarray
     w: np.ndarray
@@ -58,6 +59,7 @@ class Snapshot:
     e_contacts: float
     u: float | None
     void: float | None
+    e_water: float | None
 
 
 def contact_energy(state: State, law: np.ndarray) -> float:
@@ -94,13 +96,14 @@ def snapshot(state: State, law: np.ndarray) -> Snapshot:
     p = state.pairs
     a = p.active()
     u, void = water_state(state)
+    ew = water_energy(state) if state.water is not None else None
     return Snapshot(state.x.copy(), state.w.copy(), state.wall_pos.copy(),
                     boundary_forces(state), p.keys(state.n)[a], p.fn[a].copy(),
                     p.ft[a].copy(), p.nx[a].copy(), p.ny[a].copy(), state.area(),
-                    contact_energy(state, law), u, void)
+                    contact_energy(state, law), u, void, ew)
 
 
-def step_energy(s0: Snapshot, state: State, law: np.ndarray, water_e0: float = 0.0):
+def step_energy(s0: Snapshot, state: State, law: np.ndarray):
     """The step's energy terms: (contact rows, scalars).
 
     Contact rows (arrays over the step's contacts, see the module docstring): i, j, fn, ft
@@ -111,7 +114,6 @@ def step_energy(s0: Snapshot, state: State, law: np.ndarray, water_e0: float = 0
     of start and end times the boundary's travel), dW_body, e_contacts and de_contacts,
     dD_balance = dW + dW_body (+ dW_water) - de_contacts (- de_water); with pore water also
     dW_water (work on the water, -u dV), e_water and de_water.
-    `water_e0` is the water's energy at the step's start, as `water_energy` gave it.
     """
     N = state.n
     p = state.pairs
@@ -206,8 +208,8 @@ def step_energy(s0: Snapshot, state: State, law: np.ndarray, water_e0: float = 0
         w_water = -0.5 * (s0.u + u1) * (v1 - s0.void)
         ew1 = water_energy(state)
         sc.update({"dW_water": w_water / A, "e_water": ew1 / state.area(),
-                   "de_water": (ew1 - water_e0) / A})
-        balance += w_water - (ew1 - water_e0)
+                   "de_water": (ew1 - s0.e_water) / A})
+        balance += w_water - (ew1 - s0.e_water)
     sc["dD_balance"] = balance / A
     contacts = {"i": i, "j": j, "fn": fn1, "ft": ft1, "kind": kind, "slip": slip, "du_t": du_t,
                 "du_e": du_e, "du_d": du_d, "dd": dd, "dd_iter": dd_iter}
