@@ -17,9 +17,16 @@ def test_paper_command_writes_every_part(tmp_path):
     scene.write_text(text)
     out = tmp_path / "paper"
     res = subprocess.run([sys.executable, "-m", "gemlab", "paper", "--scene", str(scene),
-                          "--out", str(out), "--quiet"], capture_output=True, text=True,
-                         timeout=600)
+                          "--out", str(out), "--quiet", "--seeds", "1,4", "--jobs", "2"],
+                         capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
+    seeds = pd.read_csv(out / "seeds.csv")
+    assert list(seeds["seed"]) == [1, 4] and (seeds["status"] == "complete").all()
+    assert (out / "seeds" / "seed_4.h5").exists()
+    first = pd.read_csv(out / "steps.csv")   # the figures come from the first seed
+    assert seeds["cyclic_steps"].iloc[0] == len(first)
+    # two seeds give two different specimens
+    assert seeds["void_ratio"].iloc[0] != seeds["void_ratio"].iloc[1]
     for f in ("fig5_fig8_force_networks.png", "fig6_stress_path.png", "fig7_stress_strain.png",
               "fig9_energy.png", "fig10_dissipation_distribution.png",
               "pore_pressure_fabric.png"):
@@ -34,12 +41,16 @@ def test_paper_command_writes_every_part(tmp_path):
     assert (abs(steps["p_total"] - 1.5e5) <= 25.0).all()       # total mean stress held
     summary = (out / "summary.md").read_text()
     assert "the paper says" in summary and "third cycle" in summary
-    # the report alone, from the run file
+    assert "Every seed of this preparation" in summary and "| 4 |" in summary
+    # the report alone, from the run files
     res = subprocess.run([sys.executable, "-m", "gemlab", "report",
-                          str(out / "small_cyclic.h5"), "--out", str(tmp_path / "again")],
+                          str(out / "small_cyclic.h5"), "--out", str(tmp_path / "again"),
+                          "--seeds", str(out / "seeds" / "seed_4.h5")],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "again" / "table2.md").read_text() == (out / "table2.md").read_text()
+    again = (tmp_path / "again" / "summary.md").read_text()
+    assert again.split("## Every seed")[1] == summary.split("## Every seed")[1]
 
 
 def test_report_refuses_a_run_without_a_cyclic_stage(tmp_path):
@@ -53,3 +64,25 @@ def test_report_refuses_a_run_without_a_cyclic_stage(tmp_path):
     res = subprocess.run([sys.executable, "-m", "gemlab", "report", str(h5)],
                          capture_output=True, text=True)
     assert res.returncode == 2 and "cyclic report needs" in res.stderr
+
+
+def test_scene_variants_hold_exactly_the_values_asked_for():
+    from gemlab.paper import parse_seeds, variant_text
+    from granular.scene import load_scene, parse_scene
+    sc = load_scene(ROOT / "scenes" / "undrained_cyclic_paper.toml")
+    v = parse_scene(variant_text(sc, seed=7, preparation_friction=15.0))
+    assert v.specimen.seed == 7 and v.materials.preparation_friction_deg == 15.0
+    assert v.stages == sc.stages and v.materials.disc_disc == sc.materials.disc_disc
+    assert parse_seeds("1-3,7") == [1, 2, 3, 7]
+
+
+def test_paper_refuses_bad_seeds_and_friction(tmp_path):
+    for args, word in ((["--seeds", "3-1"], "--seeds"), (["--seeds", "1,1"], "twice"),
+                       (["--seeds", "x"], "--seeds"),
+                       (["--preparation-friction", "95"], "--preparation-friction"),
+                       (["--jobs", "0"], "--jobs")):
+        res = subprocess.run([sys.executable, "-m", "gemlab", "paper", "--out",
+                              str(tmp_path / "p"), *args], capture_output=True, text=True,
+                             cwd=ROOT, timeout=120)
+        assert res.returncode == 2 and word in res.stderr and "Traceback" not in res.stderr
+        assert not (tmp_path / "p").exists()

@@ -24,6 +24,8 @@ CYCLE = 4
 
 CYCLE_RATIO = 0.1    # |dX_k + dX_k-1| / |dX_k| (sum over supported grains) below this ...
 CYCLE_RUN = 64       # ... in this many successive iterations is a two-cycle
+PERIOD_MAX = 16      # exact limit cycles of period 2..PERIOD_MAX are detected too ...
+PERIOD_TOL = 1e-9    # ... when the moves and the residual repeat to this relative tolerance
 
 CASE_A, CASE_B, CASE_C, CASE_D = 0, 1, 2, 3
 
@@ -453,21 +455,24 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
                      F, S, nc, last_c, dX, dX_prev, dwall, cases):
     """Release all grains, move grains and walls, update contact forces.
 
-    Returns (status, back): status NEEDS_REBUILD when some element moved more than half the
-    neighbour skin since the pair list was built, else BLOCK_DONE (go on); back is
+    Returns (status, back, moved): status NEEDS_REBUILD when some element moved more than
+    half the neighbour skin since the pair list was built, else BLOCK_DONE (go on); back is
     sum |dX_k + dX_k-1| / sum |dX_k| over the grains with two or more contacts, small when
-    the release goes back and forth (`dX_prev` keeps the last moves).
+    the release goes back and forth (`dX_prev` keeps the last moves); moved is sum |dX_k|
+    over all grains, the signature in which a limit cycle repeats.
     """
     N = x.shape[0]
     release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc, cases)
     num = 0.0
     den = 0.0
+    moved = 0.0
     for a in range(N):
         if nc[a] >= 2:
             for m in range(3):
                 num += abs(dX[a, m] + dX_prev[a, m])
                 den += abs(dX[a, m])
         for m in range(3):
+            moved += abs(dX[a, m])
             dX_prev[a, m] = dX[a, m]
     back = num / den if den > 0.0 else 1.0
     move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
@@ -483,8 +488,13 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
     for k in range(wall_pos.shape[0]):
         wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
     if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
-        return NEEDS_REBUILD, back
-    return BLOCK_DONE, back
+        return NEEDS_REBUILD, back, moved
+    return BLOCK_DONE, back, moved
+
+
+@njit(cache=True)
+def _same(a, b):
+    return abs(a - b) <= PERIOD_TOL * max(abs(a), abs(b))
 
 
 @njit(cache=True)
@@ -505,14 +515,21 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
     no number of iterations resolves (seen at alpha = 0.75): the supported grains' moves
     have nearly undone the previous ones (`back` < CYCLE_RATIO) in CYCLE_RUN successive
     iterations. A steady creep gives back near 2, a decaying oscillation of factor -l gives
-    (1 - l) / l. The caller then lowers alpha for the rest of the step (see GEMSolver).
-    `dX_prev` is a work buffer.
+    (1 - l) / l. Longer limit cycles (period 4 seen in a liquefied specimen: a contact
+    opening and closing every other pair of iterations) do not show in `back`; they are
+    caught exactly: the total move sum |dX| and the residual max F^t F repeat with a period
+    p in 2..PERIOD_MAX (and not with period 1, which a grain falling freely would give)
+    in CYCLE_RUN successive iterations. The caller then lowers alpha for the rest of the
+    step (see GEMSolver). `dX_prev` is a work buffer.
     """
     for a in range(dX_prev.shape[0]):
         for m in range(3):
             dX_prev[a, m] = 0.0
     it = 0
     run = 0
+    hist_m = np.zeros(PERIOD_MAX + 1)
+    hist_f = np.zeros(PERIOD_MAX + 1)
+    runs = np.zeros(PERIOD_MAX + 1, np.int64)
     while True:
         fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
                                         ft, law, F, S, nc, last_c, wall_force, wall_k)
@@ -528,14 +545,32 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
             return CONVERGED
         if it >= max_iter:
             return BLOCK_DONE
-        status, back = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny,
-                                        delta, fn, ft, acc, du_t, law, wall_pos, params,
-                                        x_ref, wall_ref, half_skin, F, S, nc, last_c, dX,
-                                        dX_prev, dwall, cases)
-        it += 1
-        info[0] = it
+        status, back, moved = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx,
+                                               ny, delta, fn, ft, acc, du_t, law, wall_pos,
+                                               params, x_ref, wall_ref, half_skin, F, S, nc,
+                                               last_c, dX, dX_prev, dwall, cases)
         run = run + 1 if back < CYCLE_RATIO else 0
         if run >= CYCLE_RUN:
+            info[0] = it + 1
             return CYCLE
+        # exact limit cycles: compare with the values p iterations back (ring buffer)
+        if it >= 1 and not (_same(moved, hist_m[(it - 1) % (PERIOD_MAX + 1)]) and
+                            _same(fmax, hist_f[(it - 1) % (PERIOD_MAX + 1)])):
+            for p in range(2, PERIOD_MAX + 1):
+                if it >= p and _same(moved, hist_m[(it - p) % (PERIOD_MAX + 1)]) and \
+                        _same(fmax, hist_f[(it - p) % (PERIOD_MAX + 1)]):
+                    runs[p] += 1
+                    if runs[p] >= CYCLE_RUN:
+                        info[0] = it + 1
+                        return CYCLE
+                else:
+                    runs[p] = 0
+        else:
+            for p in range(PERIOD_MAX + 1):
+                runs[p] = 0
+        hist_m[it % (PERIOD_MAX + 1)] = moved
+        hist_f[it % (PERIOD_MAX + 1)] = fmax
+        it += 1
+        info[0] = it
         if status != BLOCK_DONE:
             return status

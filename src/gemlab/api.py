@@ -53,7 +53,7 @@ def _versions() -> dict:
 
 
 def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: bool = True,
-        overwrite: bool = False):
+        overwrite: bool = False, monitor=None):
     """Run a scene and write its run file; returns the path of the run file.
 
     Parameters
@@ -62,6 +62,9 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     out : path of the HDF5 run file to write
     progress : show a progress bar (loading steps, with iterations and residual)
     overwrite : replace an existing run file
+    monitor : optional callable(done, total, iterations, residual, stress_error), called
+        about twice a second during a step and once after each step (done = completed
+        loading steps); for progress shown by another process
 
     Bad input raises InputError before any file is written. A solver failure raises after
     marking the run file "failed" with its reason; completed steps stay readable.
@@ -88,21 +91,27 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
         for step in programme(scene):
             bar.set_postfix_str(f"stage {step.stage + 1} {step.kind}")
 
-            def report(it, res, serr, bar=bar, shown=[0.0]):
+            def report(it, res, serr, bar=bar, shown=[0.0], done=state.step):
                 now = time.monotonic()
                 if now - shown[0] > 0.5:  # throttle: a step may report thousands of times
                     shown[0] = now
-                    bar.set_postfix_str(f"stage {step.stage + 1} {step.kind}: {it} it, "
-                                        f"|F| {res:.3g} dyn, stress err {serr:.3g}")
+                    if progress:
+                        bar.set_postfix_str(f"stage {step.stage + 1} {step.kind}: {it} it, "
+                                            f"|F| {res:.3g} dyn, stress err {serr:.3g}")
+                    if monitor is not None:
+                        monitor(done, total, it, res, serr)
             law = law_table(scene, step.friction)
             start = energy.snapshot(state, law)
-            stats = solver.solve_step_inplace(state, step, progress=report if progress else None)
+            stats = solver.solve_step_inplace(
+                state, step, progress=report if (progress or monitor) else None)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
                 en = energy.step_energy(start, state, law)
                 rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)
                 writer.append_step(**rec)
             bar.update(1)
+            if monitor is not None:
+                monitor(state.step, total, stats.iterations, stats.residual, stats.stress_error)
         writer.finish("complete")
     except GemlabError as e:
         writer.finish("failed", str(e))

@@ -16,7 +16,9 @@ EXAMPLES = {
     "info": "example:\n  gemlab info reports/iso.h5",
     "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
     "report": "example:\n  gemlab report reports/paper/undrained_cyclic_paper.h5 --out reports/paper",
-    "paper": "example:\n  gemlab paper --out reports/paper",
+    "paper": "examples:\n  gemlab paper --out reports/paper\n"
+             "  gemlab paper --seeds 1 --out reports/paper1          # one seed only\n"
+             "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15",
 }
 
 
@@ -65,13 +67,26 @@ def _parser() -> argparse.ArgumentParser:
                        "from a run file, without rerunning it.")
     p.add_argument("run", help="run file (HDF5) of a scene ending in a cyclic stage")
     p.add_argument("--out", help="folder for the report (default: beside the run file)")
+    p.add_argument("--seeds", nargs="+", metavar="RUN.h5", default=None,
+                   help="run files of the other seeds of the same preparation, for the seed "
+                        "table of summary.md (gemlab paper writes them to DIR/seeds/)")
 
     p = sub.add_parser("paper", help="run the paper's undrained cyclic test and report it",
                        epilog=EXAMPLES["paper"], formatter_class=fmt,
-                       description="Run scenes/undrained_cyclic_paper.toml (or --scene) with "
-                       "progress shown, then write its figures, Table 2 and summary.md.")
+                       description="Run scenes/undrained_cyclic_paper.toml (or --scene) for "
+                       "several seeds of its preparation, in parallel with progress shown; "
+                       "write the first seed's figures and Table 2, and summary.md with the "
+                       "onset of every seed. A seed that stops (no convergence) keeps its "
+                       "completed steps and is reported as stopped.")
     p.add_argument("--out", default="reports/paper", help="output folder (default reports/paper)")
     p.add_argument("--scene", default=None, help="scene to run instead of the paper's")
+    p.add_argument("--seeds", default=None,
+                   help="specimen seeds, e.g. 1-5 or 1,3,7 (default: the scene's seed and the "
+                        "next four); the first gives the figures")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="runs at once (default: the number of cores, at most the seeds)")
+    p.add_argument("--preparation-friction", type=float, default=None, metavar="DEG",
+                   help="replace the scene's materials.preparation_friction_deg [deg]")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -162,8 +177,16 @@ def _pack(args) -> int:
 def _report(args) -> int:
     from pathlib import Path
     from gemlab.report import cyclic_report
+    from granular.runfile import open_run
     out = Path(args.out) if args.out else Path(args.run).with_suffix("")
-    n = cyclic_report(args.run, out)
+    rows = None
+    if args.seeds:
+        from gemlab.paper import seed_outcome
+        for f in [args.run, *args.seeds]:
+            with open_run(f):  # a missing or unreadable file: one line, before any output
+                pass
+        rows = [seed_outcome(f) for f in [args.run, *args.seeds]]
+    n = cyclic_report(args.run, out, seeds=rows)
     _print_report(out, n)
     return 0
 
@@ -179,20 +202,42 @@ def _print_report(out, n):
 
 
 def _paper(args) -> int:
+    import os
     from pathlib import Path
-    from gemlab.api import run
-    from gemlab.report import cyclic_report
+    from gemlab.paper import parse_seeds, run_paper
     scene = Path(args.scene or "scenes/undrained_cyclic_paper.toml")
     if not scene.exists():
         raise InputError(f"{scene}: scene not found (run from the repository root, or pass "
                          "--scene)")
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else None
+    if args.preparation_friction is not None and not 0 <= args.preparation_friction < 90:
+        raise InputError(f"--preparation-friction: must be in [0, 90) deg, got "
+                         f"{args.preparation_friction:g}")
+    jobs = args.jobs if args.jobs is not None else max(1, os.cpu_count() or 1)
+    n = run_paper(scene, args.out, seeds=seeds, jobs=jobs,
+                  preparation_friction=args.preparation_friction, progress=not args.quiet)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    h5 = out / (scene.stem + ".h5")
-    run(scene, h5, progress=not args.quiet, overwrite=True)
-    n = cyclic_report(h5, out)
     _print_report(out, n)
+    for row in n["seeds"]:
+        print(f"  seed {row['seed']}: " + _seed_line(row))
+    first = n["seeds"][0]
+    if first["status"] != "complete":
+        sys.stderr.write(f"gemlab: the figures' run (seed {first['seed']}) stopped: "
+                         f"{first['reason']}\n")
+        return 1
     return 0
+
+
+def _seed_line(r) -> str:
+    def at(key):
+        k = r.get(key)
+        return f"step {k} (cycle {r[key + '_cycle']})" if k else "not reached"
+    if "cyclic_steps" not in r:
+        return f"{r['status']}: {r['reason']}"
+    stop = (f"; stopped in cyclic step {r['stopped_at']} (not converged)"
+            if r.get("stopped_at") else "")
+    return (f"e {r['void_ratio']:.3f}, Z {r['coordination']:.2f}; u/sigma_0 >= 0.9 at "
+            f"{at('ru_0.9')}; DA >= 5% at {at('da_5pct')}{stop}")
 
 
 _COMMANDS = {"run": _run, "check": _check, "info": _info, "pack": _pack, "report": _report,

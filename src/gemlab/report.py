@@ -193,8 +193,11 @@ def _numbered(ax, xv, yv, ks, every=10):
             ax.annotate(str(k), (xx, yy), fontsize=6, color="C3")
 
 
-def cyclic_report(run_path, out_dir) -> dict:
-    """Write the figures, Table 2 and summary.md of a cyclic run; returns the key numbers."""
+def cyclic_report(run_path, out_dir, seeds: list[dict] | None = None) -> dict:
+    """Write the figures, Table 2 and summary.md of a cyclic run; returns the key numbers.
+
+    seeds: rows of `gemlab.paper.seed_outcome` for every seed of the preparation (this
+    run's included); summary.md then gives the onset of each."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plt = _plt()
@@ -295,7 +298,11 @@ def cyclic_report(run_path, out_dir) -> dict:
                    "iterations": int(d["iterations"].sum()), "seconds": float(d["seconds"].sum()),
                    "max_iterations": int(d["iterations"].max()),
                    "pmax_over_50": int((t2["P_max %"] > 50).sum())}
-        (out / "summary.md").write_text(_summary(rf, d, numbers))
+        text = _summary(rf, d, numbers)
+        if seeds:
+            from gemlab.paper import seed_section
+            text += "\n" + seed_section(seeds)
+        (out / "summary.md").write_text(text)
     return numbers
 
 
@@ -321,12 +328,15 @@ def _summary(rf, d, n) -> str:
     dis = float(np.sum(d["dD_balance"]))
     work = float(np.sum(wt))
     phi = f"{n['phi_global_deg']:.1f} deg" if n["phi_global_deg"] is not None else "not reached"
+    stopped = "" if rf.status == "complete" else (
+        f"\n**This run stopped in cyclic step {n['steps'] + 1}** ({rf.status}: {rf.reason}); "
+        "everything below is from its completed steps.\n")
     return f"""# Undrained cyclic test: our run beside the paper
 
 Run file: `{rf.path}` ({rf.attrs.get('solver', '?')}, scene "{rf.attrs.get('scene_name', '?')}",
 {rf.n_grains} discs), {n['steps']} cyclic steps, sigma_0 = {n['sigma0']:.4g} dyn/cm;
 {n['iterations']:,} iterations in {n['seconds']:.0f} s (largest step: {n['max_iterations']:,}).
-
+{stopped}
 | the paper says | our run | agree? |
 |---|---|---|
 | onset of liquefaction (first large changes of p' and gamma) in the third cycle | u/sigma_0 >= 0.9 first at {step(n['ru_0.9'])}; >= 0.95 at {step(n['ru_0.95'])}; double-amplitude gamma >= 5% at {step(n['da_5pct'])}; first large shear strain at {step(n['large_strain'])} | {"yes" if n['ru_0.9_cycle'] == 3 else ("no: onset in cycle " + str(n['ru_0.9_cycle']) if n['ru_0.9_cycle'] else "no: no onset")} |

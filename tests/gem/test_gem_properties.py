@@ -96,6 +96,65 @@ def test_release_two_cycle_is_broken_by_the_guard():
     assert stats.residual <= 100.0
 
 
+def _four_cycle_state(guard, max_iter):
+    """The stored liquefied state on which the release locks into an exact period-4 cycle
+    (tests/data/make_four_cycle_state.py gives its provenance)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from gem.solver import GEMSolver
+    from granular.packing import Packing
+    from granular.protocols import LoadStep
+    from granular.scene import load_scene
+    from granular.state import initial_state
+
+    data = Path(__file__).resolve().parents[1] / "data"
+    scene = load_scene(data / "four_cycle_scene.toml")
+    scene = replace(scene, solver=replace(scene.solver, cycle_guard=guard, max_iter=max_iter))
+    d = np.load(data / "four_cycle_state.npz")
+    st = initial_state(scene, Packing(d["x"], d["r"], np.zeros(len(d["r"]), bool),
+                                      tuple(d["wall_pos"])))
+    st.w[:] = d["w"]
+    st.water[:] = d["water"]
+    st.eps[:] = d["eps"]
+    keys = d["i"] * (st.n + 4) + d["j"]
+    p = st.pairs
+    pos = np.searchsorted(keys, p.keys(st.n))
+    hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == p.keys(st.n))
+    p.ft[:p.n][hit] = d["ft"][pos[hit]]
+    step = LoadStep(1, 68, "undrained_shear", d["M"], d["stress_mode"], d["target"],
+                    np.zeros(2), "test", False, True)
+    solver = GEMSolver(scene)
+    solver._law_key = "test"  # the forces already obey the test law
+    return solver, st, step
+
+
+def test_release_four_cycle_is_seen_and_broken_by_the_guard():
+    """An exact limit cycle of period 4 in a liquefied specimen: the two-cycle test alone
+    missed it and the step ran to the 5e6 cap (seed 2 of the paper scene)."""
+    from granular.errors import ConvergenceError
+    solver, st, step = _four_cycle_state(False, 20_000)
+    with pytest.raises(ConvergenceError, match="not converged") as e:
+        solver.solve_step_inplace(st, step)           # the paper's constant alpha: stuck
+    assert "at grain 17" in str(e.value)
+    solver, st, step = _four_cycle_state(True, 400_000)
+    stats = solver.solve_step_inplace(st, step)
+    assert stats.cycles >= 1 and stats.alpha < 0.75
+    assert stats.residual <= 100.0 and stats.stress_error <= 25.0
+
+
+def test_a_steady_free_fall_is_not_a_cycle():
+    """One grain without contacts moves by the same beta B / kn every iteration (period
+    1): not a limit cycle, the guard must not lower alpha for it."""
+    from conftest import make, run_steps, strain_stage
+    s, st = make(strain_stage(dex=0.0), [[0.55, 3.0]], [0.5], box=(0.0, 1.1, 0.0, 5.0),
+                 weight=1.5e3)
+    stats = run_steps(s, st)[-1]
+    assert stats.iterations > 1000                          # it fell freely for a while
+    assert abs(st.x[0, 1] - 0.5) < 0.01                     # and rests on the bottom wall
+    assert stats.cycles == 0 and stats.alpha == 0.75
+
+
 def test_numba_cache_is_reused_across_processes():
     """A second process loads the compiled iteration from numba's cache instead of adding a
     new entry (kernels that take jitted functions as arguments recompile in every process)."""

@@ -1,0 +1,264 @@
+"""`gemlab paper`: the paper's undrained cyclic test over several seeds of one preparation.
+
+The onset cycle of a 400-disc specimen is decided by its preparation (the friction during
+consolidation, hence the coordination number) more than by its void ratio, and it varies
+from seed to seed (NOTES.md). So the paper's experiment is run for several seeds of the
+shipped preparation, in parallel: the first seed's run gives the figures and Table 2, every
+seed gives a row of the seed table in summary.md (`seeds.csv`).
+
+    >>> from gemlab.paper import run_paper                        # doctest: +SKIP
+    >>> run_paper("scenes/undrained_cyclic_paper.toml", "reports/paper", seeds=[1, 2, 3])
+
+A seed whose run stops (no convergence within `solver.max_iter`) keeps its completed steps;
+its row says where it stopped and what it reached before. Variants of the scene are made by
+editing `seed = ` and `preparation_friction_deg = ` in its text, so each run file holds the
+exact scene it ran.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import queue as _queue
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granular.errors import GemlabError, InputError
+from granular.runfile import open_run
+from granular.scene import Scene, load_scene, parse_scene
+
+__all__ = ["variant_text", "seed_outcome", "run_paper", "parse_seeds"]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'1-5' or '1,3,7' or '2' -> list of distinct non-negative seeds, in the given order."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = (int(v) for v in part.split("-"))
+                if b < a:
+                    raise ValueError
+                out.extend(range(a, b + 1))
+            else:
+                out.append(int(part))
+    except ValueError:
+        raise InputError(f"--seeds: expected a list such as 1-5 or 1,3,7, got {text!r}") from None
+    if not out or min(out) < 0:
+        raise InputError(f"--seeds: seeds are non-negative integers, got {text!r}")
+    if len(set(out)) != len(out):
+        raise InputError(f"--seeds: a seed is listed twice in {text!r}")
+    if len(out) > 100:
+        raise InputError(f"--seeds: {len(out)} seeds; at most 100 in one command")
+    return out
+
+
+def _set_key(text: str, table: str, key: str, value: str, src: str) -> str:
+    """Replace `key = ...` inside [table] of a TOML text (or add it at the table's top)."""
+    head = re.search(rf"(?m)^\[{re.escape(table)}\][ \t]*(#.*)?$", text)
+    if head is None:
+        raise InputError(f"{src}: no [{table}] table to set {table}.{key} in")
+    end = re.search(r"(?m)^\[", text[head.end():])
+    stop = head.end() + (end.start() if end else len(text[head.end():]))
+    body = text[head.end():stop]
+    line = re.compile(rf"(?m)^([ \t]*{re.escape(key)}[ \t]*=[ \t]*)([^#\n]*?)([ \t]*(#.*)?)$")
+    if line.search(body):
+        body = line.sub(lambda m: m.group(1) + value + m.group(3), body, count=1)
+    else:
+        body = f"\n{key} = {value}" + body
+    return text[:head.end()] + body + text[stop:]
+
+
+def variant_text(scene: Scene, seed: int | None = None,
+                 preparation_friction: float | None = None) -> str:
+    """The scene's text with another specimen seed and/or preparation friction; the result
+    is parsed back and checked to hold exactly the values asked for."""
+    text, src = scene.text, scene.path or "<scene>"
+    if seed is not None:
+        if scene.specimen.packing is not None:
+            raise InputError(f"{src}: the specimen is read from a CSV packing; --seeds needs a "
+                             "generated specimen")
+        text = _set_key(text, "specimen", "seed", str(int(seed)), src)
+    if preparation_friction is not None:
+        text = _set_key(text, "materials", "preparation_friction_deg",
+                        repr(float(preparation_friction)), src)
+    base = Path(scene.path).parent if scene.path else None
+    v = parse_scene(text, src=src, base=base)
+    if seed is not None and v.specimen.seed != seed:
+        raise InputError(f"{src}: could not set specimen.seed (write it as `seed = N` in "
+                         "[specimen])")
+    if preparation_friction is not None and \
+            v.materials.preparation_friction_deg != float(preparation_friction):
+        raise InputError(f"{src}: could not set materials.preparation_friction_deg")
+    return text
+
+
+def seed_outcome(path) -> dict:
+    """One row of the seed table from a run file, complete or stopped."""
+    from gemlab.report import cyclic_table, events
+    row = {"run": str(path)}
+    with open_run(path) as rf:
+        sc = parse_scene(rf.scene_text, src=str(path))
+        row.update(seed=sc.specimen.seed,
+                   preparation_friction_deg=sc.materials.preparation_friction_deg,
+                   status=rf.status, reason=rf.reason or "", steps=rf.n_steps)
+        st = rf.steps
+        if len(st):
+            row["iterations"] = int(st["iterations"].sum())
+            row["solver_seconds"] = float(st["seconds"].sum())
+        prep = st[st["stage"] == 0]
+        if len(prep) and len(sc.stages) > 1 and int(st["stage"].max()) > 0:
+            last = prep.iloc[-1]
+            row.update(void_ratio=float(last["void_ratio"]),
+                       coordination=float(last["coordination"]),
+                       coordination_nr=float(last["coordination_nr"]),
+                       rattlers=int(last["rattlers"]))
+        try:
+            d = cyclic_table(rf)
+        except InputError:
+            return row
+        ev = events(d)
+        row.update(cyclic_steps=int(len(d)), final_ru=float(d["ru"].iloc[-1]),
+                   max_ru=float(d["ru"].max()),
+                   top_dD_step=int(d.loc[d["dD"].idxmax(), "k"]))
+        for key in ("ru_0.9", "ru_0.95", "da_5pct", "large_strain"):
+            row[key] = ev[key]
+            row[key + "_cycle"] = ev[key + "_cycle"]
+        if rf.status != "complete":
+            row["stopped_at"] = int(len(d)) + 1
+    return row
+
+
+def _run_one(text, src, base, out, seed, q):
+    """Worker: one seed's run; progress goes to the parent through q."""
+    from gemlab.api import run
+    scene = parse_scene(text, src=src, base=base)
+
+    def monitor(done, total, it, res, serr):
+        q.put((seed, done, total, it, res, serr))
+    try:
+        run(scene, out, progress=False, overwrite=True, monitor=monitor)
+        return seed, None
+    except GemlabError as e:
+        return seed, str(e)
+
+
+def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int = 2,
+              preparation_friction: float | None = None, progress: bool = True) -> dict:
+    """Run the scene for each seed (the first seed's run file is DIR/<scene>.h5, the others
+    DIR/seeds/seed_<k>.h5), in `jobs` processes, and write the report of the first seed
+    with the seed table. Returns the report's key numbers plus "seeds" (the table rows) and
+    "failed" (seed -> reason)."""
+    from gemlab.report import cyclic_report
+    scene = load_scene(scene_path)
+    if seeds is None:
+        seeds = [scene.specimen.seed + k for k in range(5)]
+    if jobs < 1:
+        raise InputError(f"--jobs: must be at least 1, got {jobs}")
+    texts = {s: variant_text(scene, seed=s, preparation_friction=preparation_friction)
+             for s in seeds}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {seeds[0]: out / f"{Path(scene_path).stem}.h5"}
+    if len(seeds) > 1:
+        (out / "seeds").mkdir(exist_ok=True)
+        paths.update({s: out / "seeds" / f"seed_{s}.h5" for s in seeds[1:]})
+    base = Path(scene.path).parent if scene.path else None
+    failed = _run_all(texts, paths, base, scene.path or "<scene>", jobs, progress)
+    rows = [seed_outcome(paths[s]) for s in seeds]
+    table = pd.DataFrame(rows)
+    table.to_csv(out / "seeds.csv", index=False)
+    n = cyclic_report(paths[seeds[0]], out, seeds=rows)
+    n["seeds"], n["failed"] = rows, failed
+    return n
+
+
+def _run_all(texts, paths, base, src, jobs, progress) -> dict:
+    from tqdm import tqdm
+    order = list(texts)
+    bars = {}
+    if progress:
+        for k, s in enumerate(order):
+            bars[s] = tqdm(total=None, position=k, unit="step", file=sys.stderr,
+                           dynamic_ncols=True, desc=f"seed {s}", leave=True)
+    failed: dict[int, str] = {}
+    ctx = mp.get_context("spawn")  # numba and h5py are not fork-safe
+    with ctx.Manager() as manager:
+        q = manager.Queue()
+        with cf.ProcessPoolExecutor(max_workers=min(jobs, len(order)), mp_context=ctx) as ex:
+            futs = [ex.submit(_run_one, texts[s], src, base, paths[s], s, q) for s in order]
+            pending = set(futs)
+            try:
+                while pending:
+                    try:
+                        seed, done, total, it, res, serr = q.get(timeout=0.5)
+                        if seed in bars:
+                            b = bars[seed]
+                            b.total = total
+                            b.n = done
+                            b.set_postfix_str(f"step {done + 1}: {it} it, |F| {res:.3g} dyn, "
+                                              f"stress err {serr:.3g}", refresh=True)
+                    except _queue.Empty:
+                        pass
+                    for f in [f for f in pending if f.done()]:
+                        pending.discard(f)
+                        seed, err = f.result()
+                        if err:
+                            failed[seed] = err
+                            if seed in bars:
+                                bars[seed].set_postfix_str("stopped: " + err[:60], refresh=True)
+            except KeyboardInterrupt:
+                for f in pending:
+                    f.cancel()
+                raise
+            finally:
+                for b in bars.values():
+                    b.close()
+    return failed
+
+
+def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
+    """The seed table of summary.md and what it says about the onset cycle."""
+    def at(r, key):
+        k = r.get(key)
+        if k is None or (isinstance(k, float) and np.isnan(k)):
+            return "-"
+        return f"{int(k)} (c{int(r[key + '_cycle'])})"
+
+    def num(r, key, fmt):
+        v = r.get(key)
+        return "-" if v is None or (isinstance(v, float) and np.isnan(v)) else format(v, fmt)
+    fr = {r.get("preparation_friction_deg") for r in rows}
+    lines = [f"## Every seed of this preparation (preparation friction "
+             f"{', '.join(f'{f:g}' for f in fr if f is not None)} deg)", "",
+             "Steps are cyclic steps (cycle in brackets). e, Z: at sigma_0 after consolidation; "
+             "Z_nr: without rattlers.", "",
+             "| seed | e | Z | Z_nr | rattlers | u/s0 >= 0.9 | u/s0 >= 0.95 | DA >= 5% | "
+             "first large strain | max u/s0 | run |", "|" + "---|" * 11]
+    for r in rows:
+        if r.get("status") == "complete":
+            how = f"complete, {r.get('iterations', 0):,} it, {r.get('solver_seconds', 0):.0f} s"
+        elif r.get("stopped_at"):
+            how = f"stopped in cyclic step {r['stopped_at']} (not converged)"
+        else:
+            how = f"{r.get('status')}: {r.get('reason', '')[:80]}"
+        lines.append(f"| {r['seed']} | {num(r, 'void_ratio', '.3f')} | "
+                     f"{num(r, 'coordination', '.2f')} | {num(r, 'coordination_nr', '.2f')} | "
+                     f"{r.get('rattlers', '-')} | {at(r, 'ru_0.9')} | {at(r, 'ru_0.95')} | "
+                     f"{at(r, 'da_5pct')} | {at(r, 'large_strain')} | "
+                     f"{num(r, 'max_ru', '.2f')} | {how} |")
+    cyc = [r.get("ru_0.9_cycle") for r in rows]
+    reached = [int(c) for c in cyc if c is not None and not (isinstance(c, float) and np.isnan(c))]
+    n3 = sum(c == paper_cycle for c in reached)
+    counts = ", ".join(f"cycle {c}: {reached.count(c)}" for c in sorted(set(reached)))
+    lines += ["", f"Onset (u/sigma_0 >= 0.9) in cycle {paper_cycle}, as in the paper: {n3} of "
+              f"{len(rows)} seeds; onset cycles {counts or 'none'}; no onset in four cycles: "
+              f"{len(rows) - len(reached)}. "
+              + ("The onset cycle of this preparation is not a property of the preparation "
+                 "alone: it moves with the seed." if len(set(reached)) > 1 or
+                 (reached and len(reached) < len(rows)) else ""), ""]
+    return "\n".join(lines)
