@@ -82,9 +82,9 @@ def test_bad_scene_exit_2_one_line_no_file(tmp_path):
 def test_missing_arguments_and_help():
     res = gemlab("run")
     assert res.returncode == 2 and "Traceback" not in res.stderr
-    for cmd in ("run", "check", "info", "pack"):
+    for cmd in ("run", "check", "info", "pack", "report", "paper"):
         res = gemlab(cmd, "--help")
-        assert res.returncode == 0 and "example:" in res.stdout
+        assert res.returncode == 0 and ("example:" in res.stdout or "examples:" in res.stdout)
 
 
 def test_unconverged_step_fails_clearly_and_keeps_completed_steps(small, tmp_path):

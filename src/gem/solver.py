@@ -20,7 +20,8 @@ from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
-from granular.state import N_WALLS, State, default_skin, law_table
+from granular.state import (N_WALLS, State, boundary_increment, default_skin,
+                            drainage_inplace, law_table)
 
 BLOCK = 4096  # iterations per numba call between progress reports
 CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle
@@ -45,19 +46,11 @@ class StepStats:
     alpha: float
     cycles: int
 
-
-def _drainage_inplace(state: State, undrained: bool) -> None:
-    """Pore water between steps: a drained step lets u go to zero; the first undrained step
-    after it takes the current void area as the reference where u = 0 (paper: zero pore
-    pressure in the initial state)."""
-    w = state.water
-    if not undrained:
-        w[2] = np.nan
-        w[3] = 0.0
-    elif np.isnan(w[2]):
-        W, H = state.box_size()
-        w[2] = W * H - w[1]
-        w[3] = 0.0
+    def scalars(self) -> dict:
+        """GEM's own columns of the record (granular.record.SOLVER_SCALARS["gem"])."""
+        return {"case_a": int(self.cases[0]), "case_b": int(self.cases[1]),
+                "case_c": int(self.cases[2]), "case_d": int(self.cases[3]),
+                "alpha": self.alpha, "cycles": self.cycles}
 
 
 class GEMSolver:
@@ -117,7 +110,7 @@ class GEMSolver:
             self._law_key = step.friction
         p.reset_accumulators_inplace()
         if state.water is not None:
-            _drainage_inplace(state, step.undrained)
+            drainage_inplace(state, step.undrained)
         size0 = state.box_size() if state.has_walls else None
         self._apply_boundary_increment_inplace(state, step, law)
         p = state.pairs = rebuild(state.pairs, state.x, state.r, state.wall_pos, n_walls, skin, law)
@@ -201,20 +194,7 @@ class GEMSolver:
         de = step.d_eps
         if not de.any():
             return
-        N = state.n
-        dX = np.zeros((N, 3))
-        dwall = np.zeros(N_WALLS)
-        if state.has_walls:
-            W, H = state.box_size()
-            # compression positive: the width shrinks by de_x W (log strain: W' = W exp(-de_x))
-            hx = 0.5 * W * (1.0 - np.exp(-de[0]))
-            hy = 0.5 * H * (1.0 - np.exp(-de[1]))
-            dwall[:] = (hx, -hx, hy, -hy)
-        kin = state.kinematic
-        if kin.any():
-            d = state.x[kin] - state.centre
-            dX[kin, 0] = -(1.0 - np.exp(-de[0])) * d[:, 0]
-            dX[kin, 1] = -(1.0 - np.exp(-de[1])) * d[:, 1]
+        dX, dwall = boundary_increment(state, de)
         p = state.pairs
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
                           p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du)

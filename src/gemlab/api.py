@@ -31,10 +31,20 @@ from granular.state import initial_state, law_table
 __all__ = ["load_scene", "run", "open_run", "make_solver"]
 
 
-def make_solver(scene: Scene):
-    """The solver the scene asks for (`solver.method`)."""
-    from gem.solver import GEMSolver
-    return GEMSolver(scene)
+def make_solver(scene: Scene, state=None):
+    """The solver the scene names (`solver.name`: gem, dem or pymunk), for a run from
+    `state` (the DEM takes its masses and critical time step from it)."""
+    name = scene.solver.name
+    if name == "gem":
+        from gem.solver import GEMSolver
+        return GEMSolver(scene)
+    if name == "dem":
+        from dem_reference.solver import DEMSolver
+        if state is None:
+            state = initial_state(scene)
+        return DEMSolver(scene, state)
+    raise InputError(f"{scene.path or scene.name}: solver.name: \"{name}\" is not available "
+                     "yet (known and working: gem, dem)")
 
 
 def _versions() -> dict:
@@ -53,7 +63,7 @@ def _versions() -> dict:
 
 
 def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: bool = True,
-        overwrite: bool = False, monitor=None):
+        overwrite: bool = False, monitor=None, solver: str | None = None):
     """Run a scene and write its run file; returns the path of the run file.
 
     Parameters
@@ -62,6 +72,7 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     out : path of the HDF5 run file to write
     progress : show a progress bar (loading steps, with iterations and residual)
     overwrite : replace an existing run file
+    solver : run with this solver instead of the scene's (gem, dem, pymunk)
     monitor : optional callable(done, total, iterations, residual, stress_error), called
         about twice a second during a step and once after each step (done = completed
         loading steps); for progress shown by another process
@@ -71,15 +82,18 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
+    if solver is not None:
+        scene = scene.with_solver(solver)
     out = Path(out)
     if out.exists() and not overwrite:
         raise InputError(f"{out}: run file exists (pass --overwrite to replace it)")
     if not out.parent.exists():
         raise InputError(f"{out}: folder {out.parent} does not exist")
     state = initial_state(scene)
-    solver = make_solver(scene)
+    solver = make_solver(scene, state)
     total = count_steps(scene)
-    attrs = {"solver": solver.name, "scene_name": scene.name, **_versions()}
+    attrs = {"solver": solver.name, "solver_kind": scene.solver.name, "scene_name": scene.name,
+             **_versions()}
     # the file says "running" until finish(): a crash never leaves it looking complete
     try:
         writer = RunWriter(out, scene_text=scene.text, attrs=attrs, **record.fields(scene, state))

@@ -11,7 +11,8 @@ import sys
 from granular.errors import GemlabError, InputError
 
 EXAMPLES = {
-    "run": "example:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5",
+    "run": "examples:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5\n"
+           "  gemlab run scenes/isotropic_paper.toml --solver dem --out reports/iso_dem.h5",
     "check": "example:\n  gemlab check scenes/isotropic_paper.toml",
     "info": "example:\n  gemlab info reports/iso.h5",
     "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
@@ -44,6 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run file to write (HDF5)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--solver", choices=("gem", "dem", "pymunk"), default=None,
+                   help="run with this solver instead of the scene's solver.name")
 
     p = sub.add_parser("check", help="validate a scene file", epilog=EXAMPLES["check"],
                        formatter_class=fmt, description="Validate a scene and build its packing; "
@@ -117,7 +120,8 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     from gemlab.api import run
     from granular.runfile import open_run
-    out = run(args.scene, args.out, progress=not args.quiet, overwrite=args.overwrite)
+    out = run(args.scene, args.out, progress=not args.quiet, overwrite=args.overwrite,
+              solver=args.solver)
     with open_run(out) as rf:
         last = rf.steps.iloc[-1]
         print(f"{out}: {rf.n_steps} steps, status {rf.status}; last step: p = {last['p']:.5g} "

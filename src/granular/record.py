@@ -21,17 +21,11 @@ from granular.state import State
 SCALARS = {
     "stage": ("-", "stage index (0-based)"),
     "stage_step": ("-", "step index within its stage (0-based)"),
-    "iterations": ("-", "solver iterations of the step"),
-    "residual": ("dyn", "max sqrt(F^t F) over free grains at the end of the step"),
+    "iterations": ("-", "solver iterations of the step (GEM: Jacobi iterations; DEM: time steps)"),
+    "residual": ("dyn", "max sqrt(F^t F) over free grains at the end of the step, F = (f_x, f_y, moment / r) unbalanced"),
     "worst_grain": ("-", "grain with the largest residual"),
     "stress_error": ("dyn/cm", "largest |target - s| over stress-controlled modes"),
-    "case_a": ("-", "releases by case a (S regular), summed over iterations"),
-    "case_b": ("-", "releases by case b (no contact)"),
-    "case_c": ("-", "releases by case c (one contact)"),
-    "case_d": ("-", "releases by case d (S singular, two or more contacts)"),
     "rebuilds": ("-", "pair-list rebuilds in the step"),
-    "alpha": ("-", "release factor alpha at the end of the step (lowered after two-cycles)"),
-    "cycles": ("-", "two-cycles of the release detected and broken in the step"),
     "seconds": ("s", "wall time of the step"),
     "sigma_xx": ("dyn/cm", "boundary stress, Eq. 19, compression positive"),
     "sigma_yy": ("dyn/cm", "boundary stress, Eq. 19"),
@@ -60,6 +54,28 @@ SCALARS = {
     "fabric_xy": ("-", "fabric tensor"),
 }
 
+# what one solver alone reports: name: (unit, meaning, dtype)
+SOLVER_SCALARS = {
+    "gem": {
+        "case_a": ("-", "releases by case a (S regular), summed over iterations", np.int64),
+        "case_b": ("-", "releases by case b (no contact)", np.int64),
+        "case_c": ("-", "releases by case c (one contact)", np.int64),
+        "case_d": ("-", "releases by case d (S singular, two or more contacts)", np.int64),
+        "alpha": ("-", "release factor alpha at the end of the step (lowered after limit cycles)", np.float64),
+        "cycles": ("-", "limit cycles of the release detected and broken in the step", np.int64),
+    },
+    "dem": {
+        "dt": ("s", "time step", np.float64),
+        "time": ("s", "simulated time of the step", np.float64),
+        "mass_scale": ("-", "factor on every mass (1: none)", np.float64),
+        "unbalanced_ratio": ("-", "mean |resultant| of free grains with contacts / mean normal contact force, at the end", np.float64),
+        "kinetic_energy": ("erg", "kinetic energy at the end of the step (per unit depth)", np.float64),
+        "kinetic_ratio": ("-", "kinetic energy / elastic energy of the contacts, at the end", np.float64),
+        "e_damping": ("dyn/cm", "energy taken by the damping (local or dashpots) in the step / A", np.float64),
+        "servo_capped": ("-", "time steps in which the servo's wall travel hit servo_step_max", np.int64),
+    },
+}
+
 # energy of the step (granular.energy; paper Eqs. 21-26), densities per area inside the boundary
 ENERGY_SCALARS = {
     "dD": ("dyn/cm", "dissipation of the step, Eq. 25 (sum of Eq. 24 over contacts) / A"),
@@ -86,12 +102,17 @@ WATER_SCALARS = {
 CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
 
 
+def solver_kind(scene: Scene) -> str:
+    """Which solver's own scalars the record carries ("pymunk" reports as a DEM)."""
+    return "gem" if scene.solver.name == "gem" else "dem"
+
+
 def fields(scene: Scene, state: State) -> dict:
     """Keyword arguments for `RunWriter` declaring this scene's datasets."""
-    scalars = {k: np.int64 if k in ("stage", "stage_step", "iterations", "worst_grain", "case_a",
-                                    "case_b", "case_c", "case_d", "rebuilds", "rattlers",
-                                    "contacts", "sliding", "cycles") else np.float64
-               for k in SCALARS}
+    scalars = {k: np.int64 if k in ("stage", "stage_step", "iterations", "worst_grain",
+                                    "rebuilds", "rattlers", "contacts", "sliding")
+               else np.float64 for k in SCALARS}
+    scalars.update({k: v[2] for k, v in SOLVER_SCALARS[solver_kind(scene)].items()})
     scalars.update({k: np.float64 for k in ENERGY_SCALARS})
     if state.water is not None:
         scalars.update({k: np.float64 for k in {**WATER_SCALARS, **ENERGY_WATER_SCALARS}})
@@ -133,10 +154,8 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
     s = {
         "stage": step.stage, "stage_step": step.index, "iterations": stats.iterations,
         "residual": stats.residual, "worst_grain": stats.worst_grain,
-        "stress_error": stats.stress_error, "case_a": int(stats.cases[0]),
-        "case_b": int(stats.cases[1]), "case_c": int(stats.cases[2]),
-        "case_d": int(stats.cases[3]), "rebuilds": stats.rebuilds, "seconds": stats.seconds,
-        "alpha": stats.alpha, "cycles": stats.cycles,
+        "stress_error": stats.stress_error, "rebuilds": stats.rebuilds,
+        "seconds": stats.seconds, **stats.scalars(),
         "sigma_xx": sb[0], "sigma_yy": sb[1], "sigma_xy": sb[2],
         "sigma_c_xx": sc[0], "sigma_c_yy": sc[1], "sigma_c_xy": sc[2],
         "sigma_b_xx": sbf[0], "sigma_b_yy": sbf[1], "sigma_b_xy": sbf[2],

@@ -118,10 +118,13 @@ class Material:
 @dataclass(frozen=True)
 class Materials:
     """disc_disc and disc_wall laws; preparation_friction_deg [deg] replaces the disc-disc
-    friction during stages marked `friction = "preparation"` (None: the test friction)."""
+    friction during stages marked `friction = "preparation"` (None: the test friction);
+    density: of the grains [g/cm^3], needed by the dynamic solvers only (GEM has no mass);
+    a disc of radius r has the mass density * pi r^2 per unit depth [g]."""
     disc_disc: Material
     disc_wall: Material
     preparation_friction_deg: float | None = None
+    density: float | None = None
 
 
 @dataclass(frozen=True)
@@ -183,8 +186,12 @@ class SolverSettings:
     smallest radius); rcond_tol: reciprocal condition number below which S is singular;
     cycle_guard: lower alpha for the rest of a step when the release is caught in a
     two-cycle (false: the paper's constant alpha, whatever happens).
+    name: the solver that runs the scene: "gem", "dem" (dem_reference, settings in [dem])
+    or "pymunk"; `gemlab run --solver` overrides it. stress_tol, skin and wall_step_max
+    apply to every solver.
     """
     method: str = "jacobi"
+    name: str = "gem"
     alpha: float = 0.75
     alpha1: float = 0.5
     beta: float = 20.0
@@ -197,6 +204,43 @@ class SolverSettings:
     skin: float | None = None
     rcond_tol: float = 1e-10
     cycle_guard: bool = True
+
+
+SOLVERS = ("gem", "dem", "pymunk")
+DAMPING = ("local", "viscous", "none")
+
+
+@dataclass(frozen=True)
+class DEMSettings:
+    """The explicit DEM reference (dem_reference).
+
+    dt: time step [s] (None: safety * the critical step 2 sqrt(m_min / k_max), k_max the
+    stiffest contact's kn, m_min the lightest disc's scaled mass); safety: that fraction;
+    mass_scale: factor on every mass and moment of inertia (1: none; quasi-static runs may
+    scale, and the record states it); damping: "local" (Cundall's non-viscous damping, each
+    force component reduced by local_damping |F| against the velocity), "viscous" (contact
+    dashpots at viscous_ratio of critical damping) or "none"; unbalanced_tol: a loading step
+    ends when the mean resultant force on the free grains over the mean contact force is below
+    it, ...; kinetic_tol: ... the kinetic energy over the contacts' elastic energy is below it,
+    and the stress-controlled modes are within solver.stress_tol; max_steps: time-step cap per
+    loading step; check_every: time steps between those checks; ramp_steps: a strain increment
+    is applied as a constant boundary velocity over this many steps; servo_gain: fraction of
+    the boundary's stiffness correction (the GEM wall update with the pore water's stiffness)
+    applied per time step; servo_step_max: the largest wall travel in one time step [cm].
+    """
+    dt: float | None = None
+    safety: float = 0.2
+    mass_scale: float = 1.0
+    damping: str = "local"
+    local_damping: float = 0.7
+    viscous_ratio: float = 0.3
+    unbalanced_tol: float = 1e-3
+    kinetic_tol: float = 1e-6
+    max_steps: int = 2_000_000
+    check_every: int = 100
+    ramp_steps: int = 200
+    servo_gain: float = 0.05
+    servo_step_max: float = 1e-5
 
 
 @dataclass(frozen=True)
@@ -220,6 +264,15 @@ class Scene:
     stages: tuple
     solver: SolverSettings
     output: Output = field(default_factory=Output)
+    dem: DEMSettings | None = None
+
+    def with_solver(self, name: str) -> "Scene":
+        """The same scene run by another solver (`gemlab run --solver`)."""
+        from dataclasses import replace
+        if name not in SOLVERS:
+            raise InputError(f"--solver: unknown solver \"{name}\" (known: {', '.join(SOLVERS)})")
+        return replace(self, solver=replace(self.solver, name=name),
+                       dem=self.dem if self.dem is not None or name != "dem" else DEMSettings())
 
     @property
     def needs_rotation(self) -> bool:
@@ -284,6 +337,8 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
         pw.done()
     stages = tuple(_stage(t) for t in top.get("stages", "tables"))
     solver = _solver(top.get("solver", "table", None))
+    dt = top.get("dem", "table", None)
+    dem = _dem(dt) if dt is not None else (DEMSettings() if solver.name == "dem" else None)
     out = top.get("output", "table", None)
     output = Output()
     if out is not None:
@@ -311,7 +366,7 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
         raise InputError(f"{src}: pore_water: declared, but no stage is undrained; remove it or "
                          "add an undrained_shear stage")
     return Scene(name, text, path, specimen, materials, boundary, body, water, stages, solver,
-                 output)
+                 output, dem)
 
 
 def _specimen(t: _Table, base) -> Specimen:
@@ -364,8 +419,11 @@ def _materials(t: _Table) -> Materials:
     prep = t.get("preparation_friction_deg", float, None)
     if prep is not None and not 0 <= prep < 90:
         t.fail("preparation_friction_deg", f"must be in [0, 90), got {prep:g}")
+    rho = t.positive("density", None)
+    if rho is not None and rho > 100:
+        t.fail("density", f"must be at most 100 g/cm^3, got {rho:g}")
     t.done()
-    return Materials(dd, dw, prep)
+    return Materials(dd, dw, prep, rho)
 
 
 def _boundary(t: _Table | None) -> Boundary:
@@ -449,6 +507,9 @@ def _solver(t: _Table | None) -> SolverSettings:
     method = t.get("method", str, d.method)
     if method != "jacobi":
         t.fail("method", f"unknown method \"{method}\" (known: jacobi)")
+    name = t.get("name", str, d.name)
+    if name not in SOLVERS:
+        t.fail("name", f"unknown solver \"{name}\" (known: {', '.join(SOLVERS)})")
     vals = {}
     for key in ("alpha", "alpha1", "beta", "beta1", "accuracy", "stress_tol", "wall_alpha",
                 "wall_step_max", "rcond_tol"):
@@ -462,4 +523,40 @@ def _solver(t: _Table | None) -> SolverSettings:
     if mi < 1:
         t.fail("max_iter", f"must be at least 1, got {mi}")
     t.done()
-    return SolverSettings(method=method, max_iter=mi, skin=skin, cycle_guard=guard, **vals)
+    return SolverSettings(method=method, name=name, max_iter=mi, skin=skin, cycle_guard=guard,
+                          **vals)
+
+
+def _dem(t: _Table) -> DEMSettings:
+    d = DEMSettings()
+    dt = t.positive("dt", None)
+    safety = t.positive("safety", d.safety)
+    if safety >= 1.0:
+        t.fail("safety", f"must be below 1 (a fraction of the critical time step), got {safety:g}")
+    ms = t.positive("mass_scale", d.mass_scale)
+    damping = t.get("damping", str, d.damping)
+    if damping not in DAMPING:
+        t.fail("damping", f"unknown damping \"{damping}\" (known: {', '.join(DAMPING)})")
+    ld = t.get("local_damping", float, d.local_damping)
+    if not 0 <= ld < 1:
+        t.fail("local_damping", f"must be in [0, 1), got {ld:g}")
+    vr = t.get("viscous_ratio", float, d.viscous_ratio)
+    if not 0 <= vr <= 1:
+        t.fail("viscous_ratio", f"must be in [0, 1] (a fraction of critical damping), got {vr:g}")
+    ut = t.positive("unbalanced_tol", d.unbalanced_tol)
+    kt = t.positive("kinetic_tol", d.kinetic_tol)
+    ints = {}
+    for key, lo, hi in (("max_steps", 1, 10**10), ("check_every", 1, 10**6),
+                        ("ramp_steps", 1, 10**7)):
+        v = t.get(key, int, getattr(d, key))
+        if not lo <= v <= hi:
+            t.fail(key, f"must be between {lo} and {hi:,}, got {v}")
+        ints[key] = v
+    gain = t.positive("servo_gain", d.servo_gain)
+    if gain > 1.0:
+        t.fail("servo_gain", f"must be at most 1 (a fraction of the stiffness correction), "
+                             f"got {gain:g}")
+    smax = t.positive("servo_step_max", d.servo_step_max)
+    t.done()
+    return DEMSettings(dt, safety, ms, damping, ld, vr, ut, kt, servo_gain=gain,
+                       servo_step_max=smax, **ints)

@@ -156,3 +156,40 @@ def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
         water = np.array([scene.pore_water.bulk_modulus, solid, np.nan, 0.0])
     return State(x, np.zeros(len(r)), r, kin, body, wall, has_walls, pairs, np.zeros(2), 0,
                  centre, water)
+
+
+def drainage_inplace(state: State, undrained: bool) -> None:
+    """Pore water between steps: a drained step lets u go to zero; the first undrained step
+    after it takes the current void area as the reference where u = 0 (paper: zero pore
+    pressure in the initial state)."""
+    w = state.water
+    if not undrained:
+        w[2] = np.nan
+        w[3] = 0.0
+    elif np.isnan(w[2]):
+        W, H = state.box_size()
+        w[2] = W * H - w[1]
+        w[3] = 0.0
+
+
+def boundary_increment(state: State, d_eps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The boundary motion of a strain increment d_eps = (de_x, de_y) (logarithmic,
+    compression positive): (dX (N, 3) of the boundary discs by Eq. 16, zero for free
+    grains; dwall (4,) wall travel, positive along +x or +y). Every solver applies it:
+    GEM at once at the step's start, the DEM as a velocity over its ramp."""
+    de = np.asarray(d_eps, float)
+    N = state.n
+    dX = np.zeros((N, 3))
+    dwall = np.zeros(N_WALLS)
+    if state.has_walls:
+        W, H = state.box_size()
+        # the width shrinks by de_x W (log strain: W' = W exp(-de_x))
+        hx = 0.5 * W * (1.0 - np.exp(-de[0]))
+        hy = 0.5 * H * (1.0 - np.exp(-de[1]))
+        dwall[:] = (hx, -hx, hy, -hy)
+    kin = state.kinematic
+    if kin.any():
+        d = state.x[kin] - state.centre
+        dX[kin, 0] = -(1.0 - np.exp(-de[0])) * d[:, 0]
+        dX[kin, 1] = -(1.0 - np.exp(-de[1])) * d[:, 1]
+    return dX, dwall

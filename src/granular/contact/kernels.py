@@ -204,3 +204,45 @@ def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
         pn, pt, s = apply_law(delta[c], 0.0, ft[c], row)
         fn[c] = pn
         ft[c] = pt
+
+
+@njit(cache=True)
+def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                    law, acc, du_t):
+    """Move all grains and walls, then update every contact force from the motion of both
+    elements (Eq. 21 for the tangential part) and apply no tension and the Coulomb cap.
+
+    du_t = (dx_i - dx_j).t + r_i dw_i + r_j dw_j with t of the contact before the move;
+    wall motion is along the wall's normal and adds nothing to du_t. `acc` accumulates per
+    pair the Coulomb slip, the energy dissipated (cap * slip; p_t^2 / 2 kt when an opening
+    contact drops its tangential force) and du_t while in contact (columns SLIP, DISSIP,
+    UT); `du_t` is a work buffer.
+    """
+    N = x.shape[0]
+    for k in range(dwall.shape[0]):
+        wall_pos[k] += dwall[k]
+    for c in range(n_pairs):
+        i = pi[c]
+        j = pj[c]
+        tx = -ny[c]
+        ty = nx[c]
+        du = dX[i, 0] * tx + dX[i, 1] * ty + dX[i, 2]
+        if j < N:
+            du += -dX[j, 0] * tx - dX[j, 1] * ty + dX[j, 2]
+        du_t[c] = du
+        if delta[c] > 0.0:
+            acc[c, UT] += du
+    for a in range(N):
+        x[a, 0] += dX[a, 0]
+        x[a, 1] += dX[a, 1]
+        w[a] += dX[a, 2] / r[a]
+    pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta)
+    for c in range(n_pairs):
+        row = law[contact_class(pj[c], N)]
+        pn, pt, s = apply_law(delta[c], du_t[c], ft[c], row)
+        if delta[c] <= 0.0 and ft[c] != 0.0 and row[1] > 0.0:
+            acc[c, DISSIP] += 0.5 * ft[c] * ft[c] / row[1]
+        acc[c, SLIP] += abs(s)
+        acc[c, DISSIP] += abs(pt) * abs(s)
+        fn[c] = pn
+        ft[c] = pt

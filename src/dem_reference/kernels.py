@@ -1,0 +1,296 @@
+"""Explicit DEM kernels (Cundall-Strack), numba on flat float64 arrays.
+
+Leapfrog central differences, as in Cundall and Strack (1979): with positions at t and
+velocities at t - dt/2, each time step
+1. assembles the resultant force and moment on every grain from the contact forces at t
+   (the shared law's elastic forces, plus contact dashpots when damping is viscous) and
+   the body force;
+2. updates the boundary (the shared wall kernels: the servo correction, and the ramp of a
+   strain increment);
+3. updates velocities to t + dt/2 (with Cundall's local damping when chosen) and moves
+   every grain by v dt, r omega dt;
+4. updates every contact force from that motion with the shared `move_and_update` (the
+   same incremental tangential law, no tension, Coulomb cap and per-contact dissipation
+   bookkeeping as GEM).
+
+Sign conventions are those of `granular.contact.kernels`: n from disc i to the contact,
+t = (-n_y, n_x); the force on i from a contact is -(p_n n + p_t t) and its moment -r_i p_t;
+the force on j is +(p_n n + p_t t) with the moment -r_j p_t.
+"""
+import numpy as np
+from numba import njit
+
+from granular.boundary.kernels import boundary_update
+from granular.contact.kernels import WALL_NX, WALL_NY, contact_class, move_and_update
+
+CONVERGED = 0
+NEEDS_REBUILD = 1
+BLOCK_DONE = 2
+NOT_FINITE = 3
+TOO_FAST = 4
+
+DAMP_NONE, DAMP_LOCAL, DAMP_VISCOUS = 0, 1, 2
+
+
+@njit(cache=True)
+def resultants(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, v, om, r, m, wall_vel,
+               visc, F, Fd, wall_fd, wall_force, wall_k, nc):
+    """Resultant force and moment of every grain at the current positions; returns the
+    contacts' elastic energy [erg].
+
+    F[a] = (f_x, f_y, moment / r_a) [dyn], dashpots included; Fd[a]: the dashpots' part of
+    it, and wall_fd[k] the dashpots' force on wall k along its axis (for the damping
+    energy, taken with mid-step velocities in `integrate`); wall_force[k]: normal force the
+    grains push wall k with [dyn]; wall_k[k]: the sum of kn of its contacts [dyn/cm]; nc:
+    contacts per grain. visc = viscous_ratio (0: no dashpots): each touching contact has a
+    normal dashpot 2 visc sqrt(m_eff kn) and, while it sticks, a tangential one with kt; the
+    total normal force is kept compressive.
+    """
+    N = F.shape[0]
+    for a in range(N):
+        F[a, 0] = body[a, 0]
+        F[a, 1] = body[a, 1]
+        F[a, 2] = 0.0
+        Fd[a, 0] = 0.0
+        Fd[a, 1] = 0.0
+        Fd[a, 2] = 0.0
+        nc[a] = 0
+    for k in range(wall_force.shape[0]):
+        wall_force[k] = 0.0
+        wall_k[k] = 0.0
+        wall_fd[k] = 0.0
+    elastic = 0.0
+    for c in range(n_pairs):
+        if delta[c] <= 0.0:
+            continue
+        i = pi[c]
+        j = pj[c]
+        cls = contact_class(j, N)
+        kn = law[cls, 0]
+        kt = law[cls, 1]
+        cx = nx[c]
+        cy = ny[c]
+        tx = -cy
+        ty = cx
+        pn = fn[c]
+        pt = ft[c]
+        elastic += 0.5 * pn * pn / kn
+        if kt > 0.0:
+            elastic += 0.5 * pt * pt / kt
+        if visc > 0.0:
+            # relative velocity of i against j at the contact (approach positive along n)
+            if j < N:
+                rvx = v[i, 0] - v[j, 0]
+                rvy = v[i, 1] - v[j, 1]
+                meff = m[i] * m[j] / (m[i] + m[j])
+                vt = rvx * tx + rvy * ty + r[i] * om[i] + r[j] * om[j]
+            else:
+                k = j - N
+                rvx = v[i, 0] - wall_vel[k] * abs(WALL_NX[k])
+                rvy = v[i, 1] - wall_vel[k] * abs(WALL_NY[k])
+                meff = m[i]
+                vt = rvx * tx + rvy * ty + r[i] * om[i]
+            vn = rvx * cx + rvy * cy
+            dn = 2.0 * visc * np.sqrt(meff * kn) * vn
+            if pn + dn < 0.0:
+                dn = -pn
+            dtg = 0.0
+            cap = fn[c] * law[cls, 2] + law[cls, 3]
+            if kt > 0.0 and abs(ft[c]) < cap:
+                dtg = 2.0 * visc * np.sqrt(meff * kt) * vt
+            pn += dn
+            pt += dtg
+            hx = dn * cx + dtg * tx
+            hy = dn * cy + dtg * ty
+            Fd[i, 0] -= hx
+            Fd[i, 1] -= hy
+            Fd[i, 2] -= dtg
+            if j < N:
+                Fd[j, 0] += hx
+                Fd[j, 1] += hy
+                Fd[j, 2] -= dtg
+            else:
+                k = j - N
+                wall_fd[k] += hx * abs(WALL_NX[k]) + hy * abs(WALL_NY[k])
+        gx = pn * cx + pt * tx
+        gy = pn * cy + pt * ty
+        F[i, 0] -= gx
+        F[i, 1] -= gy
+        F[i, 2] -= pt
+        nc[i] += 1
+        if j < N:
+            F[j, 0] += gx
+            F[j, 1] += gy
+            F[j, 2] -= pt
+            nc[j] += 1
+        else:
+            k = j - N
+            wall_force[k] += fn[c]
+            wall_k[k] += kn
+    return elastic
+
+
+@njit(cache=True)
+def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX):
+    """Velocities to t + dt/2 and the moves dX = (v dt, r omega dt) [cm]; returns
+    (energy the damping took in this step [erg] >= 0, kinetic energy at t + dt/2 [erg],
+    largest |dX| / r, its grain). local = Cundall's coefficient (0: none): each component's
+    force is reduced by local |F| against its velocity. The damping forces (local, and the
+    dashpots' Fd) do the work f.(v_old + v_new)/2 dt: the leapfrog's work over the step."""
+    N = F.shape[0]
+    damp = 0.0
+    kin = 0.0
+    worst = 0.0
+    wa = -1
+    for a in range(N):
+        if kinematic[a]:
+            v[a, 0] = 0.0
+            v[a, 1] = 0.0
+            om[a] = 0.0
+            dX[a, 0] = 0.0
+            dX[a, 1] = 0.0
+            dX[a, 2] = 0.0
+            continue
+        inertia = 0.5 * m[a] * r[a] * r[a]
+        for k in range(3):
+            f = F[a, k]
+            vel = v[a, k] if k < 2 else om[a] * r[a]
+            fdamp = Fd[a, k]
+            if local > 0.0 and vel != 0.0:
+                fl = local * abs(f)
+                fl = -fl if vel > 0.0 else fl
+                f += fl
+                fdamp += fl
+            if k < 2:
+                v[a, k] += dt * f / m[a]
+                new = v[a, k]
+            else:
+                om[a] += dt * f * r[a] / inertia
+                new = om[a] * r[a]
+            damp -= fdamp * 0.5 * (vel + new) * dt
+        dX[a, 0] = v[a, 0] * dt
+        dX[a, 1] = v[a, 1] * dt
+        dX[a, 2] = om[a] * r[a] * dt
+        kin += 0.5 * m[a] * (v[a, 0] * v[a, 0] + v[a, 1] * v[a, 1]) \
+            + 0.5 * inertia * om[a] * om[a]
+        s = np.sqrt(dX[a, 0] * dX[a, 0] + dX[a, 1] * dX[a, 1]) / r[a]
+        if not np.isfinite(s):
+            s = np.inf
+        if s > worst:
+            worst = s
+            wa = a
+    return damp, kin, worst, wa
+
+
+@njit(cache=True)
+def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx, ny, delta,
+              fn, ft, acc, du_t, law, wall_pos, wall_vel, Minv, stress_mode, target, wparams,
+              water, dt, local, visc, ramp_dX, ramp_dwall, ramp_left, max_steps, check_every,
+              unbalanced_tol, kinetic_tol, stress_tol, x_ref, wall_ref, half_skin,
+              F, Fd, wall_fd, wall_force, wall_k, nc, dX, dwall, sigma, err, info):
+    """Up to `max_steps` time steps of one loading step; returns a status and writes
+    info = (steps done, unbalanced ratio, kinetic energy, stress error, residual [dyn],
+    worst grain, damping energy [erg], elastic energy [erg], servo-capped steps,
+    ramp steps left).
+
+    The step has converged when the ramp is done and, at a check (every `check_every`
+    steps), the mean resultant |F| over the free grains with contacts over the mean normal
+    contact force is below unbalanced_tol, the kinetic energy over the elastic energy below
+    kinetic_tol and the stress error within stress_tol. TOO_FAST: a grain moved more than a
+    tenth of its radius in one step (the integration has blown up); NOT_FINITE likewise.
+    """
+    N = x.shape[0]
+    e_damp = info[6]
+    capped = info[8]
+    for s in range(max_steps):
+        elastic = resultants(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, v, om, r, m,
+                             wall_vel, visc, F, Fd, wall_fd, wall_force, wall_k, nc)
+        serr = boundary_update(boundary, wall_force, wall_k, wall_pos, Minv, stress_mode,
+                               target, wparams, water, sigma, err, dwall)
+        big = 0.0
+        for k in range(dwall.shape[0]):
+            big = max(big, abs(dwall[k]))
+        if big >= wparams[1] * (1.0 - 1e-12) and big > 0.0:
+            capped += 1
+        if ramp_left > 0:
+            for k in range(dwall.shape[0]):
+                dwall[k] += ramp_dwall[k]
+        damp, kin, fastest, fa = integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX)
+        for k in range(dwall.shape[0]):  # the dashpots' reaction on moving walls
+            damp -= wall_fd[k] * dwall[k]
+        if ramp_left > 0:
+            for a in range(N):
+                if kinematic[a]:
+                    for k in range(3):
+                        dX[a, k] = ramp_dX[a, k]
+            ramp_left -= 1
+        e_damp += damp
+        for k in range(dwall.shape[0]):
+            wall_vel[k] = dwall[k] / dt
+        info[0] = s + 1
+        info[2] = kin
+        info[3] = serr
+        info[6] = e_damp
+        info[7] = elastic
+        info[8] = capped
+        info[9] = ramp_left
+        if not (np.isfinite(kin) and np.isfinite(serr) and np.isfinite(elastic)):
+            info[5] = fa
+            return NOT_FINITE
+        if fastest > 0.1:
+            info[5] = fa
+            return TOO_FAST
+        move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                        law, acc, du_t)
+        if (s + 1) % check_every == 0:
+            ratio, res, worst = unbalance(F, kinematic, nc, fn, delta, n_pairs, r)
+            info[1] = ratio
+            info[4] = res
+            info[5] = worst
+            if ramp_left == 0 and ratio <= unbalanced_tol and serr <= stress_tol and \
+                    kin <= kinetic_tol * max(elastic, 1e-300):
+                return CONVERGED
+        # neighbour-list validity, as in GEM
+        dmax2 = 0.0
+        for a in range(N):
+            ddx = x[a, 0] - x_ref[a, 0]
+            ddy = x[a, 1] - x_ref[a, 1]
+            dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
+        dmax = np.sqrt(dmax2)
+        wmax = 0.0
+        for k in range(wall_pos.shape[0]):
+            wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
+        if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
+            return NEEDS_REBUILD
+    return BLOCK_DONE
+
+
+@njit(cache=True)
+def unbalance(F, kinematic, nc, fn, delta, n_pairs, r):
+    """(mean |F| over free grains with contacts / mean p_n over touching contacts,
+    max |F| over free grains [dyn] with F = (f_x, f_y, moment / r), its grain)."""
+    N = F.shape[0]
+    fsum = 0.0
+    nf = 0
+    res = 0.0
+    worst = 0
+    for a in range(N):
+        if kinematic[a]:
+            continue
+        f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1] + F[a, 2] * F[a, 2]
+        f = np.sqrt(f2)
+        if f > res:
+            res = f
+            worst = a
+        if nc[a] > 0:
+            fsum += np.sqrt(F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1])
+            nf += 1
+    csum = 0.0
+    ncon = 0
+    for c in range(n_pairs):
+        if delta[c] > 0.0:
+            csum += fn[c]
+            ncon += 1
+    if ncon == 0 or nf == 0:
+        return (0.0 if res == 0.0 else np.inf), res, worst
+    return (fsum / nf) / (csum / ncon), res, worst

@@ -1,0 +1,258 @@
+"""The explicit DEM reference: orchestration of `dem_reference.kernels`.
+
+`DEMSolver(scene, state)` runs the scene's loading steps as GEM does, from the same state,
+with the same contact law, pair list, boundary increments and wall kernels: only the way a
+step reaches equilibrium differs (time integration with damping instead of the release).
+A loading step ends when the grains are quasi-static (unbalanced-force ratio, kinetic
+energy and stress error within the scene's `[dem]` tolerances).
+
+    >>> from dem_reference.solver import DEMSolver                 # doctest: +SKIP
+    >>> solver = DEMSolver(scene, state)
+    >>> stats = solver.solve_step_inplace(state, step)
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from dem_reference import kernels as K
+from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED
+from granular.contact.kernels import reset_forces
+from granular.contact.pairs import rebuild
+from granular.errors import ConvergenceError, InputError, SolverError
+from granular.protocols import LoadStep
+from granular.scene import Scene
+from granular.state import (N_WALLS, State, boundary_increment, default_skin,
+                            drainage_inplace, law_table)
+
+BLOCK = 20_000  # time steps per numba call between progress reports
+
+
+@dataclass(frozen=True)
+class DEMStepStats:
+    """What the DEM reports about one loading step (the shared fields of GEM's StepStats,
+    iterations = time steps, and the DEM's own: granular.record.SOLVER_SCALARS["dem"])."""
+    iterations: int
+    residual: float
+    worst_grain: int
+    stress_error: float
+    rebuilds: int
+    seconds: float
+    dt: float
+    time: float
+    mass_scale: float
+    unbalanced_ratio: float
+    kinetic_energy: float
+    kinetic_ratio: float
+    e_damping: float
+    servo_capped: int
+
+    def scalars(self) -> dict:
+        return {"dt": self.dt, "time": self.time, "mass_scale": self.mass_scale,
+                "unbalanced_ratio": self.unbalanced_ratio,
+                "kinetic_energy": self.kinetic_energy, "kinetic_ratio": self.kinetic_ratio,
+                "e_damping": self.e_damping, "servo_capped": self.servo_capped}
+
+
+def masses(scene: Scene, r: np.ndarray) -> np.ndarray:
+    """Disc masses per unit depth [g]: density * pi r^2, times dem.mass_scale."""
+    rho = scene.materials.density
+    if rho is None:
+        raise InputError(f"{scene.path or scene.name}: materials.density: required by the "
+                         "DEM (grain density [g/cm^3]; the paper's grains: 2.53)")
+    return rho * math.pi * r ** 2 * scene.dem.mass_scale
+
+
+def critical_dt(scene: Scene, r: np.ndarray) -> float:
+    """2 sqrt(m_min / k_max) [s]: the central-difference limit of the lightest disc on the
+    stiffest contact spring (kn of disc-disc or disc-wall contacts)."""
+    m = masses(scene, r)
+    mat = scene.materials
+    kmax = max(mat.disc_disc.kn, mat.disc_wall.kn, mat.disc_disc.kt, mat.disc_wall.kt)
+    return 2.0 * math.sqrt(float(m.min()) / kmax)
+
+
+class DEMSolver:
+    """Damped explicit DEM (Cundall-Strack) on the shared scene, state and protocols.
+
+    Parameters
+    ----------
+    scene : the validated scene with its `[dem]` settings and materials.density
+    state : the state it starts from (for the masses and the critical time step); its
+        velocities start at zero (a static state, as GEM leaves it)
+    """
+
+    name = "dem-leapfrog"
+
+    def __init__(self, scene: Scene, state: State):
+        if scene.dem is None:
+            from dataclasses import replace
+
+            from granular.scene import DEMSettings
+            scene = replace(scene, dem=DEMSettings())
+        self.scene = scene
+        d = scene.dem
+        src = scene.path or scene.name
+        self.m = masses(scene, state.r)
+        self.dt_crit = critical_dt(scene, state.r)
+        if d.dt is not None and d.dt > self.dt_crit:
+            raise InputError(f"{src}: dem.dt: {d.dt:g} s is above the critical time step "
+                             f"{self.dt_crit:.4g} s (2 sqrt(m_min / k_max))")
+        self.dt = d.dt if d.dt is not None else d.safety * self.dt_crit
+        self.local = d.local_damping if d.damping == "local" else 0.0
+        self.visc = d.viscous_ratio if d.damping == "viscous" else 0.0
+        N = state.n
+        self.v = np.zeros((N, 2))
+        self.om = np.zeros(N)
+        self.F = np.zeros((N, 3))
+        self.Fd = np.zeros((N, 3))
+        self.wall_fd = np.zeros(N_WALLS)
+        self.nc = np.zeros(N, np.int64)
+        self.dX = np.zeros((N, 3))
+        self.wall_vel = np.zeros(N_WALLS)
+        self.wall_force = np.zeros(N_WALLS)
+        self.wall_k = np.zeros(N_WALLS)
+        self.dwall = np.zeros(N_WALLS)
+        self.sigma = np.zeros(2)
+        self.err = np.zeros(2)
+        self.info = np.zeros(10)
+        self.wparams = np.array([d.servo_gain, d.servo_step_max, scene.materials.disc_wall.kn])
+        self._no_water = np.zeros(4)
+        self._law_key = None
+
+    def advance_inplace(self, state: State, n_steps: int, friction: str = "test") -> np.ndarray:
+        """Exactly `n_steps` time steps with the boundary held (no servo, no ramp, no
+        convergence test): free dynamics from the current velocities, for tests and
+        studies. Returns a copy of the kernel's info array (see kernels.run_steps); its
+        damping energy info[6] is that of these steps [erg]."""
+        scene = self.scene
+        law = law_table(scene, friction)
+        skin = scene.solver.skin or default_skin(state.r)
+        n_walls = N_WALLS if state.has_walls else 0
+        p = state.pairs
+        if self._law_key != friction:
+            reset_forces(p.delta, p.j, p.n, state.n, law, p.fn, p.ft)
+            self._law_key = friction
+        info = self.info
+        info[:] = 0.0
+        done = 0
+        # the list is valid for half a skin of travel from here (calls may be one step each)
+        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)
+        x_ref = state.x.copy()
+        wall_ref = state.wall_pos.copy()
+        z = np.zeros((state.n, 3))
+        while done < n_steps:
+            status = K.run_steps(
+                HOLD, state.x, state.w, state.r, self.m, state.body, state.kinematic, self.v,
+                self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
+                state.wall_pos, self.wall_vel, np.eye(2), np.zeros(2, np.bool_), np.zeros(2),
+                self.wparams, self._no_water, self.dt, self.local, self.visc, z, np.zeros(4),
+                0, n_steps - done, n_steps + 1, -1.0, -1.0, 0.0, x_ref, wall_ref, 0.5 * skin,
+                self.F, self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,
+                self.sigma, self.err, info)
+            done += int(info[0])
+            if status in (K.NOT_FINITE, K.TOO_FAST):
+                raise SolverError(f"the DEM blew up at time step {done} (grain {int(info[5])})")
+            if status == K.NEEDS_REBUILD:
+                p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin,
+                                          law)
+                x_ref[:] = state.x
+                wall_ref[:] = state.wall_pos
+        return info.copy()
+
+    def solve_step_inplace(self, state: State, step: LoadStep, progress=None) -> DEMStepStats:
+        """Bring `state` to a quasi-static state under `step`, in place.
+
+        Raises ConvergenceError at dem.max_steps (naming the unbalanced ratio, kinetic
+        energy and worst grain) and SolverError when the integration blows up (a grain
+        moving more than a tenth of its radius in one time step, or a value that is not
+        finite), naming the time step and the grain; the state is left as it was then.
+        """
+        t0 = time.perf_counter()
+        scene, d = self.scene, self.scene.dem
+        law = law_table(scene, step.friction)
+        skin = scene.solver.skin or default_skin(state.r)
+        n_walls = N_WALLS if state.has_walls else 0
+        p = state.pairs
+        if self._law_key != step.friction:
+            reset_forces(p.delta, p.j, p.n, state.n, law, p.fn, p.ft)
+            self._law_key = step.friction
+        p.reset_accumulators_inplace()
+        if state.water is not None:
+            drainage_inplace(state, step.undrained)
+        size0 = state.box_size() if state.has_walls else None
+        de = step.d_eps
+        ramp = d.ramp_steps if de.any() else 0
+        # the exact travel of the increment (as GEM applies it at once), spread evenly
+        ramp_dX, ramp_dwall = boundary_increment(state, de)
+        ramp_dX /= max(ramp, 1)
+        ramp_dwall /= max(ramp, 1)
+        if not state.has_walls:
+            boundary, water = HOLD, self._no_water
+        elif step.undrained:
+            boundary, water = WALLS_UNDRAINED, state.water
+        else:
+            boundary, water = WALLS, self._no_water
+        Minv = np.linalg.inv(step.M)
+        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)
+        rebuilds = 1
+        x_ref = state.x.copy()
+        wall_ref = state.wall_pos.copy()
+        info = self.info
+        info[:] = 0.0
+        info[9] = ramp
+        total = 0
+        A0 = state.area()
+        while True:
+            block = min(BLOCK, d.max_steps - total)
+            status = K.run_steps(
+                boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic,
+                self.v, self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du,
+                law, state.wall_pos, self.wall_vel, Minv, step.stress_mode, step.target,
+                self.wparams, water, self.dt, self.local, self.visc, ramp_dX, ramp_dwall,
+                int(info[9]), block, d.check_every, d.unbalanced_tol, d.kinetic_tol,
+                scene.solver.stress_tol, x_ref, wall_ref, 0.5 * skin, self.F, self.Fd,
+                self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall, self.sigma,
+                self.err, info)
+            total += int(info[0])
+            if progress is not None:
+                progress(total, float(info[4]), float(info[3]))
+            if status == K.CONVERGED:
+                break
+            if status in (K.NOT_FINITE, K.TOO_FAST):
+                what = ("a value stopped being finite" if status == K.NOT_FINITE else
+                        "a grain moved more than a tenth of its radius in one time step")
+                raise SolverError(
+                    f"loading step {state.step + 1}: the DEM blew up at time step {total}: "
+                    f"{what} (grain {int(info[5])}, dt = {self.dt:.3g} s, kinetic energy "
+                    f"{info[2]:.3g} erg); lower dem.safety or dem.servo_gain")
+            if status == K.NEEDS_REBUILD:
+                p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin,
+                                          law)
+                x_ref[:] = state.x
+                wall_ref[:] = state.wall_pos
+                rebuilds += 1
+                continue
+            if total >= d.max_steps:
+                raise ConvergenceError(
+                    f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", "
+                    f"step {step.index + 1}): not quasi-static after {total} time steps: "
+                    f"unbalanced ratio {info[1]:.3g} (tol {d.unbalanced_tol:g}), kinetic / "
+                    f"elastic energy {info[2] / max(info[7], 1e-300):.3g} (tol "
+                    f"{d.kinetic_tol:g}), stress error {info[3]:.4g} dyn/cm, max |F| "
+                    f"{info[4]:.4g} dyn at grain {int(info[5])}")
+        if state.has_walls:
+            W, H = state.box_size()
+            state.eps += np.log([size0[0] / W, size0[1] / H])
+        else:
+            state.eps += de
+        state.step += 1
+        kin = float(info[2])
+        return DEMStepStats(total, float(info[4]), int(info[5]), float(info[3]), rebuilds,
+                            time.perf_counter() - t0, self.dt, total * self.dt,
+                            d.mass_scale, float(info[1]), kin,
+                            kin / max(float(info[7]), 1e-300), float(info[6]) / A0,
+                            int(info[8]))

@@ -1,0 +1,182 @@
+"""Boundary-control kernels shared by GEM and the DEM reference (numba, flat arrays).
+
+Boundary control works in "modes": z = M eps, with eps = (eps_x, eps_y) the axis strains
+(compression positive) and s = M^-T sigma the conjugate stresses, so that s.dz = sigma.deps.
+M = I gives the axes; M = [[1, 1], [-1, 1]] gives (eps_v, gamma) with conjugates
+(p, q) = ((sx + sy) / 2, (sy - sx) / 2). Each mode is strain- or stress-controlled.
+
+Every update here returns wall displacements `dwall` for one correction: GEM applies one
+per Jacobi iteration (relaxation wall_alpha), the DEM one per time step as a servo (gain
+servo_gain). The stiffness in the correction is the boundary's own contact stiffness, plus
+the pore water's Kw / n in undrained steps, so neither overshoots at Kw = 1e10.
+"""
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def boundary_stresses(wall_force, wall_pos, sigma):
+    """Axis stresses of the four-wall box from the wall forces [dyn/cm], compression positive.
+
+    sigma_x = (F_left + F_right) / (2 H), sigma_y = (F_bottom + F_top) / (2 W): Eq. 19 with the
+    origin at the box centre, for walls that carry normal forces only.
+    """
+    W = wall_pos[1] - wall_pos[0]
+    H = wall_pos[3] - wall_pos[2]
+    sigma[0] = 0.5 * (wall_force[0] + wall_force[1]) / H
+    sigma[1] = 0.5 * (wall_force[2] + wall_force[3]) / W
+
+
+@njit(cache=True)
+def wall_axis_stiffness(wall_k, wall_pos, kmin):
+    """(D_x, D_y): axis stiffness of the symmetric wall pairs [dyn/cm per unit strain].
+
+    A pair moved inwards by h each changes its mean force by (K_1 + K_2) h / 2, with K the
+    sum of kn over a wall's contacts; with eps = 2 h / L_across the axis stiffness is
+    D = (K_1 + K_2) L_along / (4 L_across). A pair without contacts counts one kn.
+    NOTE: the paper's "contact stiffness matrix of boundary" is read as this D, built from
+    the kn of the walls' own contacts.
+    """
+    W = wall_pos[1] - wall_pos[0]
+    H = wall_pos[3] - wall_pos[2]
+    Dx = max(wall_k[0] + wall_k[1], kmin) * W / (4.0 * H)
+    Dy = max(wall_k[2] + wall_k[3], kmin) * H / (4.0 * W)
+    return Dx, Dy
+
+
+@njit(cache=True)
+def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wparams, err,
+                dwall):
+    """Wall displacements that move the stress-controlled modes towards their targets.
+
+    sigma: (2,) axis stresses the targets refer to [dyn/cm]; D: symmetric 2x2 axis stiffness
+    [dyn/cm]. In mode space D_m = M^-T D M^-1; the stress-controlled modes solve
+    D_m[f, f] dz_f = wall_alpha * err_f with the strain-controlled dz held at zero, a 2x2
+    Newton step when both modes are stress-controlled. The step is capped by scaling both
+    components together, so its direction is kept (NOTES.md). Writes err = target - s (zero
+    for strain-controlled modes) and dwall (positive = along +x or +y); returns the largest
+    |err| [dyn/cm].
+    """
+    W = wall_pos[1] - wall_pos[0]
+    H = wall_pos[3] - wall_pos[2]
+    s0 = Minv[0, 0] * sigma[0] + Minv[1, 0] * sigma[1]  # s = M^-T sigma
+    s1 = Minv[0, 1] * sigma[0] + Minv[1, 1] * sigma[1]
+    worst = 0.0
+    err[0] = 0.0
+    err[1] = 0.0
+    if stress_mode[0]:
+        err[0] = target[0] - s0
+        worst = max(worst, abs(err[0]))
+    if stress_mode[1]:
+        err[1] = target[1] - s1
+        worst = max(worst, abs(err[1]))
+    # D_m = Minv^T D Minv
+    a00 = Dxx * Minv[0, 0] + Dxy * Minv[1, 0]
+    a01 = Dxx * Minv[0, 1] + Dxy * Minv[1, 1]
+    a10 = Dxy * Minv[0, 0] + Dyy * Minv[1, 0]
+    a11 = Dxy * Minv[0, 1] + Dyy * Minv[1, 1]
+    d00 = Minv[0, 0] * a00 + Minv[1, 0] * a10
+    d01 = Minv[0, 0] * a01 + Minv[1, 0] * a11
+    d11 = Minv[0, 1] * a01 + Minv[1, 1] * a11
+    wa = wparams[0]
+    z0 = 0.0
+    z1 = 0.0
+    if stress_mode[0] and stress_mode[1]:
+        det = d00 * d11 - d01 * d01
+        z0 = wa * (d11 * err[0] - d01 * err[1]) / det
+        z1 = wa * (-d01 * err[0] + d00 * err[1]) / det
+    elif stress_mode[0]:
+        z0 = wa * err[0] / d00
+    elif stress_mode[1]:
+        z1 = wa * err[1] / d11
+    dex = Minv[0, 0] * z0 + Minv[0, 1] * z1
+    dey = Minv[1, 0] * z0 + Minv[1, 1] * z1
+    big = max(abs(0.5 * dex * W), abs(0.5 * dey * H))
+    if big > wparams[1]:
+        dex *= wparams[1] / big
+        dey *= wparams[1] / big
+    # inward travel of each wall for logarithmic strain increments: a constant-volume mode
+    # (dex = -dey) keeps W H exactly
+    hx = 0.5 * W * (1.0 - np.exp(-dex))
+    hy = 0.5 * H * (1.0 - np.exp(-dey))
+    dwall[0] = hx
+    dwall[1] = -hx
+    dwall[2] = hy
+    dwall[3] = -hy
+    return worst
+
+
+# The boundary updates share one signature, (wall_force, wall_k, wall_pos, Minv,
+# stress_mode, target, wparams, water, sigma, err, dwall) -> largest stress error [dyn/cm];
+# the orchestrator picks one by its code (HOLD, WALLS, WALLS_UNDRAINED) for `iterate`.
+HOLD, WALLS, WALLS_UNDRAINED = 0, 1, 2
+
+@njit(cache=True)
+def boundary_hold(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams, water,
+                  sigma, err, dwall):
+    """No boundary update: boundary discs stay where the step's increment put them."""
+    for k in range(dwall.shape[0]):
+        dwall[k] = 0.0
+    return 0.0
+
+
+@njit(cache=True)
+def boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams, water,
+                  sigma, err, dwall):
+    """Stress control of a dry specimen: the walls move by the boundary's own contact
+    stiffness. wparams = (wall_alpha, wall_step_max [cm], kn_wall [dyn/cm]); `water` is
+    not used."""
+    boundary_stresses(wall_force, wall_pos, sigma)
+    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
+    return mode_update(sigma, Dx, 0.0, Dy, wall_pos, Minv, stress_mode, target, wparams, err,
+                       dwall)
+
+
+@njit(cache=True)
+def pore_pressure(wall_pos, water):
+    """Undrained pore pressure u = Kw ln(V_ref / V) [dyn/cm^2], the integral of
+    du = -Kw dV / V_void (no seepage) over the void area V = W H - A_solid [cm^2].
+
+    water = (Kw [dyn/cm^2], A_solid [cm^2], V_ref [cm^2] the void area where u = 0).
+    """
+    V = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2]) - water[1]
+    return water[0] * np.log(water[2] / V), V
+
+
+@njit(cache=True)
+def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                            water, sigma, err, dwall):
+    """Stress control of an undrained specimen: targets are TOTAL stresses, effective stress
+    from the walls plus the pore pressure u (both axes); the water's stiffness Kw / n
+    (n the porosity) couples both axes, dsigma_x = dsigma_y = du = (Kw / n) deps_v, and enters
+    the 2x2 update in both rows (NOTES.md: ignoring it overshoots by far). Writes u into
+    water[3]."""
+    boundary_stresses(wall_force, wall_pos, sigma)
+    u, V = pore_pressure(wall_pos, water)
+    water[3] = u
+    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
+    A = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2])
+    Kn = water[0] * A / V  # Kw / porosity
+    sigma[0] += u
+    sigma[1] += u
+    return mode_update(sigma, Dx + Kn, Kn, Dy + Kn, wall_pos, Minv, stress_mode, target,
+                       wparams, err, dwall)
+
+
+@njit(cache=True)
+def boundary_update(kind, wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                    water, sigma, err, dwall):
+    """The boundary kernel the orchestrator chose for this step (`kind`).
+
+    NOTE: numba's cache does not keep functions that take other jitted functions as
+    arguments across processes (each process recompiles them), so the choice is an integer
+    code and this is the only place that branches on it.
+    """
+    if kind == WALLS:
+        return boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                             water, sigma, err, dwall)
+    if kind == WALLS_UNDRAINED:
+        return boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode,
+                                       target, wparams, water, sigma, err, dwall)
+    return boundary_hold(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
+                         water, sigma, err, dwall)
