@@ -94,6 +94,8 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     total = count_steps(scene)
     attrs = {"solver": solver.name, "solver_kind": scene.solver.name, "scene_name": scene.name,
              **_versions()}
+    if scene.specimen.from_run is not None:
+        attrs["started_from"] = f"{scene.specimen.from_run} step {scene.specimen.from_step}"
     # the file says "running" until finish(): a crash never leaves it looking complete
     try:
         writer = RunWriter(out, scene_text=scene.text, attrs=attrs, **record.fields(scene, state))

@@ -12,7 +12,8 @@ from granular.errors import GemlabError, InputError
 
 EXAMPLES = {
     "run": "examples:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5\n"
-           "  gemlab run scenes/isotropic_paper.toml --solver dem --out reports/iso_dem.h5",
+           "  gemlab run scenes/isotropic_paper.toml --solver dem --out reports/iso_dem.h5\n"
+           "  gemlab run shear.toml --solver dem --from reports/iso.h5 --out shear_dem.h5",
     "check": "example:\n  gemlab check scenes/isotropic_paper.toml",
     "info": "example:\n  gemlab info reports/iso.h5",
     "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
@@ -47,6 +48,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--solver", choices=("gem", "dem", "pymunk"), default=None,
                    help="run with this solver instead of the scene's solver.name")
+    p.add_argument("--from", dest="from_run", metavar="RUN.h5", default=None,
+                   help="start from a recorded step of this run file (any solver's) instead "
+                        "of the scene's specimen")
+    p.add_argument("--from-step", type=int, default=-1, metavar="K",
+                   help="with --from: the recorded step, 0-based, negative from the end "
+                        "(default -1, the last)")
 
     p = sub.add_parser("check", help="validate a scene file", epilog=EXAMPLES["check"],
                        formatter_class=fmt, description="Validate a scene and build its packing; "
@@ -120,7 +127,16 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     from gemlab.api import run
     from granular.runfile import open_run
-    out = run(args.scene, args.out, progress=not args.quiet, overwrite=args.overwrite,
+    scene = args.scene
+    if args.from_run is not None:
+        from dataclasses import replace
+        from pathlib import Path
+
+        from granular.scene import load_scene
+        scene = load_scene(args.scene)
+        scene = replace(scene, specimen=replace(scene.specimen, from_run=Path(args.from_run),
+                                                from_step=args.from_step))
+    out = run(scene, args.out, progress=not args.quiet, overwrite=args.overwrite,
               solver=args.solver)
     with open_run(out) as rf:
         last = rf.steps.iloc[-1]

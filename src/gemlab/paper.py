@@ -180,11 +180,14 @@ def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int 
 def _run_all(texts, paths, base, src, jobs, progress) -> dict:
     from tqdm import tqdm
     order = list(texts)
-    bars = {}
-    if progress:
-        for k, s in enumerate(order):
-            bars[s] = tqdm(total=None, position=k, unit="step", file=sys.stderr,
-                           dynamic_ncols=True, desc=f"seed {s}", leave=True)
+    bars = {}  # made at a seed's first report, when its number of steps is known
+
+    def bar(seed, total):
+        if progress and seed not in bars:
+            bars[seed] = tqdm(total=total, position=order.index(seed), unit="step",
+                              file=sys.stderr, dynamic_ncols=True, desc=f"seed {seed}",
+                              leave=True)
+        return bars.get(seed)
     failed: dict[int, str] = {}
     ctx = mp.get_context("spawn")  # numba and h5py are not fork-safe
     with ctx.Manager() as manager:
@@ -196,10 +199,9 @@ def _run_all(texts, paths, base, src, jobs, progress) -> dict:
                 while pending:
                     try:
                         seed, done, total, it, res, serr = q.get(timeout=0.5)
-                        if seed in bars:
-                            b = bars[seed]
-                            b.total = total
-                            b.n = done
+                        b = bar(seed, total)
+                        if b is not None:
+                            b.update(done - b.n)
                             b.set_postfix_str(f"step {done + 1}: {it} it, |F| {res:.3g} dyn, "
                                               f"stress err {serr:.3g}", refresh=True)
                     except _queue.Empty:

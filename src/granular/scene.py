@@ -134,7 +134,10 @@ class Specimen:
     generator: "polydisperse" or None; n_discs; diameters [cm]; solid_fraction of the
     artificial packing; aspect = height / width; seed; packing: CSV path or None.
     boundary_disc_diameter [cm]: when the boundary is "discs" and the specimen is generated,
-    the diameter of the frame of boundary discs laid around it.
+    the diameter of the frame of boundary discs laid around it. from_run, from_step: start
+    from recorded step `from_step` (0-based, negative from the end) of a run file instead:
+    positions, rotations, walls, tangential forces and strains as recorded, whichever
+    solver wrote it (so GEM, the DEM and pymunk can start from one state).
     """
     generator: str | None
     n_discs: int = 0
@@ -144,6 +147,8 @@ class Specimen:
     seed: int = 0
     packing: Path | None = None
     boundary_disc_diameter: float | None = None
+    from_run: Path | None = None
+    from_step: int = -1
 
 
 @dataclass(frozen=True)
@@ -370,6 +375,13 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
 
 
 def _specimen(t: _Table, base) -> Specimen:
+    if t.has("from_run"):
+        f = Path(t.get("from_run", str))
+        if base is not None and not f.is_absolute():
+            f = base / f
+        k = t.get("from_step", int, -1)
+        t.done()
+        return Specimen(None, from_run=f, from_step=k)
     if t.has("packing"):
         f = Path(t.get("packing", str))
         if base is not None and not f.is_absolute():

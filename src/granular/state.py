@@ -110,7 +110,10 @@ def specimen_packing(scene: Scene) -> packing_mod.Packing:
 
 
 def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
-    """Build the state a run starts from: packing, boundary, body forces, pair list."""
+    """Build the state a run starts from: packing, boundary, body forces, pair list (or
+    the recorded state of `specimen.from_run`)."""
+    if pk is None and scene.specimen.from_run is not None:
+        return state_from_run(scene, scene.specimen.from_run, scene.specimen.from_step)
     pk = specimen_packing(scene) if pk is None else pk
     x = np.array(pk.x, dtype=float)
     r = np.array(pk.r, dtype=float)
@@ -193,3 +196,58 @@ def boundary_increment(state: State, d_eps: np.ndarray) -> tuple[np.ndarray, np.
         dX[kin, 0] = -(1.0 - np.exp(-de[0])) * d[:, 0]
         dX[kin, 1] = -(1.0 - np.exp(-de[1])) * d[:, 1]
     return dX, dwall
+
+
+def state_from_run(scene: Scene, path, k: int = -1) -> State:
+    """The state of recorded step `k` of a run file, for a new run of `scene` by any solver.
+
+    Positions, rotations, wall positions, strains and every recorded contact's tangential
+    force (matched by (i, j)) are taken as recorded; the pore water, if the scene has it,
+    starts drained (u = 0), and the step counter at 0. Velocities are not recorded: a
+    dynamic solver starts from rest. Raises InputError when the file cannot be used.
+    """
+    from granular.runfile import open_run
+    src = scene.path or scene.name
+    try:
+        rf = open_run(path)
+    except InputError as e:
+        raise InputError(f"{src}: specimen.from_run: {e}") from None
+    with rf:
+        if rf.n_steps == 0:
+            raise InputError(f"{src}: specimen.from_run: {path} has no complete step")
+        data = rf.step(k)
+        r = np.asarray(rf.static["r"], float)
+        kin = np.asarray(rf.static["boundary"], bool)
+        g, walls, contacts = data["grains"], data["walls"], data["contacts"]
+        if not contacts or "ft" not in contacts:
+            raise InputError(f"{src}: specimen.from_run: {path} was written without contacts "
+                             "([output] contacts = false); its tangential forces are lost")
+        box = tuple(float(v) for v in walls["position"]) if "position" in walls else None
+        if (box is None) != (scene.boundary.kind != "walls"):
+            raise InputError(f"{src}: specimen.from_run: {path} has "
+                             f"{'no walls' if box is None else 'walls'}, the scene's boundary "
+                             f"is \"{scene.boundary.kind}\"")
+        pk = packing_mod.Packing(np.asarray(g["x"], float), r, kin, box)
+        sc = data["scalars"]
+        st = initial_state(_without_from_run(scene), pk)
+        if "w" in g:
+            st.w[:] = g["w"]
+        st.eps[:] = (float(sc["eps_x"]), float(sc["eps_y"]))
+        ci = np.asarray(contacts["i"], np.int64)
+        cj = np.asarray(contacts["j"], np.int64)
+        ft = np.asarray(contacts["ft"], float)
+    N = st.n
+    keys = ci * (N + 4) + cj
+    order = np.argsort(keys)
+    keys, ft = keys[order], ft[order]
+    p = st.pairs
+    mine = p.keys(N)
+    pos = np.searchsorted(keys, mine)
+    hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == mine)
+    p.ft[:p.n][hit] = ft[pos[hit]]
+    return st
+
+
+def _without_from_run(scene: Scene) -> Scene:
+    from dataclasses import replace
+    return replace(scene, specimen=replace(scene.specimen, from_run=None))

@@ -102,8 +102,7 @@ def test_dem_relaxation_matches_the_gem_equilibrium_of_the_same_state():
     from pathlib import Path
     text = (Path(__file__).resolve().parents[2] / "scenes" / "isotropic_paper.toml").read_text()
     text = text.replace("n_discs = 400 ", "n_discs = 100 ").replace(
-        "accuracy = 100.0", "accuracy = 1.0").replace(
-        "preparation_friction_deg = 17.5", "preparation_friction_deg = 17.5\ndensity = 2.53")
+        "accuracy = 100.0", "accuracy = 1.0")
     text += ("\n[dem]\ndamping = \"local\"\nunbalanced_tol = 1e-6\nkinetic_tol = 1e-12\n"
              "\n[[stages]]\nkind = \"strain\"\nd_eps_x = 0.0\nd_eps_y = 2e-4\nsteps = 1\n")
     s = parse_scene(text)
@@ -126,6 +125,7 @@ def test_dem_relaxation_matches_the_gem_equilibrium_of_the_same_state():
 def _scene_file(tmp_path, materials_extra="density = 2.53\n", dem=""):
     from pathlib import Path
     text = (Path(__file__).resolve().parents[2] / "scenes" / "isotropic_paper.toml").read_text()
+    text = text.replace("\ndensity = 2.53\n", "\n")      # the shipped scene's; set here
     text = text.replace("n_discs = 400 ", "n_discs = 40 ").replace(
         "preparation_friction_deg = 17.5", "preparation_friction_deg = 17.5\n" + materials_extra)
     text += dem
@@ -175,3 +175,49 @@ def test_gemlab_run_with_the_dem_writes_the_shared_record(tmp_path):
         assert (st["unbalanced_ratio"] <= 1e-3).all() and (st["kinetic_ratio"] <= 1e-6).all()
         assert "case_a" not in st and "alpha" not in st       # GEM's own columns are not there
         assert (st["e_damping"] > 0).all() and (st["dt"] > 0).all()
+
+
+def test_every_solver_starts_from_one_recorded_state(tmp_path):
+    """A GEM run's last recorded step, read back, is the same equilibrium: GEM needs no
+    iteration on it, and the DEM started from it stays at its stress."""
+    import subprocess
+    import sys
+
+    from granular.runfile import open_run
+    f = _scene_file(tmp_path)
+    gem_run = tmp_path / "gem.h5"
+    assert subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--out",
+                           str(gem_run), "--quiet"], capture_output=True).returncode == 0
+    hold = f.read_text().split("[[stages]]")[0] + (
+        "[[stages]]\nkind = \"isotropic\"\npressures = [1.5e5]\n")
+    h = tmp_path / "hold.toml"
+    h.write_text(hold)
+    for solver in ("gem", "dem"):
+        out = tmp_path / f"hold_{solver}.h5"
+        res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(h), "--solver", solver,
+                              "--from", str(gem_run), "--out", str(out), "--quiet"],
+                             capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr
+        with open_run(gem_run) as a, open_run(out) as b:
+            start = a.step(-1)
+            again = b.step(0)
+            assert b.attrs["started_from"].endswith("step -1")
+            if solver == "gem":
+                assert int(b.steps["iterations"].iloc[0]) == 0
+                np.testing.assert_array_equal(again["grains"]["x"], start["grains"]["x"])
+            moved = np.abs(again["grains"]["x"] - start["grains"]["x"]).max()
+            assert moved < 1e-3                                  # [cm], radii 0.3-0.6
+            np.testing.assert_allclose(b.steps["p"].iloc[0], 1.5e5, atol=25.0)
+            np.testing.assert_allclose(b.steps["void_ratio"].iloc[0],
+                                       a.steps["void_ratio"].iloc[-1], rtol=1e-3)
+
+
+def test_a_missing_start_run_is_one_line_and_exit_2(tmp_path):
+    import subprocess
+    import sys
+    f = _scene_file(tmp_path)
+    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--from",
+                          str(tmp_path / "nope.h5"), "--out", str(tmp_path / "o.h5"), "--quiet"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "specimen.from_run" in res.stderr and "nope.h5" in res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "o.h5").exists()
