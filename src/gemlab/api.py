@@ -43,8 +43,10 @@ def make_solver(scene: Scene, state=None):
         if state is None:
             state = initial_state(scene)
         return DEMSolver(scene, state)
-    raise InputError(f"{scene.path or scene.name}: solver.name: \"{name}\" is not available "
-                     "yet (known and working: gem, dem)")
+    from dem_reference.pymunk_solver import PymunkSolver
+    if state is None:
+        state = initial_state(scene)
+    return PymunkSolver(scene, state)
 
 
 def _versions() -> dict:

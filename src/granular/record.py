@@ -74,6 +74,14 @@ SOLVER_SCALARS = {
         "e_damping": ("dyn/cm", "energy taken by the damping (local or dashpots) in the step / A", np.float64),
         "servo_capped": ("-", "time steps in which the servo's wall travel hit servo_step_max", np.int64),
     },
+    "pymunk": {
+        "dt": ("s", "time step", np.float64),
+        "time": ("s", "simulated time of the step", np.float64),
+        "kinetic_energy": ("erg", "kinetic energy at the end of the step (per unit depth)", np.float64),
+        "mean_speed": ("cm/s", "mean speed of the grains at the end of the step", np.float64),
+        "unbalanced_ratio": ("-", "mean |resultant| / mean normal force, of pymunk's last impulses / dt", np.float64),
+        "servo_capped": ("-", "time steps in which the servo's wall travel hit servo_step_max", np.int64),
+    },
 }
 
 # energy of the step (granular.energy; paper Eqs. 21-26), densities per area inside the boundary
@@ -103,8 +111,8 @@ CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
 
 
 def solver_kind(scene: Scene) -> str:
-    """Which solver's own scalars the record carries ("pymunk" reports as a DEM)."""
-    return "gem" if scene.solver.name == "gem" else "dem"
+    """Which solver's own scalars the record carries: "gem", "dem" or "pymunk"."""
+    return scene.solver.name
 
 
 def fields(scene: Scene, state: State) -> dict:

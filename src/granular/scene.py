@@ -249,6 +249,32 @@ class DEMSettings:
 
 
 @dataclass(frozen=True)
+class PymunkSettings:
+    """pymunk (Chipmunk2D) as a qualitative rigid-contact reference (docs/dem.md).
+
+    dt: time step [s]; damping: fraction of its velocity a grain keeps per second
+    (pymunk's space damping); iterations: of Chipmunk's contact solver per step; slop:
+    allowed overlap [cm] (Chipmunk's collision_slop; keep it well below the elastic
+    overlaps of about 1e-3 cm); bias: fraction of an overlap left unresolved after one
+    second (Chipmunk's collision_bias); speed_tol: a loading step ends when the grains' mean
+    speed is below it [cm/s] and the stress-controlled modes are within solver.stress_tol;
+    max_steps, check_every, ramp_steps, servo_gain, servo_step_max: as in [dem] (the servo
+    uses the scene's kn as the walls' stiffness: rigid contacts have none).
+    """
+    dt: float = 1e-4
+    damping: float = 1e-3
+    iterations: int = 50
+    slop: float = 1e-5
+    bias: float = 1e-3
+    speed_tol: float = 1e-3
+    max_steps: int = 200_000
+    check_every: int = 50
+    ramp_steps: int = 200
+    servo_gain: float = 0.05
+    servo_step_max: float = 1e-5
+
+
+@dataclass(frozen=True)
 class Output:
     """What the run file stores: contacts (the per-step contact list), every (record every
     k-th loading step; the last step of each stage is always recorded)."""
@@ -270,6 +296,7 @@ class Scene:
     solver: SolverSettings
     output: Output = field(default_factory=Output)
     dem: DEMSettings | None = None
+    pymunk: PymunkSettings | None = None
 
     def with_solver(self, name: str) -> "Scene":
         """The same scene run by another solver (`gemlab run --solver`)."""
@@ -277,7 +304,9 @@ class Scene:
         if name not in SOLVERS:
             raise InputError(f"--solver: unknown solver \"{name}\" (known: {', '.join(SOLVERS)})")
         return replace(self, solver=replace(self.solver, name=name),
-                       dem=self.dem if self.dem is not None or name != "dem" else DEMSettings())
+                       dem=self.dem if self.dem is not None or name != "dem" else DEMSettings(),
+                       pymunk=self.pymunk if self.pymunk is not None or name != "pymunk"
+                       else PymunkSettings())
 
     @property
     def needs_rotation(self) -> bool:
@@ -344,6 +373,9 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
     solver = _solver(top.get("solver", "table", None))
     dt = top.get("dem", "table", None)
     dem = _dem(dt) if dt is not None else (DEMSettings() if solver.name == "dem" else None)
+    pt = top.get("pymunk", "table", None)
+    pym = _pymunk(pt) if pt is not None else (PymunkSettings() if solver.name == "pymunk"
+                                               else None)
     out = top.get("output", "table", None)
     output = Output()
     if out is not None:
@@ -371,7 +403,7 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
         raise InputError(f"{src}: pore_water: declared, but no stage is undrained; remove it or "
                          "add an undrained_shear stage")
     return Scene(name, text, path, specimen, materials, boundary, body, water, stages, solver,
-                 output, dem)
+                 output, dem, pym)
 
 
 def _specimen(t: _Table, base) -> Specimen:
@@ -572,3 +604,27 @@ def _dem(t: _Table) -> DEMSettings:
     t.done()
     return DEMSettings(dt, safety, ms, damping, ld, vr, ut, kt, servo_gain=gain,
                        servo_step_max=smax, **ints)
+
+
+def _pymunk(t: _Table) -> PymunkSettings:
+    d = PymunkSettings()
+    v = {}
+    for key in ("dt", "slop", "speed_tol", "servo_step_max"):
+        v[key] = t.positive(key, getattr(d, key))
+    for key in ("damping", "bias"):
+        x = t.get(key, float, getattr(d, key))
+        if not 0 < x <= 1:
+            t.fail(key, f"must be in (0, 1] (a fraction kept per second), got {x:g}")
+        v[key] = x
+    for key, lo, hi in (("iterations", 1, 10_000), ("max_steps", 1, 10**9),
+                        ("check_every", 1, 10**6), ("ramp_steps", 1, 10**7)):
+        x = t.get(key, int, getattr(d, key))
+        if not lo <= x <= hi:
+            t.fail(key, f"must be between {lo} and {hi:,}, got {x}")
+        v[key] = x
+    g = t.positive("servo_gain", d.servo_gain)
+    if g > 1:
+        t.fail("servo_gain", f"must be at most 1, got {g:g}")
+    v["servo_gain"] = g
+    t.done()
+    return PymunkSettings(**v)

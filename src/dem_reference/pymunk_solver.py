@@ -1,0 +1,303 @@
+"""pymunk (Chipmunk2D) on the shared scene, state and protocols: a qualitative reference.
+
+pymunk's own engine does the work: its broad phase, its integrator, its impulse-based
+contact solver with slop and bias, Coulomb friction on rigid contacts and no tangential
+spring. What is shared: the scene, the state it starts from and writes back, the loading
+programme, the boundary increment of a strain step and the wall update of stress-controlled
+modes (granular.boundary.kernels, with the scene's kn as the walls' stiffness, since rigid
+contacts have none). Contact forces are pymunk's impulses over the time step.
+
+Friction: Chipmunk combines two shapes' friction as their product, so every disc gets
+sqrt(tan phi_dd) and every wall tan phi_dw / sqrt(tan phi_dd): each contact then has the
+scene's coefficient.
+
+    >>> from dem_reference.pymunk_solver import PymunkSolver         # doctest: +SKIP
+    >>> stats = PymunkSolver(scene, state).solve_step_inplace(state, step)
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update
+from granular.contact.pairs import rebuild
+from granular.errors import ConvergenceError, InputError, SolverError
+from granular.protocols import LoadStep
+from granular.scene import PymunkSettings, Scene
+from granular.state import (N_WALLS, State, boundary_increment, default_skin,
+                            drainage_inplace, law_table)
+
+AXIS = ((1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, 1.0))  # direction each wall moves along
+
+
+@dataclass(frozen=True)
+class PymunkStepStats:
+    """One loading step run by pymunk (iterations = time steps). residual and
+    unbalanced_ratio are measured on pymunk's own last impulses (force = impulse / dt) and
+    the body forces: granular.record.SOLVER_SCALARS["pymunk"]."""
+    iterations: int
+    residual: float
+    worst_grain: int
+    stress_error: float
+    rebuilds: int
+    seconds: float
+    dt: float
+    time: float
+    kinetic_energy: float
+    mean_speed: float
+    unbalanced_ratio: float
+    servo_capped: int
+
+    def scalars(self) -> dict:
+        return {"dt": self.dt, "time": self.time, "kinetic_energy": self.kinetic_energy,
+                "mean_speed": self.mean_speed, "unbalanced_ratio": self.unbalanced_ratio,
+                "servo_capped": self.servo_capped}
+
+
+class PymunkSolver:
+    """The scene's discs as pymunk bodies between four kinematic walls.
+
+    Parameters
+    ----------
+    scene : validated scene with materials.density ([pymunk] optional)
+    state : the state it starts from (positions, rotations, walls); velocities start at 0
+    """
+
+    name = "pymunk"
+
+    def __init__(self, scene: Scene, state: State):
+        import pymunk
+        self._pm = pymunk
+        if scene.pymunk is None:
+            from dataclasses import replace
+            scene = replace(scene, pymunk=PymunkSettings())
+        self.scene = scene
+        src = scene.path or scene.name
+        if not state.has_walls:
+            raise InputError(f"{src}: boundary.kind: pymunk runs scenes with walls only")
+        rho = scene.materials.density
+        if rho is None:
+            raise InputError(f"{src}: materials.density: required by pymunk (grain density "
+                             "[g/cm^3]; the paper's grains: 2.53)")
+        mat = scene.materials
+        undrained = [k for k, st in enumerate(scene.stages) if st.kind == "undrained_shear"]
+        if undrained:
+            raise InputError(f"{src}: stages[{undrained[0]}].kind: pymunk's rigid contacts "
+                             "cannot carry the undrained test's volume changes (about 1e-5 cm "
+                             "of wall travel); use constant_volume_shear, its Kw -> infinity "
+                             "limit")
+        if mat.disc_disc.cohesion or mat.disc_wall.cohesion:
+            raise InputError(f"{src}: materials: pymunk has no cohesion; set cohesion = 0")
+        self.settings = ps = scene.pymunk
+        sp = pymunk.Space()
+        sp.iterations = ps.iterations
+        sp.collision_slop = ps.slop
+        sp.collision_bias = ps.bias
+        sp.damping = ps.damping
+        if scene.body_force is not None:
+            sp.gravity = (0.0, -scene.body_force.weight_per_area / rho)
+        self.space = sp
+        self.m = rho * math.pi * state.r ** 2
+        self.bodies, self.discs = [], []
+        for a in range(state.n):
+            b = pymunk.Body(float(self.m[a]), float(0.5 * self.m[a] * state.r[a] ** 2))
+            b.position = (float(state.x[a, 0]), float(state.x[a, 1]))
+            b.angle = float(state.w[a])
+            c = pymunk.Circle(b, float(state.r[a]))
+            c.elasticity = 0.0
+            c.grain = a
+            sp.add(b, c)
+            self.bodies.append(b)
+            self.discs.append(c)
+        # walls: kinematic bodies with a segment along the inside face
+        W, H = state.box_size()
+        L = 4.0 * max(W, H)
+        self.walls, self.wall_shapes = [], []
+        for k in range(N_WALLS):
+            b = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            if k < 2:
+                seg = pymunk.Segment(b, (0.0, -L), (0.0, L), 0.0)
+                b.position = (float(state.wall_pos[k]), 0.5 * (state.wall_pos[2] + state.wall_pos[3]))
+            else:
+                seg = pymunk.Segment(b, (-L, 0.0), (L, 0.0), 0.0)
+                b.position = (0.5 * (state.wall_pos[0] + state.wall_pos[1]), float(state.wall_pos[k]))
+            seg.elasticity = 0.0
+            seg.wall = k
+            sp.add(b, seg)
+            self.walls.append(b)
+            self.wall_shapes.append(seg)
+        self._friction = None
+        self.wall_force = np.zeros(N_WALLS)
+        self.wall_k = np.zeros(N_WALLS)
+        self.dwall = np.zeros(N_WALLS)
+        self.sigma = np.zeros(2)
+        self.err = np.zeros(2)
+        self.wparams = np.array([ps.servo_gain, ps.servo_step_max, mat.disc_wall.kn])
+        self._no_water = np.zeros(4)
+
+    def _set_friction(self, law):
+        key = (law[0, 2], law[1, 2])
+        if key == self._friction:
+            return
+        t_dd, t_dw = key
+        if t_dd == 0.0 and t_dw > 0.0:
+            raise InputError(f"{self.scene.path or self.scene.name}: materials: pymunk "
+                             "multiplies the shapes' friction, so wall friction needs disc "
+                             "friction > 0")
+        f = math.sqrt(t_dd)
+        for c in self.discs:
+            c.friction = f
+        for s in self.wall_shapes:
+            s.friction = t_dw / f if f > 0 else 0.0
+        self._friction = key
+
+    def _wall_forces(self, dt):
+        """Normal force of the grains on each wall [dyn] and its number of contacts."""
+        self.wall_force[:] = 0.0
+        self.wall_k[:] = 0.0
+        kn = self.scene.materials.disc_wall.kn
+        for k, b in enumerate(self.walls):
+            ax, ay = AXIS[k]
+            acc = [0.0, 0]
+
+            def visit(arb, acc=acc, ax=ax, ay=ay):
+                j = arb.total_impulse
+                acc[0] += abs(j.x * ax + j.y * ay)
+                acc[1] += 1
+            b.each_arbiter(visit)
+            self.wall_force[k] = acc[0] / dt
+            self.wall_k[k] = acc[1] * kn
+
+    def _sync_out(self, state: State, law, dt):
+        """Positions, rotations and walls into the state; pymunk's contact forces into its
+        pair list (matched by (i, j); a pair pymunk loads counts as touching)."""
+        for a, b in enumerate(self.bodies):
+            state.x[a, 0], state.x[a, 1] = b.position.x, b.position.y
+            state.w[a] = b.angle
+        for k, b in enumerate(self.walls):
+            state.wall_pos[k] = b.position.x if k < 2 else b.position.y
+        N = state.n
+        skin = self.scene.solver.skin or default_skin(state.r)
+        # a fresh list: the grains moved by pymunk, the forces come from its impulses
+        p = state.pairs = rebuild(None, state.x, state.r, state.wall_pos, N_WALLS, skin, law)
+        forces = {}
+        for a, b in enumerate(self.bodies):
+            def visit(arb, a=a):
+                s1, s2 = arb.shapes
+                other = s2 if getattr(s1, "grain", None) == a else s1
+                j = getattr(other, "grain", None)
+                j = N + other.wall if j is None else j
+                if j <= a and j < N:
+                    return
+                imp = arb.total_impulse  # on the first shape's body
+                f = (imp.x / dt, imp.y / dt) if getattr(s1, "grain", None) == a else \
+                    (-imp.x / dt, -imp.y / dt)
+                forces[(a, j)] = f
+            b.each_arbiter(visit)
+        keys = p.i[:p.n] * (N + 4) + p.j[:p.n]
+        index = {int(k): c for c, k in enumerate(keys)}
+        p.fn[:p.n] = 0.0
+        p.ft[:p.n] = 0.0
+        missed = 0
+        for (a, j), (fx, fy) in forces.items():
+            c = index.get(a * (N + 4) + j)
+            if c is None:
+                missed += 1
+                continue
+            nx, ny = p.nx[c], p.ny[c]
+            # force on i is -(p_n n + p_t t)
+            pn = -(fx * nx + fy * ny)
+            pt = -(fx * -ny + fy * nx)
+            if pn > 0.0:
+                p.fn[c] = pn
+                p.ft[c] = pt
+                p.delta[c] = max(p.delta[c], 1e-12)
+        return missed
+
+    def solve_step_inplace(self, state: State, step: LoadStep, progress=None) -> PymunkStepStats:
+        """Run pymunk until the grains are quasi-static under `step` (mean speed below
+        pymunk.speed_tol, stress error within solver.stress_tol), in place."""
+        t0 = time.perf_counter()
+        ps = self.settings
+        law = law_table(self.scene, step.friction)
+        self._set_friction(law)
+        if state.water is not None:
+            drainage_inplace(state, step.undrained)
+        size0 = state.box_size()
+        de = step.d_eps
+        ramp = ps.ramp_steps if de.any() else 0
+        _, ramp_dwall = boundary_increment(state, de)
+        ramp_dwall /= max(ramp, 1)
+        boundary = WALLS if not step.undrained else WALLS_UNDRAINED
+        if not step.stress_mode.any():
+            boundary = HOLD if not ramp else WALLS
+        Minv = np.linalg.inv(step.M)
+        dt = ps.dt
+        n = 0
+        capped = 0
+        serr = 0.0
+        mean_speed = np.inf
+        kin = 0.0
+        while True:
+            self._wall_forces(dt)
+            wpos = np.array([b.position.x if k < 2 else b.position.y
+                             for k, b in enumerate(self.walls)])
+            serr = boundary_update(boundary, self.wall_force, self.wall_k, wpos, Minv,
+                                   step.stress_mode, step.target, self.wparams,
+                                   self._no_water, self.sigma, self.err, self.dwall)
+            if np.abs(self.dwall).max() >= ps.servo_step_max * (1 - 1e-12):
+                capped += 1
+            if n < ramp:
+                self.dwall += ramp_dwall
+            for k, b in enumerate(self.walls):
+                v = self.dwall[k] / dt
+                b.velocity = (v * AXIS[k][0], v * AXIS[k][1])
+            self.space.step(dt)
+            n += 1
+            if n % ps.check_every == 0:
+                v = np.array([(b.velocity.x, b.velocity.y) for b in self.bodies])
+                if not np.all(np.isfinite(v)):
+                    raise SolverError(f"loading step {state.step + 1}: pymunk's velocities "
+                                      f"stopped being finite at time step {n}")
+                speed = np.sqrt((v ** 2).sum(1))
+                mean_speed = float(speed.mean())
+                kin = float(0.5 * np.sum(self.m * speed ** 2))
+                if progress is not None:
+                    progress(n, mean_speed, serr)
+                if n >= ramp and mean_speed <= ps.speed_tol and serr <= \
+                        self.scene.solver.stress_tol:
+                    break
+            if n >= ps.max_steps:
+                raise ConvergenceError(
+                    f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", "
+                    f"step {step.index + 1}): pymunk not quasi-static after {n} time steps: "
+                    f"mean speed {mean_speed:.3g} cm/s (speed_tol {ps.speed_tol:g}), stress "
+                    f"error {serr:.4g} dyn/cm")
+        for b in self.walls:
+            b.velocity = (0.0, 0.0)
+        self._sync_out(state, law, dt)
+        ratio, residual, worst = self._unbalance(state, law)
+        W, H = state.box_size()
+        state.eps += np.log([size0[0] / W, size0[1] / H])
+        state.step += 1
+        return PymunkStepStats(n, residual, worst, float(serr), 1, time.perf_counter() - t0,
+                               dt, n * dt, kin, mean_speed, ratio, capped)
+
+    def _unbalance(self, state, law):
+        """(unbalanced ratio, max |resultant| [dyn], its grain) of pymunk's last contact
+        forces and the body forces, with the DEM's own kernels."""
+        from dem_reference import kernels as K
+        N = state.n
+        p = state.pairs
+        F = np.zeros((N, 3))
+        nc = np.zeros(N, np.int64)
+        z4 = np.zeros(N_WALLS)
+        K.resultants(state.body, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, law,
+                     np.zeros((N, 2)), np.zeros(N), state.r, self.m, z4, 0.0, F,
+                     np.zeros((N, 3)), np.zeros(N_WALLS), np.zeros(N_WALLS), np.zeros(N_WALLS),
+                     nc)
+        ratio, res, worst = K.unbalance(F, state.kinematic, nc, p.fn, p.delta, p.n, state.r)
+        return float(ratio), float(res), int(worst)

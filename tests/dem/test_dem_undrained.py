@@ -1,0 +1,109 @@
+"""The DEM's servo on undrained and constant-volume steps, from a GEM-consolidated state:
+the same split of a total-stress increment between water and skeleton as theory predicts,
+the paper's stiff water (Kw = 1e10) held without instability."""
+import copy
+
+import numpy as np
+import pytest
+
+from dem_reference.solver import DEMSolver
+from granular.analysis import boundary_stress
+from granular.packing import Packing
+from granular.protocols import programme
+from granular.scene import parse_scene
+from granular.state import initial_state
+
+from conftest import solve_all
+
+P0 = 5e4
+DP = 2e3
+BASE = """
+[specimen]
+generator = "polydisperse"
+n_discs = 40
+diameters = [0.6, 0.9, 1.2]
+solid_fraction = 0.55
+seed = 2
+[materials]
+disc_disc = {{ kn = 1e8, kt = 7e7, friction_deg = 80.0 }}
+disc_wall = {{ kn = 1e8, kt = 7e7, friction_deg = 0.0 }}
+preparation_friction_deg = 20.0
+density = 2.53
+{water}
+[[stages]]
+kind = "isotropic"
+friction = "preparation"
+pressures = [2.5e4, 5e4]
+{stages}
+[solver]
+accuracy = 0.5
+stress_tol = 0.5
+[dem]
+unbalanced_tol = 1e-5
+kinetic_tol = 1e-10
+"""
+
+
+def _scene(stages="", kw=None):
+    water = f"[pore_water]\nbulk_modulus = {float(kw)!r}\n" if kw else ""
+    return parse_scene(BASE.format(stages=stages, water=water))
+
+
+@pytest.fixture(scope="module")
+def consolidated():
+    """Consolidated by GEM with 20 deg, tested with 80 deg: a small increment is elastic."""
+    return solve_all(_scene())
+
+
+def _dem(state, stages, kw=None):
+    """The DEM on the steps after the first stage, from a copy of the GEM state."""
+    scene = _scene(stages, kw)
+    st = copy.deepcopy(state)
+    st.eps[:] = 0.0
+    if scene.pore_water is not None:
+        st.water = initial_state(scene, Packing(st.x, st.r, st.kinematic,
+                                                tuple(st.wall_pos))).water
+    solver = DEMSolver(scene, st)
+    stats = [solver.solve_step_inplace(st, s) for s in programme(scene) if s.stage > 0]
+    return st, stats, scene
+
+
+def test_dem_undrained_increment_splits_as_water_and_skeleton_stiffness(consolidated):
+    dr, _, _ = _dem(consolidated, f'[[stages]]\nkind = "isotropic"\npressures = [{P0 + DP}]\n')
+    K = DP / dr.eps.sum()                       # the DEM's drained bulk stiffness
+    W, H = consolidated.box_size()
+    n = (W * H - np.pi * np.sum(consolidated.r ** 2)) / (W * H)
+    undrained = f'[[stages]]\nkind = "undrained_shear"\np = {P0 + DP}\nq = [0.0]\n'
+    un, _, _ = _dem(consolidated, undrained, kw=K * n)
+    s = boundary_stress(un)
+    assert un.water[3] + 0.5 * (s[0] + s[1]) - P0 == pytest.approx(DP, abs=1.0)
+    assert un.water[3] / DP == pytest.approx(0.5, rel=0.01)
+    un2, stats, _ = _dem(consolidated, undrained, kw=1e10)   # the paper's water
+    expect = (1e10 / n) / (1e10 / n + K)
+    assert un2.water[3] / DP == pytest.approx(expect, rel=0.01)
+    assert stats[-1].servo_capped == 0        # the servo's gain, not its cap, set its pace
+
+
+def test_dem_undrained_cycle_holds_total_mean_stress_at_the_papers_kw(consolidated):
+    st, stats, scene = _dem(consolidated, '[[stages]]\nkind = "undrained_shear"\np = 5e4\n'
+                            'cyclic = { increment = 1e3, amplitude = 2e3, cycles = 1 }\n', kw=1e10)
+    assert len(stats) == 8
+    for s in stats:
+        assert s.stress_error <= scene.solver.stress_tol
+        assert s.unbalanced_ratio <= 1e-5 and np.isfinite(s.kinetic_energy)
+    sb = boundary_stress(st)
+    assert abs(0.5 * (sb[0] + sb[1]) + st.water[3] - P0) <= scene.solver.stress_tol
+
+
+def test_dem_constant_volume_shear_is_the_stiff_water_limit(consolidated):
+    cv, _, _ = _dem(consolidated, '[[stages]]\nkind = "constant_volume_shear"\nq = [1e3]\n')
+    un, _, _ = _dem(consolidated, '[[stages]]\nkind = "undrained_shear"\np = 5e4\nq = [1e3]\n',
+                    kw=1e14)
+    assert cv.eps.sum() == pytest.approx(0.0, abs=1e-12)
+    s_cv, s_un = boundary_stress(cv), boundary_stress(un)
+    assert 0.5 * (s_cv[1] - s_cv[0]) == pytest.approx(1e3, abs=0.5)
+    # very stiff water: the same effective mean stress change as at constant volume
+    dp_cv = 0.5 * (s_cv[0] + s_cv[1]) - P0
+    dp_un = 0.5 * (s_un[0] + s_un[1]) - P0
+    assert dp_cv > 100.0                                   # dilatancy: a real change
+    assert dp_un == pytest.approx(dp_cv, rel=1e-3)         # measured: 220.257 and 220.256
