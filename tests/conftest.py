@@ -92,3 +92,30 @@ def continue_from(state, scene):
     solver = GEMSolver(scene)
     stats = [solver.solve_step_inplace(st, step) for step in programme(scene) if step.stage > 0]
     return st, stats
+
+
+# a 40-disc packing consolidated with 20 deg and tested with 80 deg (no contact near its
+# Coulomb limit: small increments are elastic), for the undrained tests of every solver;
+# {water}, {stages} and {extra} are filled in by the tests
+UNDRAINED_BASE = """
+[specimen]
+generator = "polydisperse"
+n_discs = 40
+diameters = [0.6, 0.9, 1.2]
+solid_fraction = 0.55
+seed = 2
+[materials]
+disc_disc = {{ kn = 1e8, kt = 7e7, friction_deg = 80.0 }}
+disc_wall = {{ kn = 1e8, kt = 7e7, friction_deg = 0.0 }}
+preparation_friction_deg = 20.0
+{extra}
+{water}
+[[stages]]
+kind = "isotropic"
+friction = "preparation"
+pressures = [2.5e4, 5e4]
+{stages}
+[solver]
+accuracy = 0.5
+stress_tol = 0.5
+"""

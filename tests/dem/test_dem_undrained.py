@@ -13,40 +13,17 @@ from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import initial_state
 
-from conftest import solve_all
+from conftest import UNDRAINED_BASE, solve_all
 
 P0 = 5e4
 DP = 2e3
-BASE = """
-[specimen]
-generator = "polydisperse"
-n_discs = 40
-diameters = [0.6, 0.9, 1.2]
-solid_fraction = 0.55
-seed = 2
-[materials]
-disc_disc = {{ kn = 1e8, kt = 7e7, friction_deg = 80.0 }}
-disc_wall = {{ kn = 1e8, kt = 7e7, friction_deg = 0.0 }}
-preparation_friction_deg = 20.0
-density = 2.53
-{water}
-[[stages]]
-kind = "isotropic"
-friction = "preparation"
-pressures = [2.5e4, 5e4]
-{stages}
-[solver]
-accuracy = 0.5
-stress_tol = 0.5
-[dem]
-unbalanced_tol = 1e-5
-kinetic_tol = 1e-10
-"""
+DEM = "density = 2.53\n"
+TOLS = "\n[dem]\nunbalanced_tol = 1e-5\nkinetic_tol = 1e-10\n"
 
 
 def _scene(stages="", kw=None):
     water = f"[pore_water]\nbulk_modulus = {float(kw)!r}\n" if kw else ""
-    return parse_scene(BASE.format(stages=stages, water=water))
+    return parse_scene(UNDRAINED_BASE.format(stages=stages, water=water, extra=DEM) + TOLS)
 
 
 @pytest.fixture(scope="module")

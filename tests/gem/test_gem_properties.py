@@ -57,22 +57,21 @@ def test_case_c_move_keeps_du_t_zero_and_releases_the_normal_part():
     assert acc[0, 1] == pytest.approx(0.5 * 123.0 ** 2 / 7e7, rel=1e-14)  # and its energy
 
 
-def _two_cycle_state(guard, max_iter):
-    """The stored state on which the paper's release locks into a two-cycle (see
-    tests/data/make_two_cycle_state.py for its provenance)."""
+def _stored_state(name, guard, max_iter):
+    """(scene, state, npz data) of tests/data/<name>_scene.toml and <name>_state.npz, the
+    scene's solver with cycle_guard = guard and max_iter; see tests/data/make_<name>_state.py
+    for the provenance of each."""
     from dataclasses import replace
     from pathlib import Path
 
-    from gem.solver import GEMSolver
     from granular.packing import Packing
-    from granular.protocols import programme
     from granular.scene import load_scene
     from granular.state import initial_state
 
     data = Path(__file__).resolve().parents[1] / "data"
-    scene = load_scene(data / "two_cycle_scene.toml")
+    scene = load_scene(data / f"{name}_scene.toml")
     scene = replace(scene, solver=replace(scene.solver, cycle_guard=guard, max_iter=max_iter))
-    d = np.load(data / "two_cycle_state.npz")
+    d = np.load(data / f"{name}_state.npz")
     st = initial_state(scene, Packing(d["x"], d["r"], np.zeros(len(d["r"]), bool),
                                       tuple(d["wall_pos"])))
     st.w[:] = d["w"]
@@ -81,8 +80,15 @@ def _two_cycle_state(guard, max_iter):
     pos = np.searchsorted(keys, p.keys(st.n))
     hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == p.keys(st.n))
     p.ft[:p.n][hit] = d["ft"][pos[hit]]
-    step = list(programme(scene))[1]
-    return GEMSolver(scene), st, step
+    return scene, st, d
+
+
+def _two_cycle_state(guard, max_iter):
+    """The stored state on which the paper's release locks into a two-cycle."""
+    from gem.solver import GEMSolver
+    from granular.protocols import programme
+    scene, st, _ = _stored_state("two_cycle", guard, max_iter)
+    return GEMSolver(scene), st, list(programme(scene))[1]
 
 
 def test_release_two_cycle_is_broken_by_the_guard():
@@ -97,31 +103,13 @@ def test_release_two_cycle_is_broken_by_the_guard():
 
 
 def _four_cycle_state(guard, max_iter):
-    """The stored liquefied state on which the release locks into an exact period-4 cycle
-    (tests/data/make_four_cycle_state.py gives its provenance)."""
-    from dataclasses import replace
-    from pathlib import Path
-
+    """The stored liquefied state on which the release locks into an exact period-4 cycle,
+    with the water and the target of its step."""
     from gem.solver import GEMSolver
-    from granular.packing import Packing
     from granular.protocols import LoadStep
-    from granular.scene import load_scene
-    from granular.state import initial_state
-
-    data = Path(__file__).resolve().parents[1] / "data"
-    scene = load_scene(data / "four_cycle_scene.toml")
-    scene = replace(scene, solver=replace(scene.solver, cycle_guard=guard, max_iter=max_iter))
-    d = np.load(data / "four_cycle_state.npz")
-    st = initial_state(scene, Packing(d["x"], d["r"], np.zeros(len(d["r"]), bool),
-                                      tuple(d["wall_pos"])))
-    st.w[:] = d["w"]
+    scene, st, d = _stored_state("four_cycle", guard, max_iter)
     st.water[:] = d["water"]
     st.eps[:] = d["eps"]
-    keys = d["i"] * (st.n + 4) + d["j"]
-    p = st.pairs
-    pos = np.searchsorted(keys, p.keys(st.n))
-    hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == p.keys(st.n))
-    p.ft[:p.n][hit] = d["ft"][pos[hit]]
     step = LoadStep(1, 68, "undrained_shear", d["M"], d["stress_mode"], d["target"],
                     np.zeros(2), "test", False, True)
     solver = GEMSolver(scene)
