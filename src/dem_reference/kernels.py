@@ -187,7 +187,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
               fn, ft, acc, du_t, law, wall_pos, wall_vel, Minv, stress_mode, target, wparams,
               water, dt, local, visc, ramp_dX, ramp_dwall, ramp_left, max_steps, check_every,
               unbalanced_tol, kinetic_tol, stress_tol, x_ref, wall_ref, half_skin,
-              F, Fd, wall_fd, wall_force, wall_k, nc, dX, dwall, sigma, err, info):
+              F, Fd, wall_fd, wall_force, wall_k, nc, dX, dwall, sigma, err, info, period):
     """Up to `max_steps` time steps of one loading step; returns a status and writes
     info = (steps done, unbalanced ratio, kinetic energy, stress error, residual [dyn],
     worst grain, damping energy [erg], elastic energy [erg], servo-capped steps,
@@ -241,7 +241,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
             info[5] = fa
             return TOO_FAST
         move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                        law, acc, du_t)
+                        law, acc, du_t, period)
         if (s + 1) % check_every == 0:
             ratio, res, worst = unbalance(F, kinematic, nc, fn, delta, n_pairs, r)
             info[1] = ratio

@@ -140,7 +140,8 @@ class DEMSolver:
         info[:] = 0.0
         done = 0
         # the list is valid for half a skin of travel from here (calls may be one step each)
-        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)
+        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law,
+                                      state.period)
         x_ref = state.x.copy()
         wall_ref = state.wall_pos.copy()
         z = np.zeros((state.n, 3))
@@ -152,13 +153,13 @@ class DEMSolver:
                 self.wparams, self._no_water, self.dt, self.local, self.visc, z, np.zeros(4),
                 0, n_steps - done, n_steps + 1, -1.0, -1.0, 0.0, x_ref, wall_ref, 0.5 * skin,
                 self.F, self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,
-                self.sigma, self.err, info)
+                self.sigma, self.err, info, state.period)
             done += int(info[0])
             if status in (K.NOT_FINITE, K.TOO_FAST):
                 raise SolverError(f"the DEM blew up at time step {done} (grain {int(info[5])})")
             if status == K.NEEDS_REBUILD:
                 p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin,
-                                          law)
+                                          law, state.period)
                 x_ref[:] = state.x
                 wall_ref[:] = state.wall_pos
         return info.copy()
@@ -197,7 +198,8 @@ class DEMSolver:
         else:
             boundary, water = WALLS, self._no_water
         Minv = np.linalg.inv(step.M)
-        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)
+        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law,
+                                      state.period)
         rebuilds = 1
         x_ref = state.x.copy()
         wall_ref = state.wall_pos.copy()
@@ -216,7 +218,7 @@ class DEMSolver:
                 int(info[9]), block, d.check_every, d.unbalanced_tol, d.kinetic_tol,
                 scene.solver.stress_tol, x_ref, wall_ref, 0.5 * skin, self.F, self.Fd,
                 self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall, self.sigma,
-                self.err, info)
+                self.err, info, state.period)
             total += int(info[0])
             if progress is not None:
                 progress(total, float(info[4]), float(info[3]))
@@ -231,7 +233,7 @@ class DEMSolver:
                     f"{info[2]:.3g} erg); lower dem.safety or dem.servo_gain")
             if status == K.NEEDS_REBUILD:
                 p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin,
-                                          law)
+                                          law, state.period)
                 x_ref[:] = state.x
                 wall_ref[:] = state.wall_pos
                 rebuilds += 1

@@ -242,7 +242,7 @@ def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
 @njit(cache=True)
 def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
                      du_t, law, wall_pos, params, x_ref, wall_ref, half_skin,
-                     F, S, nc, last_c, dX, dX_prev, dwall, cases):
+                     F, S, nc, last_c, dX, dX_prev, dwall, cases, period):
     """Release all grains, move grains and walls, update contact forces.
 
     Returns (status, back, moved): status NEEDS_REBUILD when some element moved more than
@@ -266,7 +266,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
             dX_prev[a, m] = dX[a, m]
     back = num / den if den > 0.0 else 1.0
     move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, acc, du_t)
+                    law, acc, du_t, period)
     # neighbour-list validity: relative approach bounded by the sum of displacements
     dmax2 = 0.0
     for a in range(N):
@@ -291,7 +291,8 @@ def _same(a, b):
 def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
             du_t, law, wall_pos, Minv, stress_mode, target, wparams, water, params, a2,
             stress_tol, max_iter, x_ref, wall_ref, half_skin,
-            F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info):
+            F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info,
+            period):
     """Up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
 
     Each iteration: F and S of all grains from the last positions; stop if every free
@@ -338,7 +339,7 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
         status, back, moved = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx,
                                                ny, delta, fn, ft, acc, du_t, law, wall_pos,
                                                params, x_ref, wall_ref, half_skin, F, S, nc,
-                                               last_c, dX, dX_prev, dwall, cases)
+                                               last_c, dX, dX_prev, dwall, cases, period)
         run = run + 1 if back < CYCLE_RATIO else 0
         if run >= CYCLE_RUN:
             info[0] = it + 1

@@ -113,7 +113,8 @@ class GEMSolver:
             drainage_inplace(state, step.undrained)
         size0 = state.box_size() if state.has_walls else None
         self._apply_boundary_increment_inplace(state, step, law)
-        p = state.pairs = rebuild(state.pairs, state.x, state.r, state.wall_pos, n_walls, skin, law)
+        p = state.pairs = rebuild(state.pairs, state.x, state.r, state.wall_pos, n_walls, skin, law,
+                                  state.period)
         rebuilds = 1
         x_ref = state.x.copy()
         wall_ref = state.wall_pos.copy()
@@ -149,7 +150,8 @@ class GEMSolver:
                     params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * self.params[0])
                 continue
             if status == K.NEEDS_REBUILD:
-                p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law)
+                p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law,
+                                          state.period)
                 x_ref[:] = state.x
                 wall_ref[:] = state.wall_pos
                 rebuilds += 1
@@ -186,7 +188,7 @@ class GEMSolver:
                          water, params, self.a2, self.scene.solver.stress_tol, block, x_ref,
                          wall_ref, half_skin, self.F, self.S, self.nc, self.last_c,
                          self.wall_force, self.wall_k, self.dX, self.dX_prev, self.dwall,
-                         self.sigma, self.err, cases, self.info)
+                         self.sigma, self.err, cases, self.info, state.period)
 
     def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
@@ -197,4 +199,5 @@ class GEMSolver:
         dX, dwall = boundary_increment(state, de)
         p = state.pairs
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
-                          p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du)
+                          p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,
+                          state.period)

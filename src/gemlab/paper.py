@@ -128,7 +128,7 @@ def seed_outcome(path) -> dict:
         for key in ("ru_0.9", "ru_0.95", "da_5pct", "large_strain"):
             row[key] = ev[key]
             row[key + "_cycle"] = ev[key + "_cycle"]
-        if rf.status != "complete":
+        if rf.status == "failed":
             row["stopped_at"] = int(len(d)) + 1
     return row
 
@@ -247,7 +247,7 @@ def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
         elif r.get("stopped_at"):
             how = f"stopped in cyclic step {r['stopped_at']} (not converged)"
         else:
-            how = f"{r.get('status')}: {r.get('reason', '')[:80]}"
+            how = f"{r.get('status')} after {r.get('steps', 0)} steps {r.get('reason', '')[:80]}"
         lines.append(f"| {r['seed']} | {num(r, 'void_ratio', '.3f')} | "
                      f"{num(r, 'coordination', '.2f')} | {num(r, 'coordination_nr', '.2f')} | "
                      f"{r.get('rattlers', '-')} | {at(r, 'ru_0.9')} | {at(r, 'ru_0.95')} | "

@@ -348,6 +348,21 @@ Run file: `{rf.path}` ({rf.attrs.get('solver', '?')}, scene "{rf.attrs.get('scen
 
 Definitions: {__doc__.split('Definitions used (also printed in summary.md):')[1].strip()}
 
+## Where we differ from the paper, and why
+- **Onset cycle.** The paper reports one specimen. The onset cycle of ours depends on the
+  specimen's preparation (the friction during consolidation, hence its coordination
+  number) and, for one preparation, on the seed of the artificial packing: the seed table
+  below gives every seed. A single run agreeing or not with "the third cycle" says little.
+- **Largest step dissipation at the onset step.** Our largest step dissipations come in
+  the steps of large strain after the onset of cyclic mobility, not in the first
+  large-strain step: after the first collapse the sequence of steps depends on GEM's
+  iteration path, so which step ranks first is not a stable quantity (NOTES.md).
+- **P_max over 50%.** In our runs the dissipation of a large step is spread over many
+  sliding contacts (P_max of a few percent in the steps of Table 2). Shares computed from
+  Eq. 24 with its negative values kept can exceed 100% in small steps; we count positive
+  shares only (stated above), which may explain part of the difference; we have not found
+  a definition under which our top steps concentrate half their dissipation in one contact.
+
 In collapse steps GEM's end state depends on its iteration path (alpha, wall relaxation):
 GEM's iterations are not dynamics (NOTES.md).
 """

@@ -45,6 +45,10 @@ def contact_stress(state: State) -> np.ndarray:
     jd = j[disc]
     lx[disc] = state.x[jd, 0] - state.x[i[disc], 0]
     ly[disc] = state.x[jd, 1] - state.x[i[disc], 1]
+    if state.periodic:  # the nearest image, as the contact has it
+        L = state.period
+        lx -= L[0] * np.floor(lx / L[0] + 0.5)
+        ly -= L[1] * np.floor(ly / L[1] + 0.5)
     k = j[~disc] - N
     gap = state.r[i[~disc]] - state.pairs.delta[a][~disc]  # centre to wall face
     lx[~disc] = WALL_NX[k] * gap
@@ -84,6 +88,8 @@ def boundary_stress(state: State) -> np.ndarray:
     NOTE: with body forces sum_B f != 0, so Eq. 19 depends on the origin; it is the
     boundary's centre, where the wall-box result is sigma_x = (F_left + F_right) / (2 H).
     """
+    if state.periodic:  # no boundary: the stress of the periodic cell is its contacts'
+        return contact_stress(state)
     a, i, j, gx, gy = _pair_vectors(state)
     N = state.n
     c0 = state.centre

@@ -153,8 +153,9 @@ class Specimen:
 
 @dataclass(frozen=True)
 class Boundary:
-    """kind: "walls" (four straight walls, paper Fig. 5) or "discs" (boundary elements with
-    the shape of grains, paper Fig. 4, moved by Eq. 16)."""
+    """kind: "walls" (four straight walls, paper Fig. 5), "discs" (boundary elements with
+    the shape of grains, paper Fig. 4, moved by Eq. 16) or "periodic" (a fixed periodic
+    box: the packing's box, discs meeting their nearest images; relaxation only)."""
     kind: str = "walls"
 
 
@@ -392,6 +393,16 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
             if s.kind != "strain":
                 raise InputError(f"{src}: stages[{n}].kind: boundary discs are moved by strain "
                                  f"control only (Eq. 16); \"{s.kind}\" needs walls")
+    if boundary.kind == "periodic":
+        # NOTE: the periodic box is fixed (a relaxation cell for benchmarks and studies)
+        for n, s in enumerate(stages):
+            v = s.values
+            if s.kind != "strain" or v.get("d_eps_x", 0.0) or v.get("d_eps_y", 0.0):
+                raise InputError(f"{src}: stages[{n}]: a periodic box is fixed; only \"strain\" "
+                                 "stages with d_eps_x = d_eps_y = 0 (relaxation) can run in it")
+        if body is not None or water is not None:
+            raise InputError(f"{src}: boundary.kind: a periodic box takes no "
+                             f"{'[body_force]' if body is not None else '[pore_water]'}")
     if any(s.friction == "preparation" for s in stages) and materials.preparation_friction_deg is None:
         raise InputError(f"{src}: materials.preparation_friction_deg: required by a stage with "
                          "friction = \"preparation\"")
@@ -474,8 +485,8 @@ def _boundary(t: _Table | None) -> Boundary:
     if t is None:
         return Boundary()
     kind = t.get("kind", str, "walls")
-    if kind not in ("walls", "discs"):
-        t.fail("kind", f"must be \"walls\" or \"discs\", got \"{kind}\"")
+    if kind not in ("walls", "discs", "periodic"):
+        t.fail("kind", f"must be \"walls\", \"discs\" or \"periodic\", got \"{kind}\"")
     t.done()
     return Boundary(kind)
 

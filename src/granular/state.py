@@ -46,6 +46,15 @@ class State:
     step: int
     centre: np.ndarray
     water: np.ndarray | None = None
+    period: np.ndarray = None  # (Lx, Ly) of a periodic box [cm], zeros when there is none
+
+    def __post_init__(self):
+        if self.period is None:
+            self.period = np.zeros(2)
+
+    @property
+    def periodic(self) -> bool:
+        return bool(self.period[0] > 0.0)
 
     @property
     def n(self) -> int:
@@ -58,7 +67,7 @@ class State:
     def area(self) -> float:
         """Area A of the region inside the boundary [cm^2] (Eq. 18): the wall box, or the
         polygon through the boundary discs' centres (convex hull)."""
-        if self.has_walls:
+        if self.has_walls or self.periodic:
             W, H = self.box_size()
             return W * H
         return hull_area(self.x[self.kinematic])
@@ -119,6 +128,24 @@ def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
     r = np.array(pk.r, dtype=float)
     kin = np.array(pk.boundary, dtype=bool)
     src = scene.path or scene.name
+    period = np.zeros(2)
+    if scene.boundary.kind == "periodic":
+        if kin.any() or pk.box is None:
+            raise InputError(f"{src}: boundary.kind: \"periodic\" needs a packing with a box "
+                             "and no boundary discs")
+        wall = np.array(pk.box, dtype=float)
+        period = np.array([wall[1] - wall[0], wall[3] - wall[2]])
+        h = 3.0 * (2.0 * float(r.max()) + (scene.solver.skin or default_skin(r)))
+        if period.min() < h:
+            raise InputError(f"{src}: specimen: a periodic box needs at least {h:.3g} cm "
+                             f"(3 (2 r_max + skin)) each way, got {period.min():.3g}")
+        state = State(x, np.zeros(len(r)), r, kin, np.zeros_like(x), wall, False, None,
+                      np.zeros(2), 0, np.array([(wall[0] + wall[1]) / 2,
+                                                (wall[2] + wall[3]) / 2]), None, period)
+        law = law_table(scene, scene.stages[0].friction)
+        state.pairs = rebuild(None, x, r, wall, 0, scene.solver.skin or default_skin(r), law,
+                              period)
+        return state
     if scene.boundary.kind == "walls":
         if kin.any():
             raise InputError(f"{src}: boundary.kind: the packing has boundary discs but the "

@@ -221,3 +221,58 @@ def test_a_missing_start_run_is_one_line_and_exit_2(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "specimen.from_run" in res.stderr and "nope.h5" in res.stderr
     assert "Traceback" not in res.stderr and not (tmp_path / "o.h5").exists()
+
+
+def test_two_discs_collide_through_the_periodic_boundary():
+    """The same head-on collision as above, but across the periodic box's edge: the
+    contact exists only between nearest images."""
+    from dem_reference.solver import DEMSolver
+    s, st = make(HOLD, [[0.51, 2.0], [9.49, 2.0]], [0.5, 0.5], box=(0.0, 10.0, 0.0, 10.0),
+                 boundary_kind="periodic",
+                 extra="density = 2.53\n[dem]\ndamping = \"none\"\nsafety = 0.01\n")
+    assert st.periodic and st.pairs.n == 1
+    sol = DEMSolver(s, st)
+    sol.v[0] = (-10.0, 0.0)          # towards each other through x = 0
+    sol.v[1] = (10.0, 0.0)
+    inside, seen = 0, False
+    for _ in range(20_000):
+        sol.advance_inplace(st, 1)
+        p = st.pairs
+        if p.n and p.delta[:p.n].max() > 0:
+            inside, seen = inside + 1, True
+        elif seen:
+            break
+    tc = math.pi * math.sqrt(sol.m[0] / 2 / 1e8)
+    assert abs(inside * sol.dt / tc - 1) < 0.01
+    np.testing.assert_allclose(sol.v[:, 0], [10.0, -10.0], rtol=1e-4)
+
+
+def test_a_perturbed_periodic_crystal_relaxes_to_the_exact_stress_and_gem_agrees():
+    """A hexagonal crystal of equal discs in a periodic box, spacing d = 2r - delta: each
+    disc has six contacts of p_n = kn delta, and the stress is isotropic,
+    p = sqrt(3) kn delta / d (exact). Shaken by random moves of delta / 10, frictionless,
+    the DEM relaxes it back to that stress within 1e-4; GEM on the relaxed state finds it
+    in equilibrium (|F| <= a = 1 dyn) within a few iterations and the same stress."""
+    from dem_reference.solver import DEMSolver
+    from gem.solver import GEMSolver
+    from granular import analysis
+    from granular.protocols import programme
+    r, dlt, nx, ny = 0.5, 2e-3, 8, 8
+    d = 2 * r - dlt
+    pts = [((i + 0.5 * (j % 2)) * d, j * d * math.sqrt(3) / 2) for j in range(ny)
+           for i in range(nx)]
+    x = np.array(pts) + np.random.default_rng(5).uniform(-dlt / 10, dlt / 10, (nx * ny, 2))
+    box = (-0.25 * d, (nx - 0.25) * d, -0.5 * d, -0.5 * d + ny * d * math.sqrt(3) / 2)
+    s, st = make(HOLD, x, np.full(nx * ny, r), box=box, boundary_kind="periodic", phi=0.0,
+                 kt=0.0, solver="accuracy = 1.0",
+                 extra="density = 2.53\n[dem]\nunbalanced_tol = 1e-7\nkinetic_tol = 1e-14\n")
+    assert np.sum(st.pairs.delta[:st.pairs.n] > 0) == 3 * nx * ny    # six contacts each
+    step = next(iter(programme(s)))
+    DEMSolver(s, st).solve_step_inplace(st, step)
+    exact = math.sqrt(3) * 1e8 * dlt / d
+    sig = analysis.boundary_stress(st)
+    np.testing.assert_allclose(sig[:2], [exact, exact], rtol=1e-4)
+    assert abs(sig[2]) < 1e-4 * exact
+    g = GEMSolver(s).solve_step_inplace(st, step)
+    assert g.residual <= 1.0 and g.iterations < 1000
+    np.testing.assert_allclose(analysis.boundary_stress(st)[:2], [exact, exact], rtol=1e-4)

@@ -29,8 +29,12 @@ WALL_NY = np.array([0.0, 0.0, -1.0, 1.0])
 
 
 @njit(cache=True)
-def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j):
+def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j, period):
     """Candidate pairs closer than r_i + r_j + skin (discs) or r_i + skin (walls).
+
+    period: (Lx, Ly) of a periodic box whose lower-left corner is (wall_pos[0],
+    wall_pos[2]), or zeros: discs then meet their nearest images (positions are never
+    wrapped; the box must be at least 3 (2 r_max + skin) wide in each direction).
 
     A cell list on the discs' bounding box, cost linear in N. Writes at most
     `len(out_i)` pairs and returns the number found: a count above the capacity is the
@@ -50,6 +54,8 @@ def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j):
     count = 0
     if N == 0:
         return 0
+    if period[0] > 0.0:
+        return _find_pairs_periodic(x, r, skin, wall_pos, out_i, out_j, period)
     rmax = 0.0
     xmin = x[0, 0]
     xmax = x[0, 0]
@@ -114,6 +120,62 @@ def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j):
 
 
 @njit(cache=True)
+def _find_pairs_periodic(x, r, skin, wall_pos, out_i, out_j, period):
+    """find_pairs in a periodic box: a cell grid over the box, wrapped."""
+    N = x.shape[0]
+    cap = out_i.shape[0]
+    Lx = period[0]
+    Ly = period[1]
+    rmax = 0.0
+    for a in range(N):
+        rmax = max(rmax, r[a])
+    h = 2.0 * rmax + skin
+    nx = max(1, int(Lx / h))
+    ny = max(1, int(Ly / h))
+    if nx < 3 or ny < 3:  # too few cells to wrap without double counting: one cell
+        nx = 1
+        ny = 1
+    hx = Lx / nx
+    hy = Ly / ny
+    head = -np.ones(nx * ny, dtype=np.int64)
+    nxt = -np.ones(N, dtype=np.int64)
+    cell = np.empty(N, dtype=np.int64)
+    for a in range(N - 1, -1, -1):
+        ux = (x[a, 0] - wall_pos[0]) % Lx
+        uy = (x[a, 1] - wall_pos[2]) % Ly
+        cx = min(int(ux / hx), nx - 1)
+        cy = min(int(uy / hy), ny - 1)
+        c = cy * nx + cx
+        cell[a] = c
+        nxt[a] = head[c]
+        head[c] = a
+    span = 1 if nx >= 3 else 0
+    count = 0
+    for a in range(N):
+        cx = cell[a] % nx
+        cy = cell[a] // nx
+        for dy in range(-span, span + 1):
+            yy = (cy + dy) % ny
+            for dx in range(-span, span + 1):
+                xx = (cx + dx) % nx
+                b = head[yy * nx + xx]
+                while b >= 0:
+                    if b > a:
+                        ddx = x[b, 0] - x[a, 0]
+                        ddy = x[b, 1] - x[a, 1]
+                        ddx -= Lx * np.floor(ddx / Lx + 0.5)
+                        ddy -= Ly * np.floor(ddy / Ly + 0.5)
+                        lim = r[a] + r[b] + skin
+                        if ddx * ddx + ddy * ddy < lim * lim:
+                            if count < cap:
+                                out_i[count] = a
+                                out_j[count] = b
+                            count += 1
+                    b = nxt[b]
+    return count
+
+
+@njit(cache=True)
 def wall_gap(px, py, wall_pos, k):
     """Distance [cm] from a point to the inside face of wall k (positive inside the box)."""
     if k == 0:
@@ -126,19 +188,24 @@ def wall_gap(px, py, wall_pos, k):
 
 
 @njit(cache=True)
-def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta):
+def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period):
     """Contact normal n (from disc i to the contact) and overlap delta [cm] of every pair.
 
     delta > 0 means the two elements overlap (are in contact); the branch length of a disc
-    pair is r_i + r_j - delta.
+    pair is r_i + r_j - delta. period: (Lx, Ly) of a periodic box (nearest images), or
+    zeros.
     """
     N = x.shape[0]
+    periodic = period[0] > 0.0
     for c in range(n_pairs):
         i = pi[c]
         j = pj[c]
         if j < N:
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
+            if periodic:
+                dx -= period[0] * np.floor(dx / period[0] + 0.5)
+                dy -= period[1] * np.floor(dy / period[1] + 0.5)
             d = np.sqrt(dx * dx + dy * dy)
             if d > 0.0:
                 nx[c] = dx / d
@@ -208,7 +275,7 @@ def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
 
 @njit(cache=True)
 def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, acc, du_t):
+                    law, acc, du_t, period):
     """Move all grains and walls, then update every contact force from the motion of both
     elements (Eq. 21 for the tangential part) and apply no tension and the Coulomb cap.
 
@@ -236,7 +303,7 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
         x[a, 0] += dX[a, 0]
         x[a, 1] += dX[a, 1]
         w[a] += dX[a, 2] / r[a]
-    pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta)
+    pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period)
     for c in range(n_pairs):
         row = law[contact_class(pj[c], N)]
         pn, pt, s = apply_law(delta[c], du_t[c], ft[c], row)

@@ -67,18 +67,21 @@ class Pairs:
         return np.flatnonzero(self.delta[:self.n] > 0.0)
 
 
-def rebuild(old: Pairs | None, x, r, wall_pos, n_walls: int, skin: float, law) -> Pairs:
-    """A new pair list from the current positions, history matched by (i, j).
+def rebuild(old: Pairs | None, x, r, wall_pos, n_walls: int, skin: float, law,
+            period=None) -> Pairs:
+    """A new pair list from the current positions, history matched by (i, j); period:
+    (Lx, Ly) of a periodic box (granular.state.State.period), None or zeros for none.
 
     Grows the capacity when `find_pairs` signals overflow. Recomputes geometry and normal
     forces; tangential forces of pairs that are still in contact are kept.
     """
     N = x.shape[0]
+    period = np.zeros(2) if period is None else np.asarray(period, float)
     cap = max(16, 4 * N if old is None else old.capacity)
     while True:
         bi = np.empty(cap, np.int64)
         bj = np.empty(cap, np.int64)
-        count = find_pairs(x, r, skin, wall_pos, n_walls, bi, bj)
+        count = find_pairs(x, r, skin, wall_pos, n_walls, bi, bj, period)
         if count <= cap:
             break
         cap = int(count * 1.25) + 16
@@ -109,6 +112,6 @@ def rebuild(old: Pairs | None, x, r, wall_pos, n_walls: int, skin: float, law) -
         new.retired_keys, new.retired_acc = rk[order], ra[order]
     elif old is not None:
         new.retired_keys, new.retired_acc = old.retired_keys, old.retired_acc
-    pair_geometry(x, r, wall_pos, new.i, new.j, new.n, new.nx, new.ny, new.delta)
+    pair_geometry(x, r, wall_pos, new.i, new.j, new.n, new.nx, new.ny, new.delta, period)
     reset_forces(new.delta, new.j, new.n, N, law, new.fn, new.ft)
     return new
