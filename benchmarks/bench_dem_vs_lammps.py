@@ -1,0 +1,183 @@
+"""The explicit DEM reference beside LAMMPS (gran/hooke/history) on one periodic 2D packing.
+
+Both codes run the same start: a hexagonal crystal of equal discs (r = 0.3 cm, density
+2.53 g/cm^3) in a periodic box, spacing 2r - 1e-3 cm (six contacts each, kn = 1e8 dyn/cm,
+frictionless: kt = 0, tan phi = 0), every disc shaken by the same random velocity
+(5 cm/s rms); normal viscous damping at 0.1 of critical (ours: dashpot 2 zeta
+sqrt(m_eff kn); LAMMPS: gamma_n = 2 zeta sqrt(kn / m_eff), limit_damping, the same for
+equal discs), the same time step (0.1 of ours critical), skin (0.2 r) and neighbour check
+every step, one core each (numba is single-threaded; LAMMPS serial), runs interleaved.
+
+Printed: particle-steps per second of both and their ratio (the median over the repeats),
+then the physics side by side every `--every` steps: kinetic energy, pressure
+(virial, 2D: sum r.f / 2A, ours the contact stress) and coordination number. The relaxed
+pressure of the crystal is exact: sqrt(3) kn delta / d.
+
+    python benchmarks/bench_dem_vs_lammps.py [--sizes 1024 4096] [--steps 5000] [--repeats 2]
+
+Needs the `lmp` executable (Debian: apt-get install lammps); without it, prints ours only.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dem_reference.solver import DEMSolver
+from granular import analysis
+from granular.packing import Packing
+from granular.scene import parse_scene
+from granular.state import initial_state
+
+R, DELTA, RHO, KN, ZETA, V_RMS = 0.3, 1e-3, 2.53, 1e8, 0.1, 5.0
+
+SCENE = f"""
+[specimen]
+packing = "unused.csv"
+[materials]
+disc_disc = {{ kn = {KN}, kt = 0.0, friction_deg = 0.0 }}
+disc_wall = {{ kn = {KN}, kt = 0.0, friction_deg = 0.0 }}
+density = {RHO}
+[boundary]
+kind = "periodic"
+[[stages]]
+kind = "strain"
+steps = 1
+[dem]
+damping = "viscous"
+viscous_ratio = {ZETA}
+safety = 0.1
+"""
+
+
+def crystal(n_side: int, seed: int = 1):
+    d = 2 * R - DELTA
+    nx = ny = n_side
+    pts = np.array([((i + 0.5 * (j % 2) + 0.25) * d, (j + 0.5) * d * math.sqrt(3) / 2)
+                    for j in range(ny) for i in range(nx)])
+    box = (0.0, nx * d, 0.0, ny * d * math.sqrt(3) / 2)
+    v = np.random.default_rng(seed).normal(0.0, V_RMS / math.sqrt(2), (nx * ny, 2))
+    v -= v.mean(axis=0)
+    return pts, box, v
+
+
+def ours(pts, box, v, steps, every):
+    scene = parse_scene(SCENE)
+    st = initial_state(scene, Packing(pts, np.full(len(pts), R), np.zeros(len(pts), bool), box))
+    sol = DEMSolver(scene, st)
+    sol.v[:] = v
+    rows = []
+
+    def row(k):
+        p = st.pairs
+        ke = 0.5 * float(np.sum(sol.m[:, None] * sol.v ** 2))
+        s = analysis.contact_stress(st)
+        rows.append((k, ke, 0.5 * (s[0] + s[1]), 2 * int(np.sum(p.delta[:p.n] > 0)) / st.n))
+    row(0)
+    t = time.perf_counter()
+    for k in range(every, steps + 1, every):
+        sol.advance_inplace(st, every)
+        row(k)
+    return time.perf_counter() - t, rows, sol.dt
+
+
+def lammps(lmp, pts, box, v, steps, every, dt, work: Path):
+    N = len(pts)
+    m_eff = 0.5 * RHO * math.pi * R * R
+    gamma_n = 2 * ZETA * math.sqrt(KN / m_eff)
+    lines = ["LAMMPS data file: gemlab periodic crystal", "", f"{N} atoms", "1 atom types", "",
+             f"{box[0]} {box[1]} xlo xhi", f"{box[2]} {box[3]} ylo yhi", "-0.5 0.5 zlo zhi", "",
+             "Atoms # sphere", ""]
+    lines += [f"{k + 1} 1 {2 * R} {RHO} {x:.15g} {y:.15g} 0.0" for k, (x, y) in enumerate(pts)]
+    lines += ["", "Velocities", ""]
+    lines += [f"{k + 1} {a:.15g} {b:.15g} 0.0 0.0 0.0 0.0" for k, (a, b) in enumerate(v)]
+    (work / "data.crystal").write_text("\n".join(lines) + "\n")
+    (work / "in.crystal").write_text(f"""units cgs
+dimension 2
+atom_style sphere
+boundary p p p
+read_data data.crystal
+set group all density/disc {RHO}
+pair_style gran/hooke/history {KN} 0.0 {gamma_n} 0.0 0.0 0 limit_damping
+pair_coeff * *
+comm_modify vel yes
+neighbor {0.2 * R} bin
+neigh_modify delay 0 every 1 check yes
+fix 1 all nve/sphere disc
+fix 2 all enforce2d
+compute p all pressure NULL virial
+compute c all contact/atom
+compute cn all reduce ave c_c
+thermo_style custom step ke c_p c_cn
+thermo_modify norm no format float %.10g
+thermo {every}
+timestep {dt}
+run {steps}
+""")
+    res = subprocess.run([lmp, "-in", "in.crystal", "-log", "log.crystal", "-screen", "none"],
+                         cwd=work, capture_output=True, text=True)
+    log = (work / "log.crystal").read_text()
+    if res.returncode != 0:
+        raise RuntimeError(f"lmp failed: {log[-400:]}")
+    loop = float(re.search(r"Loop time of ([0-9.eE+-]+) on", log).group(1))
+    rows = []
+    block = log.split("Step")[1].split("Loop time")[0].splitlines()[1:]
+    for ln in block:
+        f = ln.split()
+        if len(f) == 4:
+            rows.append((int(f[0]), float(f[1]), float(f[2]), float(f[3])))
+    return loop, rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096],
+                    help="discs (squares: 32 x 32, 64 x 64)")
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--every", type=int, default=500)
+    ap.add_argument("--repeats", type=int, default=2)
+    a = ap.parse_args()
+    lmp = shutil.which("lmp") or shutil.which("lmp_serial")
+    if lmp is None:
+        print("lmp not found (apt-get install lammps): ours only")
+    for n in a.sizes:
+        side = int(round(math.sqrt(n)))
+        side += side % 2
+        pts, box, v = crystal(side)
+        N = len(pts)
+        ours(pts, box, v, 200, 100)                      # compile and warm up
+        t_o, t_l = [], []
+        for _ in range(a.repeats):
+            t, rows_o, dt = ours(pts, box, v, a.steps, a.every)
+            t_o.append(t)
+            if lmp:
+                with tempfile.TemporaryDirectory() as tmp:
+                    t, rows_l = lammps(lmp, pts, box, v, a.steps, a.every, dt, Path(tmp))
+                t_l.append(t)
+        po = N * a.steps / float(np.median(t_o))
+        line = f"{N} discs, {a.steps} steps, dt = {dt:.3g} s: ours {po:.3g} particle-steps/s"
+        if lmp:
+            pl = N * a.steps / float(np.median(t_l))
+            line += f", LAMMPS {pl:.3g}; ratio ours / LAMMPS {po / pl:.2f}"
+        print(line)
+        exact = math.sqrt(3) * KN * DELTA / (2 * R - DELTA)
+        print(f"  relaxed pressure, exact: {exact:.6g} dyn/cm")
+        print(f"  {'step':>6} {'KE ours [erg]':>14} {'KE LAMMPS':>12} {'p ours [dyn/cm]':>16} "
+              f"{'p LAMMPS':>12} {'Z ours':>7} {'Z LAMMPS':>8}")
+        lam = {r[0]: r for r in rows_l} if lmp else {}
+        for k, ke, p, z in rows_o:
+            lk = lam.get(k)
+            print(f"  {k:6d} {ke:14.6g} {lk[1] if lk else float('nan'):12.6g} {p:16.6g} "
+                  f"{lk[2] if lk else float('nan'):12.6g} {z:7.3f} "
+                  f"{lk[3] if lk else float('nan'):8.3f}")
+
+
+if __name__ == "__main__":
+    main()
