@@ -202,7 +202,8 @@ def _run_all(texts, paths, base, src, jobs, progress) -> dict:
                         b = bar(seed, total)
                         if b is not None:
                             b.update(done - b.n)
-                            b.set_postfix_str(f"step {done + 1}: {it} it, |F| {res:.3g} dyn, "
+                            now = "done" if done >= total else f"step {done + 1}"
+                            b.set_postfix_str(f"{now}: {it} it, |F| {res:.3g} dyn, "
                                               f"stress err {serr:.3g}", refresh=True)
                     except _queue.Empty:
                         pass
