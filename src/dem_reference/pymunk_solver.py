@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from granular import record
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
@@ -34,22 +35,16 @@ AXIS = ((1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, 1.0))  # direction each wall m
 
 
 @dataclass(frozen=True)
-class PymunkStepStats:
+class PymunkStepStats(record.StepStats):
     """One loading step run by pymunk (iterations = time steps). residual and
     unbalanced_ratio are measured on pymunk's own last impulses (force = impulse / dt) and
     the body forces: granular.record.SOLVER_SCALARS["pymunk"]."""
-    iterations: int
-    residual: float
-    worst_grain: int
-    stress_error: float
-    rebuilds: int
-    seconds: float
-    dt: float
-    time: float
-    kinetic_energy: float
-    mean_speed: float
-    unbalanced_ratio: float
-    servo_capped: int
+    dt: float = 0.0
+    time: float = 0.0
+    kinetic_energy: float = 0.0
+    mean_speed: float = 0.0
+    unbalanced_ratio: float = 0.0
+    servo_capped: int = 0
 
     def scalars(self) -> dict:
         return {"dt": self.dt, "time": self.time, "kinetic_energy": self.kinetic_energy,

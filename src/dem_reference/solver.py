@@ -20,6 +20,7 @@ import numpy as np
 
 from dem_reference import kernels as K
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED
+from granular import record
 from granular.contact.kernels import reset_forces
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
@@ -32,23 +33,17 @@ BLOCK = 20_000  # time steps per numba call between progress reports
 
 
 @dataclass(frozen=True)
-class DEMStepStats:
-    """What the DEM reports about one loading step (the shared fields of GEM's StepStats,
-    iterations = time steps, and the DEM's own: granular.record.SOLVER_SCALARS["dem"])."""
-    iterations: int
-    residual: float
-    worst_grain: int
-    stress_error: float
-    rebuilds: int
-    seconds: float
-    dt: float
-    time: float
-    mass_scale: float
-    unbalanced_ratio: float
-    kinetic_energy: float
-    kinetic_ratio: float
-    e_damping: float
-    servo_capped: int
+class DEMStepStats(record.StepStats):
+    """What the DEM reports about one loading step: the shared fields (iterations = time
+    steps) and the DEM's own, granular.record.SOLVER_SCALARS["dem"]."""
+    dt: float = 0.0
+    time: float = 0.0
+    mass_scale: float = 1.0
+    unbalanced_ratio: float = 0.0
+    kinetic_energy: float = 0.0
+    kinetic_ratio: float = 0.0
+    e_damping: float = 0.0
+    servo_capped: int = 0
 
     def scalars(self) -> dict:
         return {"dt": self.dt, "time": self.time, "mass_scale": self.mass_scale,

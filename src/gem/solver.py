@@ -16,6 +16,7 @@ import numpy as np
 
 from gem import kernels as K
 from granular.contact.kernels import reset_forces
+from granular import record
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, SolverError
 from granular.protocols import LoadStep
@@ -28,23 +29,14 @@ CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle
 
 
 @dataclass(frozen=True)
-class StepStats:
-    """What a solver reports about one loading step.
-
-    iterations; residual: max sqrt(F^t F) over free grains [dyn]; worst_grain; stress_error:
-    largest |target - s| of stress-controlled modes [dyn/cm]; cases: (4,) releases by case
-    a, b, c, d summed over the iterations; rebuilds: pair-list rebuilds; seconds: wall time;
-    alpha: the release factor the step ended with; cycles: two-cycles detected and broken.
+class StepStats(record.StepStats):
+    """What GEM reports about one loading step: the shared fields (granular.record.StepStats)
+    and cases: (4,) releases by case a, b, c, d summed over the iterations; alpha: the
+    release factor the step ended with; cycles: limit cycles detected and broken.
     """
-    iterations: int
-    residual: float
-    worst_grain: int
-    stress_error: float
-    cases: np.ndarray
-    rebuilds: int
-    seconds: float
-    alpha: float
-    cycles: int
+    cases: np.ndarray = None
+    alpha: float = 0.0
+    cycles: int = 0
 
     def scalars(self) -> dict:
         """GEM's own columns of the record (granular.record.SOLVER_SCALARS["gem"])."""
@@ -168,8 +160,8 @@ class GEMSolver:
         else:
             state.eps += step.d_eps
         state.step += 1
-        return StepStats(total, residual, worst, serr, cases, rebuilds, time.perf_counter() - t0,
-                         float(params[0]), cycles)
+        return StepStats(total, residual, worst, serr, rebuilds, time.perf_counter() - t0,
+                         cases=cases, alpha=float(params[0]), cycles=cycles)
 
     def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
                  cases):

@@ -9,6 +9,8 @@ Per-step scalars and their units are listed in SCALARS; docs/runfile.md lists th
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from granular import analysis
@@ -108,6 +110,26 @@ WATER_SCALARS = {
 
 
 CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
+
+
+@dataclass(frozen=True)
+class StepStats:
+    """What every solver reports about one loading step; each solver's own class adds its
+    fields and returns them from `scalars()` (its SOLVER_SCALARS columns).
+
+    iterations (GEM: Jacobi iterations; DEM, pymunk: time steps); residual: max
+    sqrt(F^t F) over free grains [dyn]; worst_grain; stress_error: largest |target - s| of
+    stress-controlled modes [dyn/cm]; rebuilds: pair-list rebuilds; seconds: wall time.
+    """
+    iterations: int
+    residual: float
+    worst_grain: int
+    stress_error: float
+    rebuilds: int
+    seconds: float
+
+    def scalars(self) -> dict:
+        return {}
 
 
 def solver_kind(scene: Scene) -> str:
