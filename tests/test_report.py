@@ -17,16 +17,18 @@ def test_paper_command_writes_every_part(tmp_path):
     scene.write_text(text)
     out = tmp_path / "paper"
     res = subprocess.run([sys.executable, "-m", "gemlab", "paper", "--scene", str(scene),
-                          "--out", str(out), "--quiet", "--seeds", "1,4", "--jobs", "2"],
+                          "--out", str(out), "--quiet", "--seeds", "1,4", "--jobs", "2",
+                          "--preparation-friction", "17.5,20"],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     seeds = pd.read_csv(out / "seeds.csv")
-    assert list(seeds["seed"]) == [1, 4] and (seeds["status"] == "complete").all()
-    assert (out / "seeds" / "seed_4.h5").exists()
+    assert list(seeds["seed"]) == [1, 4, 1, 4] and (seeds["status"] == "complete").all()
+    assert list(seeds["preparation_friction_deg"]) == [17.5, 17.5, 20.0, 20.0]
+    assert (out / "seeds" / "seed_4.h5").exists() and (out / "seeds" / "prep_20_seed_1.h5").exists()
     first = pd.read_csv(out / "steps.csv")   # the figures come from the first seed
     assert seeds["cyclic_steps"].iloc[0] == len(first)
-    # two seeds give two different specimens
-    assert seeds["void_ratio"].iloc[0] != seeds["void_ratio"].iloc[1]
+    # two seeds, or two frictions, give different specimens
+    assert seeds["void_ratio"].nunique() == 4
     for f in ("fig5_fig8_force_networks.png", "fig6_stress_path.png", "fig7_stress_strain.png",
               "fig9_energy.png", "fig10_dissipation_distribution.png",
               "pore_pressure_fabric.png"):
@@ -42,10 +44,14 @@ def test_paper_command_writes_every_part(tmp_path):
     summary = (out / "summary.md").read_text()
     assert "the paper says" in summary and "third cycle" in summary
     assert "Every seed of this preparation" in summary and "| 4 |" in summary
+    assert "friction 17.5 deg" in summary and "friction 20 deg" in summary
+    assert "by preparation: 17.5 deg:" in summary and "20 deg:" in summary
     # the report alone, from the run files
     res = subprocess.run([sys.executable, "-m", "gemlab", "report",
                           str(out / "small_cyclic.h5"), "--out", str(tmp_path / "again"),
-                          "--seeds", str(out / "seeds" / "seed_4.h5")],
+                          "--seeds", str(out / "seeds" / "seed_4.h5"),
+                          str(out / "seeds" / "prep_20_seed_1.h5"),
+                          str(out / "seeds" / "prep_20_seed_4.h5")],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "again" / "table2.md").read_text() == (out / "table2.md").read_text()
@@ -80,6 +86,8 @@ def test_paper_refuses_bad_seeds_and_friction(tmp_path):
     for args, word in ((["--seeds", "3-1"], "--seeds"), (["--seeds", "1,1"], "twice"),
                        (["--seeds", "x"], "--seeds"),
                        (["--preparation-friction", "95"], "--preparation-friction"),
+                       (["--preparation-friction", "15,x"], "--preparation-friction"),
+                       (["--preparation-friction", "15,15"], "twice"),
                        (["--jobs", "0"], "--jobs")):
         res = subprocess.run([sys.executable, "-m", "gemlab", "paper", "--out",
                               str(tmp_path / "p"), *args], capture_output=True, text=True,

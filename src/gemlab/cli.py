@@ -20,7 +20,8 @@ EXAMPLES = {
     "report": "example:\n  gemlab report reports/paper/undrained_cyclic_paper.h5 --out reports/paper",
     "paper": "examples:\n  gemlab paper --out reports/paper\n"
              "  gemlab paper --seeds 1 --out reports/paper1          # one seed only\n"
-             "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15",
+             "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15\n"
+             "  gemlab paper --preparation-friction 17.5,15 --out reports/preps",
 }
 
 
@@ -95,8 +96,9 @@ def _parser() -> argparse.ArgumentParser:
                         "next four); the first gives the figures")
     p.add_argument("--jobs", type=int, default=None,
                    help="runs at once (default: the number of cores, at most the seeds)")
-    p.add_argument("--preparation-friction", type=float, default=None, metavar="DEG",
-                   help="replace the scene's materials.preparation_friction_deg [deg]")
+    p.add_argument("--preparation-friction", default=None, metavar="DEG[,DEG...]",
+                   help="replace the scene's materials.preparation_friction_deg [deg]; a list "
+                        "runs every seed of each preparation, side by side in summary.md")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -230,16 +232,25 @@ def _paper(args) -> int:
         raise InputError(f"{scene}: scene not found (run from the repository root, or pass "
                          "--scene)")
     seeds = parse_seeds(args.seeds) if args.seeds is not None else None
-    if args.preparation_friction is not None and not 0 <= args.preparation_friction < 90:
-        raise InputError(f"--preparation-friction: must be in [0, 90) deg, got "
-                         f"{args.preparation_friction:g}")
+    frictions = None
+    if args.preparation_friction is not None:
+        try:
+            frictions = [float(v) for v in args.preparation_friction.split(",")]
+        except ValueError:
+            raise InputError(f"--preparation-friction: expected numbers such as 15 or 17.5,15, "
+                             f"got {args.preparation_friction!r}") from None
+        bad = [f for f in frictions if not 0 <= f < 90]
+        if bad:
+            raise InputError(f"--preparation-friction: must be in [0, 90) deg, got {bad[0]:g}")
     jobs = args.jobs if args.jobs is not None else max(1, os.cpu_count() or 1)
     n = run_paper(scene, args.out, seeds=seeds, jobs=jobs,
-                  preparation_friction=args.preparation_friction, progress=not args.quiet)
+                  preparation_friction=frictions, progress=not args.quiet)
     out = Path(args.out)
     _print_report(out, n)
     for row in n["seeds"]:
-        print(f"  seed {row['seed']}: " + _seed_line(row))
+        f = row.get("preparation_friction_deg")
+        print(f"  {f:g} deg, seed {row['seed']}: " + _seed_line(row) if f is not None else
+              f"  seed {row['seed']}: " + _seed_line(row))
     first = n["seeds"][0]
     if first["status"] != "complete":
         sys.stderr.write(f"gemlab: the figures' run (seed {first['seed']}) stopped: "

@@ -148,36 +148,52 @@ def _run_one(text, src, base, out, seed, q):
 
 
 def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int = 2,
-              preparation_friction: float | None = None, progress: bool = True) -> dict:
-    """Run the scene for each seed (the first seed's run file is DIR/<scene>.h5, the others
-    DIR/seeds/seed_<k>.h5), in `jobs` processes, and write the report of the first seed
-    with the seed table. Returns the report's key numbers plus "seeds" (the table rows) and
-    "failed" (seed -> reason)."""
+              preparation_friction=None, progress: bool = True) -> dict:
+    """Run the scene for each seed and preparation friction (a number, a list of numbers, or
+    None for the scene's own), in `jobs` processes, and write the report of the first run
+    with the seed table of every preparation. The first run's file is DIR/<scene>.h5, the
+    other seeds of the first preparation DIR/seeds/seed_<k>.h5, those of further
+    preparations DIR/seeds/prep_<deg>_seed_<k>.h5. Returns the report's key numbers plus
+    "seeds" (the table rows) and "failed" (run label -> reason)."""
     from gemlab.report import cyclic_report
     scene = load_scene(scene_path)
     if seeds is None:
         seeds = [scene.specimen.seed + k for k in range(5)]
     if jobs < 1:
         raise InputError(f"--jobs: must be at least 1, got {jobs}")
-    texts = {s: variant_text(scene, seed=s, preparation_friction=preparation_friction)
-             for s in seeds}
+    if preparation_friction is None or isinstance(preparation_friction, (int, float)):
+        frictions = [preparation_friction]
+    else:
+        frictions = list(preparation_friction)
+    if len(set(frictions)) != len(frictions):
+        raise InputError("--preparation-friction: a friction is listed twice")
+    keys = [(f, s) for f in frictions for s in seeds]
+    texts = {k: variant_text(scene, seed=k[1], preparation_friction=k[0]) for k in keys}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {seeds[0]: out / f"{Path(scene_path).stem}.h5"}
-    if len(seeds) > 1:
+    paths = {}
+    for n, (f, s) in enumerate(keys):
+        if n == 0:
+            paths[(f, s)] = out / f"{Path(scene_path).stem}.h5"
+        elif f == frictions[0]:
+            paths[(f, s)] = out / "seeds" / f"seed_{s}.h5"
+        else:
+            paths[(f, s)] = out / "seeds" / f"prep_{f:g}_seed_{s}.h5"
+    if len(keys) > 1:
         (out / "seeds").mkdir(exist_ok=True)
-        paths.update({s: out / "seeds" / f"seed_{s}.h5" for s in seeds[1:]})
+    labels = {k: (f"seed {k[1]}" if len(frictions) == 1 else
+                  f"{k[0] if k[0] is not None else 'scene'} deg, seed {k[1]}") for k in keys}
     base = Path(scene.path).parent if scene.path else None
-    failed = _run_all(texts, paths, base, scene.path or "<scene>", jobs, progress)
-    rows = [seed_outcome(paths[s]) for s in seeds]
+    failed = _run_all(texts, paths, labels, base, scene.path or "<scene>", jobs, progress)
+    rows = [seed_outcome(paths[k]) for k in keys]
     table = pd.DataFrame(rows)
     table.to_csv(out / "seeds.csv", index=False)
-    n = cyclic_report(paths[seeds[0]], out, seeds=rows)
+    n = cyclic_report(paths[keys[0]], out, seeds=rows)
     n["seeds"], n["failed"] = rows, failed
     return n
 
 
-def _run_all(texts, paths, base, src, jobs, progress) -> dict:
+def _run_all(texts, paths, labels, base, src, jobs, progress) -> dict:
     from tqdm import tqdm
     order = list(texts)
     bars = {}  # made at a seed's first report, when its number of steps is known
@@ -185,10 +201,10 @@ def _run_all(texts, paths, base, src, jobs, progress) -> dict:
     def bar(seed, total):
         if progress and seed not in bars:
             bars[seed] = tqdm(total=total, position=order.index(seed), unit="step",
-                              file=sys.stderr, dynamic_ncols=True, desc=f"seed {seed}",
+                              file=sys.stderr, dynamic_ncols=True, desc=labels[seed],
                               leave=True)
         return bars.get(seed)
-    failed: dict[int, str] = {}
+    failed: dict[str, str] = {}
     ctx = mp.get_context("spawn")  # numba and h5py are not fork-safe
     with ctx.Manager() as manager:
         q = manager.Queue()
@@ -211,7 +227,7 @@ def _run_all(texts, paths, base, src, jobs, progress) -> dict:
                         pending.discard(f)
                         seed, err = f.result()
                         if err:
-                            failed[seed] = err
+                            failed[labels[seed]] = err
                             if seed in bars:
                                 bars[seed].set_postfix_str("stopped: " + err[:60], refresh=True)
             except KeyboardInterrupt:
@@ -225,7 +241,26 @@ def _run_all(texts, paths, base, src, jobs, progress) -> dict:
 
 
 def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
-    """The seed table of summary.md and what it says about the onset cycle."""
+    """The seed tables of summary.md, one per preparation friction, what each says about
+    the onset cycle, and which preparations reproduce the paper's."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(r.get("preparation_friction_deg"), []).append(r)
+    parts, verdicts = [], []
+    for f, rs in groups.items():
+        text, n3, n = _one_preparation(f, rs, paper_cycle)
+        parts.append(text)
+        verdicts.append(f"{f:g} deg: {n3} of {n} seeds" if f is not None else
+                        f"the scene's: {n3} of {n} seeds")
+    tail = [f"Onset in cycle {paper_cycle}, as in the paper, by preparation: "
+            + "; ".join(verdicts) + "."]
+    if len(groups) == 1:
+        tail.append("Other preparations: `gemlab paper --preparation-friction 17.5,15` runs "
+                    "several side by side (docs/preparation.md has the study).")
+    return "\n".join(parts) + "\n" + " ".join(tail) + "\n"
+
+
+def _one_preparation(friction, rows, paper_cycle):
     def at(r, key):
         k = r.get(key)
         if k is None or (isinstance(k, float) and np.isnan(k)):
@@ -235,9 +270,8 @@ def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
     def num(r, key, fmt):
         v = r.get(key)
         return "-" if v is None or (isinstance(v, float) and np.isnan(v)) else format(v, fmt)
-    fr = {r.get("preparation_friction_deg") for r in rows}
-    lines = [f"## Every seed of this preparation (preparation friction "
-             f"{', '.join(f'{f:g}' for f in fr if f is not None)} deg)", "",
+    name = f"{friction:g} deg" if friction is not None else "the scene's"
+    lines = [f"## Every seed of this preparation (preparation friction {name})", "",
              "Steps are cyclic steps (cycle in brackets). e, Z: at sigma_0 after consolidation; "
              "Z_nr: without rattlers.", "",
              "| seed | e | Z | Z_nr | rattlers | u/s0 >= 0.9 | u/s0 >= 0.95 | DA >= 5% | "
@@ -264,4 +298,4 @@ def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
               + ("The onset cycle of this preparation is not a property of the preparation "
                  "alone: it moves with the seed." if len(set(reached)) > 1 or
                  (reached and len(reached) < len(rows)) else ""), ""]
-    return "\n".join(lines)
+    return "\n".join(lines), n3, len(rows)
