@@ -9,9 +9,10 @@ velocities at t - dt/2, each time step
    strain increment);
 3. updates velocities to t + dt/2 (with Cundall's local damping when chosen) and moves
    every grain by v dt, r omega dt;
-4. updates every contact force from that motion with the shared `move_and_update` (the
-   same incremental tangential law, no tension, Coulomb cap and per-contact dissipation
-   bookkeeping as GEM).
+4. updates every contact force from that motion with the shared per-pair pieces of
+   `granular.contact.kernels` (the same incremental tangential law, no tension, Coulomb cap
+   and per-contact dissipation bookkeeping as GEM's `move_and_update`) and adds its forces
+   to the next step's resultants, in one pass over the pairs.
 
 Sign conventions are those of `granular.contact.kernels`: n from disc i to the contact,
 t = (-n_y, n_x); the force on i from a contact is -(p_n n + p_t t) and its moment -r_i p_t;
@@ -21,7 +22,9 @@ import numpy as np
 from numba import njit
 
 from granular.boundary.kernels import boundary_update
-from granular.contact.kernels import WALL_NX, WALL_NY, contact_class, move_and_update
+from granular.contact.kernels import (DISSIP, SLIP, UT, WALL_NX, WALL_NY, contact_class,
+                                      contact_update, disc_geometry, move_inplace,
+                                      tangential_increment, wall_geometry)
 
 CONVERGED = 0
 NEEDS_REBUILD = 1
@@ -33,10 +36,24 @@ DAMP_NONE, DAMP_LOCAL, DAMP_VISCOUS = 0, 1, 2
 
 
 @njit(cache=True)
-def resultants(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, v, om, r, m, wall_vel,
-               visc, F, Fd, wall_fd, wall_force, wall_k, nc):
-    """Resultant force and moment of every grain at the current positions; returns the
-    contacts' elastic energy [erg].
+def resultants(x, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, acc, du_t,
+               period, v, om, m, wall_vel, visc, F, Fd, wall_fd, wall_force, wall_k, nc):
+    """The resultants at the current positions: `update_and_resultants` after no move (the
+    contact update of a zero move leaves every force as it is)."""
+    dX = np.zeros((x.shape[0], 3))
+    return update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, delta,
+                                 fn, ft, law, acc, du_t, period, v, om, m, wall_vel, visc, F,
+                                 Fd, wall_fd, wall_force, wall_k, nc)
+
+
+@njit(cache=True)
+def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                          law, acc, du_t, period, v, om, m, wall_vel, visc, F, Fd, wall_fd,
+                          wall_force, wall_k, nc):
+    """One pass over the pairs after the grains moved by dX (`move_inplace`): each pair's
+    contact update, the same as `granular.contact.kernels.move_and_update` (the shared
+    per-pair pieces: du_t, geometry, law and dissipation bookkeeping), then its forces
+    added to the resultants. Returns the contacts' elastic energy [erg].
 
     F[a] = (f_x, f_y, moment / r_a) [dyn], dashpots included; Fd[a]: the dashpots' part of
     it, and wall_fd[k] the dashpots' force on wall k along its axis (for the damping
@@ -61,10 +78,36 @@ def resultants(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, v, om, r, m, w
         wall_fd[k] = 0.0
     elastic = 0.0
     for c in range(n_pairs):
-        if delta[c] <= 0.0:
-            continue
         i = pi[c]
         j = pj[c]
+        # the contact update (as move_and_update)
+        if j < N:
+            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
+                                      dX[j, 2], nx[c], ny[c])
+            gx, gy, d = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i], r[j],
+                                      period[0], period[1])
+            kc = 0
+        else:
+            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], 0.0, 0.0, 0.0, nx[c],
+                                      ny[c])
+            gx, gy, d = wall_geometry(x[i, 0], x[i, 1], r[i], wall_pos[j - N], j - N)
+            kc = 1
+        du_t[c] = du
+        if delta[c] > 0.0:
+            acc[c, UT] += du
+        nx[c] = gx
+        ny[c] = gy
+        delta[c] = d
+        pn_, pt_, sl, opening = contact_update(d, du, ft[c], law[kc, 0], law[kc, 1],
+                                               law[kc, 2], law[kc, 3])
+        acc[c, DISSIP] += opening
+        acc[c, SLIP] += abs(sl)
+        acc[c, DISSIP] += abs(pt_) * abs(sl)
+        fn[c] = pn_
+        ft[c] = pt_
+        if d <= 0.0:
+            continue
+        # its forces on the resultants
         cls = contact_class(j, N)
         kn = law[cls, 0]
         kt = law[cls, 1]
@@ -202,9 +245,10 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
     N = x.shape[0]
     e_damp = info[6]
     capped = info[8]
+    elastic = resultants(x, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
+                         acc, du_t, period, v, om, m, wall_vel, visc, F, Fd, wall_fd,
+                         wall_force, wall_k, nc)
     for s in range(max_steps):
-        elastic = resultants(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, v, om, r, m,
-                             wall_vel, visc, F, Fd, wall_fd, wall_force, wall_k, nc)
         serr = boundary_update(boundary, wall_force, wall_k, wall_pos, Minv, stress_mode,
                                target, wparams, water, sigma, err, dwall)
         big = 0.0
@@ -240,16 +284,20 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
         if fastest > 0.1:
             info[5] = fa
             return TOO_FAST
-        move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                        law, acc, du_t, period)
-        if (s + 1) % check_every == 0:
+        if (s + 1) % check_every == 0:  # on the resultants of the positions not yet moved
             ratio, res, worst = unbalance(F, kinematic, nc, fn, delta, n_pairs, r)
             info[1] = ratio
             info[4] = res
             info[5] = worst
             if ramp_left == 0 and ratio <= unbalanced_tol and serr <= stress_tol and \
                     kin <= kinetic_tol * max(elastic, 1e-300):
+                info[0] = s  # this step's move is not made: the state is the one checked
                 return CONVERGED
+        # one pass over the pairs: the contact update, then the next step's resultants
+        move_inplace(x, w, r, dX, dwall, wall_pos)
+        elastic = update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny,
+                                        delta, fn, ft, law, acc, du_t, period, v, om, m,
+                                        wall_vel, visc, F, Fd, wall_fd, wall_force, wall_k, nc)
         # neighbour-list validity, as in GEM
         dmax2 = 0.0
         for a in range(N):

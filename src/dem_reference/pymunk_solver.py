@@ -283,16 +283,26 @@ class PymunkSolver:
 
     def _unbalance(self, state, law):
         """(unbalanced ratio, max |resultant| [dyn], its grain) of pymunk's last contact
-        forces and the body forces, with the DEM's own kernels."""
+        forces and the body forces (numpy: once a loading step)."""
         from dem_reference import kernels as K
         N = state.n
         p = state.pairs
+        act = p.active()
+        i, j = p.i[act], p.j[act]
+        nx, ny = p.nx[act], p.ny[act]
+        fn, ft = p.fn[act], p.ft[act]
+        gx = fn * nx - ft * ny      # g = p_n n + p_t t; the force on i is -g, on j +g
+        gy = fn * ny + ft * nx
         F = np.zeros((N, 3))
-        nc = np.zeros(N, np.int64)
-        z4 = np.zeros(N_WALLS)
-        K.resultants(state.body, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, law,
-                     np.zeros((N, 2)), np.zeros(N), state.r, self.m, z4, 0.0, F,
-                     np.zeros((N, 3)), np.zeros(N_WALLS), np.zeros(N_WALLS), np.zeros(N_WALLS),
-                     nc)
-        ratio, res, worst = K.unbalance(F, state.kinematic, nc, p.fn, p.delta, p.n, state.r)
+        F[:, :2] = state.body
+        np.add.at(F[:, 0], i, -gx)
+        np.add.at(F[:, 1], i, -gy)
+        np.add.at(F[:, 2], i, -ft)
+        disc = j < N
+        np.add.at(F[:, 0], j[disc], gx[disc])
+        np.add.at(F[:, 1], j[disc], gy[disc])
+        np.add.at(F[:, 2], j[disc], -ft[disc])
+        nc = np.bincount(i, minlength=N) + np.bincount(j[disc], minlength=N)
+        ratio, res, worst = K.unbalance(F, state.kinematic, nc.astype(np.int64), p.fn,
+                                        p.delta, p.n, state.r)
         return float(ratio), float(res), int(worst)

@@ -196,29 +196,66 @@ def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period):
     zeros.
     """
     N = x.shape[0]
-    periodic = period[0] > 0.0
     for c in range(n_pairs):
         i = pi[c]
         j = pj[c]
         if j < N:
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            if periodic:
-                dx -= period[0] * np.floor(dx / period[0] + 0.5)
-                dy -= period[1] * np.floor(dy / period[1] + 0.5)
-            d = np.sqrt(dx * dx + dy * dy)
-            if d > 0.0:
-                nx[c] = dx / d
-                ny[c] = dy / d
-            else:  # coincident centres: any direction; validation forbids it on input
-                nx[c] = 1.0
-                ny[c] = 0.0
-            delta[c] = r[i] + r[j] - d
+            nx[c], ny[c], delta[c] = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i],
+                                                   r[j], period[0], period[1])
         else:
             k = j - N
-            nx[c] = WALL_NX[k]
-            ny[c] = WALL_NY[k]
-            delta[c] = r[i] - wall_gap(x[i, 0], x[i, 1], wall_pos, k)
+            nx[c], ny[c], delta[c] = wall_geometry(x[i, 0], x[i, 1], r[i], wall_pos[k], k)
+
+
+# Per-pair pieces on scalars: numba calls functions that take arrays at a cost (about 15
+# times a plain loop here), scalars for free, so every pass over the pairs (GEM's, the
+# DEM's fused one) is built from these.
+
+@njit(cache=True)
+def disc_geometry(xi, yi, xj, yj, ri, rj, Lx, Ly):
+    """(n_x, n_y, delta) of two discs; Lx > 0: a periodic box (nearest image)."""
+    dx = xj - xi
+    dy = yj - yi
+    if Lx > 0.0:
+        dx -= Lx * np.floor(dx / Lx + 0.5)
+        dy -= Ly * np.floor(dy / Ly + 0.5)
+    d = np.sqrt(dx * dx + dy * dy)
+    if d > 0.0:
+        return dx / d, dy / d, ri + rj - d
+    return 1.0, 0.0, ri + rj - d  # coincident centres: any direction (refused on input)
+
+
+@njit(cache=True)
+def wall_geometry(px, py, ri, face, k):
+    """(n_x, n_y, delta) of a disc against wall k whose inside face is at `face`."""
+    if k == 0:
+        gap = px - face
+    elif k == 1:
+        gap = face - px
+    elif k == 2:
+        gap = py - face
+    else:
+        gap = face - py
+    return WALL_NX[k], WALL_NY[k], ri - gap
+
+
+@njit(cache=True)
+def tangential_increment(dxi, dyi, dri, dxj, dyj, drj, nx, ny):
+    """du_t = (dx_i - dx_j).t + r_i dw_i + r_j dw_j, t = (-n_y, n_x) (Eq. 21); zeros for
+    j when j is a wall."""
+    return (dxi * -ny + dyi * nx + dri) + (-dxj * -ny - dyj * nx + drj)
+
+
+@njit(cache=True)
+def contact_update(delta, du_t, ft, kn, kt, tan_phi, coh):
+    """The law after a move: (p_n, p_t, slip, opening energy). The opening energy is
+    p_t^2 / 2 kt of a contact that opens with a tangential force (it is dropped), for the
+    dissipation bookkeeping; slip as in `apply_law`."""
+    pn, pt, slip = apply_law(delta, du_t, ft, kn, kt, tan_phi, coh)
+    opening = 0.0
+    if delta <= 0.0 and ft != 0.0 and kt > 0.0:
+        opening = 0.5 * ft * ft / kt
+    return pn, pt, slip, opening
 
 
 @njit(cache=True)
@@ -228,8 +265,9 @@ def contact_class(j, N):
 
 
 @njit(cache=True)
-def apply_law(delta, du_t, ft, law_row):
-    """Linear spring law for one contact; returns (p_n, p_t, slip).
+def apply_law(delta, du_t, ft, kn, kt, tan_phi, coh):
+    """Linear spring law for one contact (its law-table row: kn, kt, tan_phi, coh); returns
+    (p_n, p_t, slip).
 
     p_n = kn * delta (Cundall-Strack total form) and p_t += kt * du_t (incremental, with
     history), then no tension (delta <= 0 opens the contact: p_n = p_t = 0, paper Eq. 14
@@ -240,13 +278,11 @@ def apply_law(delta, du_t, ft, law_row):
     NOTE: open point "normal force total or incremental" settled as total, kn * overlap;
     for a linear spring that starts at first touch both agree.
     """
-    kn = law_row[0]
-    kt = law_row[1]
     if delta <= 0.0:
         return 0.0, 0.0, 0.0
     pn = kn * delta
     trial = ft + kt * du_t
-    cap = pn * law_row[2] + law_row[3]
+    cap = pn * tan_phi + coh
     pt = trial
     if pt > cap:
         pt = cap
@@ -267,8 +303,8 @@ def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
     capped by the (new) Coulomb limit.
     """
     for c in range(n_pairs):
-        row = law[contact_class(pj[c], N)]
-        pn, pt, s = apply_law(delta[c], 0.0, ft[c], row)
+        k = contact_class(pj[c], N)
+        pn, pt, s = apply_law(delta[c], 0.0, ft[c], law[k, 0], law[k, 1], law[k, 2], law[k, 3])
         fn[c] = pn
         ft[c] = pt
 
@@ -283,33 +319,46 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
     wall motion is along the wall's normal and adds nothing to du_t. `acc` accumulates per
     pair the Coulomb slip, the energy dissipated (cap * slip; p_t^2 / 2 kt when an opening
     contact drops its tangential force) and du_t while in contact (columns SLIP, DISSIP,
-    UT); `du_t` is a work buffer.
+    UT); `du_t` keeps each pair's du_t of this move. One pass over the pairs, after the
+    grains have moved: each pair's du_t uses its normal from before the move.
     """
     N = x.shape[0]
-    for k in range(dwall.shape[0]):
-        wall_pos[k] += dwall[k]
+    move_inplace(x, w, r, dX, dwall, wall_pos)
     for c in range(n_pairs):
         i = pi[c]
         j = pj[c]
-        tx = -ny[c]
-        ty = nx[c]
-        du = dX[i, 0] * tx + dX[i, 1] * ty + dX[i, 2]
         if j < N:
-            du += -dX[j, 0] * tx - dX[j, 1] * ty + dX[j, 2]
+            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
+                                      dX[j, 2], nx[c], ny[c])
+            gx, gy, d = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i], r[j],
+                                      period[0], period[1])
+            k = 0
+        else:
+            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], 0.0, 0.0, 0.0, nx[c],
+                                      ny[c])
+            gx, gy, d = wall_geometry(x[i, 0], x[i, 1], r[i], wall_pos[j - N], j - N)
+            k = 1
         du_t[c] = du
         if delta[c] > 0.0:
             acc[c, UT] += du
-    for a in range(N):
-        x[a, 0] += dX[a, 0]
-        x[a, 1] += dX[a, 1]
-        w[a] += dX[a, 2] / r[a]
-    pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period)
-    for c in range(n_pairs):
-        row = law[contact_class(pj[c], N)]
-        pn, pt, s = apply_law(delta[c], du_t[c], ft[c], row)
-        if delta[c] <= 0.0 and ft[c] != 0.0 and row[1] > 0.0:
-            acc[c, DISSIP] += 0.5 * ft[c] * ft[c] / row[1]
+        nx[c] = gx
+        ny[c] = gy
+        delta[c] = d
+        pn, pt, s, opening = contact_update(d, du, ft[c], law[k, 0], law[k, 1], law[k, 2],
+                                            law[k, 3])
+        acc[c, DISSIP] += opening
         acc[c, SLIP] += abs(s)
         acc[c, DISSIP] += abs(pt) * abs(s)
         fn[c] = pn
         ft[c] = pt
+
+
+@njit(cache=True)
+def move_inplace(x, w, r, dX, dwall, wall_pos):
+    """Grains by dX = (dx, dy, r dw), walls by dwall."""
+    for k in range(dwall.shape[0]):
+        wall_pos[k] += dwall[k]
+    for a in range(x.shape[0]):
+        x[a, 0] += dX[a, 0]
+        x[a, 1] += dX[a, 1]
+        w[a] += dX[a, 2] / r[a]
