@@ -10,8 +10,9 @@ mean contacts per disc during the timed steps.
 
     python benchmarks/bench_dem_throughput.py [--steps 2000] [--sizes 1000 4000]
 
-pymunk and LAMMPS columns join when the pymunk wrapper and the periodic box land
-(issue 4, part 5).
+The pymunk column steps the same consolidated packing (the same discs, walls held)
+through pymunk's own engine (`dem_reference.pymunk_solver`, 50 solver iterations a step,
+its default) for --pymunk-steps steps. LAMMPS: benchmarks/bench_dem_vs_lammps.py.
 """
 from __future__ import annotations
 
@@ -58,9 +59,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 4000])
+    ap.add_argument("--pymunk-steps", type=int, default=300)
     a = ap.parse_args()
     print(f"{'discs':>7} {'consolidation':>22} {'contacts/disc':>13} {'particle-steps/s':>17} "
-          f"{'contact-steps/s':>16} {'us/step':>8}")
+          f"{'contact-steps/s':>16} {'us/step':>8} {'pymunk p-steps/s':>17} {'ratio':>6}")
     for n in a.sizes:
         scene, st, sol, secs, steps = dense_state(n)
         cons = f"{steps} steps, {secs:.1f} s"
@@ -77,8 +79,17 @@ def main():
             p = st.pairs
         dt = time.perf_counter() - t
         c = float(np.mean(contacts))
-        print(f"{n:7d} {cons:>22} {2 * c / n:13.2f} {n * a.steps / dt:17.3g} "
-              f"{c * a.steps / dt:16.3g} {1e6 * dt / a.steps:8.1f}")
+        from dem_reference.pymunk_solver import PymunkSolver
+        pm = PymunkSolver(scene.with_solver("pymunk"), st)
+        pm.space.step(pm.settings.dt)
+        t = time.perf_counter()
+        for _ in range(a.pymunk_steps):
+            pm.space.step(pm.settings.dt)
+        tp = time.perf_counter() - t
+        ours, theirs = n * a.steps / dt, n * a.pymunk_steps / tp
+        print(f"{n:7d} {cons:>22} {2 * c / n:13.2f} {ours:17.3g} "
+              f"{c * a.steps / dt:16.3g} {1e6 * dt / a.steps:8.1f} {theirs:17.3g} "
+              f"{ours / theirs:6.0f}")
 
 
 if __name__ == "__main__":

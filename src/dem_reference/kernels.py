@@ -228,7 +228,7 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX):
 @njit(cache=True)
 def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx, ny, delta,
               fn, ft, acc, du_t, law, wall_pos, wall_vel, Minv, stress_mode, target, wparams,
-              water, dt, local, visc, ramp_dX, ramp_dwall, ramp_left, max_steps, check_every,
+              water, dt, local, visc, ramp_de, centre, ramp_left, max_steps, check_every,
               unbalanced_tol, kinetic_tol, stress_tol, x_ref, wall_ref, half_skin,
               F, Fd, wall_fd, wall_force, wall_k, nc, dX, dwall, sigma, err, info, period):
     """Up to `max_steps` time steps of one loading step; returns a status and writes
@@ -256,17 +256,24 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
             big = max(big, abs(dwall[k]))
         if big >= wparams[1] * (1.0 - 1e-12) and big > 0.0:
             capped += 1
-        if ramp_left > 0:
-            for k in range(dwall.shape[0]):
-                dwall[k] += ramp_dwall[k]
+        if ramp_left > 0:  # the ramp: log strain ramp_de a step, from the current box
+            hx = 0.5 * (wall_pos[1] - wall_pos[0]) * (1.0 - np.exp(-ramp_de[0]))
+            hy = 0.5 * (wall_pos[3] - wall_pos[2]) * (1.0 - np.exp(-ramp_de[1]))
+            dwall[0] += hx
+            dwall[1] -= hx
+            dwall[2] += hy
+            dwall[3] -= hy
         damp, kin, fastest, fa = integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX)
         for k in range(dwall.shape[0]):  # the dashpots' reaction on moving walls
             damp -= wall_fd[k] * dwall[k]
-        if ramp_left > 0:
+        if ramp_left > 0:  # boundary discs: Eq. 16 about the boundary's centre
+            fx = 1.0 - np.exp(-ramp_de[0])
+            fy = 1.0 - np.exp(-ramp_de[1])
             for a in range(N):
                 if kinematic[a]:
-                    for k in range(3):
-                        dX[a, k] = ramp_dX[a, k]
+                    dX[a, 0] = -fx * (x[a, 0] - centre[0])
+                    dX[a, 1] = -fy * (x[a, 1] - centre[1])
+                    dX[a, 2] = 0.0
             ramp_left -= 1
         e_damp += damp
         for k in range(dwall.shape[0]):

@@ -26,7 +26,7 @@ from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
-from granular.state import (N_WALLS, State, boundary_increment, default_skin,
+from granular.state import (N_WALLS, State, default_skin,
                             drainage_inplace, law_table)
 
 BLOCK = 20_000  # time steps per numba call between progress reports
@@ -139,13 +139,12 @@ class DEMSolver:
                                       state.period)
         x_ref = state.x.copy()
         wall_ref = state.wall_pos.copy()
-        z = np.zeros((state.n, 3))
         while done < n_steps:
             status = K.run_steps(
                 HOLD, state.x, state.w, state.r, self.m, state.body, state.kinematic, self.v,
                 self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
                 state.wall_pos, self.wall_vel, np.eye(2), np.zeros(2, np.bool_), np.zeros(2),
-                self.wparams, self._no_water, self.dt, self.local, self.visc, z, np.zeros(4),
+                self.wparams, self._no_water, self.dt, self.local, self.visc, np.zeros(2), state.centre,
                 0, n_steps - done, n_steps + 1, -1.0, -1.0, 0.0, x_ref, wall_ref, 0.5 * skin,
                 self.F, self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,
                 self.sigma, self.err, info, state.period)
@@ -182,10 +181,10 @@ class DEMSolver:
         size0 = state.box_size() if state.has_walls else None
         de = step.d_eps
         ramp = d.ramp_steps if de.any() else 0
-        # the exact travel of the increment (as GEM applies it at once), spread evenly
-        ramp_dX, ramp_dwall = boundary_increment(state, de)
-        ramp_dX /= max(ramp, 1)
-        ramp_dwall /= max(ramp, 1)
+        # NOTE: the increment as ramp equal log-strain parts from the current box, so that
+        # the servo's moves in between do not change the strain it applies (GEM applies
+        # the same increment at once)
+        ramp_de = de / max(ramp, 1)
         if not state.has_walls:
             boundary, water = HOLD, self._no_water
         elif step.undrained:
@@ -209,7 +208,7 @@ class DEMSolver:
                 boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic,
                 self.v, self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du,
                 law, state.wall_pos, self.wall_vel, Minv, step.stress_mode, step.target,
-                self.wparams, water, self.dt, self.local, self.visc, ramp_dX, ramp_dwall,
+                self.wparams, water, self.dt, self.local, self.visc, ramp_de, state.centre,
                 int(info[9]), block, d.check_every, d.unbalanced_tol, d.kinetic_tol,
                 scene.solver.stress_tol, x_ref, wall_ref, 0.5 * skin, self.F, self.Fd,
                 self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall, self.sigma,

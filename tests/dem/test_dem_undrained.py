@@ -84,3 +84,28 @@ def test_dem_constant_volume_shear_is_the_stiff_water_limit(consolidated):
     dp_un = 0.5 * (s_un[0] + s_un[1]) - P0
     assert dp_cv > 100.0                                   # dilatancy: a real change
     assert dp_un == pytest.approx(dp_cv, rel=1e-3)         # measured: 220.257 and 220.256
+
+
+def test_dem_mixed_shear_applies_the_strain_and_holds_the_mean_stress(consolidated):
+    """Strain-controlled shear at constant mean stress: gamma follows the programme to the
+    rounding of some 1e4 wall updates (1e-10; a ramp of fixed wall travel was 6e-10 off,
+    since the servo changes the box under it), p stays within stress_tol."""
+    st, stats, scene = _dem(consolidated, '[[stages]]\nkind = "mixed_shear"\nd_gamma = 2e-4\n'
+                            'p = 5e4\nsteps = 2\n')
+    s = boundary_stress(st)
+    assert abs(0.5 * (s[0] + s[1]) - P0) <= scene.solver.stress_tol
+    assert st.eps[1] - st.eps[0] == pytest.approx(4e-4, abs=1e-10)
+    assert 0.5 * (s[1] - s[0]) > 100.0                 # the skeleton resists the shear
+
+
+def test_a_blow_up_stops_at_once_naming_the_grain():
+    """Two discs overlapping by 40% of their radius at the largest allowed time step: the
+    integration cannot follow; the run stops with the grain named, no NaN returned."""
+    from conftest import make
+    from granular.errors import SolverError
+    s, st = make("[[stages]]\nkind = \"strain\"\nd_eps_x = 0.0\nd_eps_y = 0.0\nsteps = 1\n",
+                 [[2.0, 2.0], [2.6, 2.0]], [0.5, 0.5], box=(0.0, 10.0, 0.0, 10.0),
+                 extra="density = 0.01\n[dem]\ndamping = \"none\"\nsafety = 0.99\n")
+    with pytest.raises(SolverError, match=r"blew up at time step \d+.*grain [01]"):
+        DEMSolver(s, st).solve_step_inplace(st, next(iter(programme(s))))
+    assert np.all(np.isfinite(st.x))

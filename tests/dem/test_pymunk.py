@@ -89,3 +89,32 @@ def test_pymunk_refuses_an_undrained_stage(tmp_path):
                          text=True, timeout=300)
     assert res.returncode == 2 and "constant_volume_shear" in res.stderr
     assert "Traceback" not in res.stderr and not (tmp_path / "o.h5").exists()
+
+
+def test_pymunk_constant_volume_cycle_and_its_report(tmp_path):
+    """The cyclic test's Kw -> infinity limit with pymunk on a small packing: volume held,
+    q reached at every step, and `gemlab report` reads the run as it reads GEM's."""
+    from granular.runfile import open_run
+    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
+    text = text.replace("n_discs = 400 ", "n_discs = 30 ").replace(
+        'kind = "undrained_shear"\np = 1.5e5', 'kind = "constant_volume_shear"').replace(
+        "cyclic = { increment = 2.5e3, amplitude = 2.5e4, cycles = 4 }",
+        "cyclic = { increment = 2.5e3, amplitude = 5e3, cycles = 1 }")
+    text = text.replace("[pore_water]\nbulk_modulus = 1e10", "")
+    f = tmp_path / "cv.toml"
+    f.write_text(text)
+    out = tmp_path / "cv.h5"
+    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--solver", "pymunk",
+                          "--out", str(out), "--quiet"], capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr
+    with open_run(out) as rf:
+        st = rf.steps[rf.steps["stage"] == 1]
+        assert len(st) == 8
+        np.testing.assert_allclose(st["eps_v"], st["eps_v"].iloc[0], atol=1e-12)
+        q = [2.5e3, 5e3, 2.5e3, 0.0, -2.5e3, -5e3, -2.5e3, 0.0]
+        np.testing.assert_allclose(st["q"], q, atol=25.0)
+    res = subprocess.run([sys.executable, "-m", "gemlab", "report", str(out), "--out",
+                          str(tmp_path / "rep")], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "rep" / "fig6_stress_path.png").exists()
