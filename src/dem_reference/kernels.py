@@ -80,7 +80,9 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
     for c in range(n_pairs):
         i = pi[c]
         j = pj[c]
-        # the contact update (as move_and_update)
+        # the contact update, as granular.contact.kernels.move_and_update: the same shared
+        # scalar pieces; only their loads and stores are repeated here, since numba calls
+        # a function that takes arrays at about 15 times the cost of inline code
         if j < N:
             du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
                                       dX[j, 2], nx[c], ny[c])
