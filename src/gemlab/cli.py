@@ -176,12 +176,14 @@ def _info(args) -> int:
         print(f"{args.run}: {rf.attrs.get('solver', '?')} run of scene "
               f"\"{rf.attrs.get('scene_name', '?')}\", {rf.n_grains} discs")
         print(f"status: {status}; {rf.n_steps} steps recorded")
+        if "started_from" in rf.attrs:
+            print(f"started from: {rf.attrs['started_from']}")
         vers = ", ".join(f"{k} {v}" for k, v in rf.attrs.items() if k.endswith("version")
                          or k in ("python", "numpy", "numba", "scipy", "h5py"))
         print(f"versions: {vers}")
         if rf.n_steps:
-            cols = [c for c in ("stage", "iterations", "residual", "p", "q", "void_ratio",
-                                "coordination", "seconds") if c in rf.steps]
+            cols = [c for c in ("stage", "iterations", "residual", "unbalanced_ratio", "p", "q",
+                                "u", "void_ratio", "coordination", "seconds") if c in rf.steps]
             print(rf.steps[cols].tail(10).to_string())
     return 0
 
