@@ -1,76 +1,70 @@
-"""Equivalence in the elastic regime: GEM converged tightly, the DEM fully relaxed and the
-sparse linear solve of the assembled global stiffness agree (tolerances fixed in advance:
-per-grain displacements within 1%, the stress increment within 0.5%). The increment is
-small enough (1e-7) that no contact of the 40-disc packing opens: at 1e-5, five of 73 did
-and the displacements differed by 64%, which is the frictional regime, not this test's."""
+"""Equivalence in the elastic regime (issue 5, item 6): GEM converged tightly, the DEM fully
+relaxed and the sparse linear solve of the assembled global stiffness agree, with the
+tolerances fixed in advance: per-grain displacements within 1%, the stress increment
+within 0.5%.
+
+The packing is a square lattice of equal discs, every contact (walls included) overlapped
+by the same 1e-4 cm, so that it starts in equilibrium and has no soft mode. Random
+packings do have soft modes (barely touching contacts; gear-like counter-rotations when
+the walls are frictionless): on a 40-disc packing GEM's and the DEM's stress increments
+agreed within 0.03% while their translations differed by 89%, each solver ending
+somewhere else along modes of almost no stiffness. Per-grain displacements are
+therefore compared where the stiffness determines them.
+"""
 import copy
 
 import numpy as np
 import pytest
 
 from comparisons.stiffness import elastic_increment, global_stiffness
+from conftest import make
 from dem_reference.solver import DEMSolver
 from gem.solver import GEMSolver
 from granular import analysis
 from granular.protocols import programme
-from granular.scene import parse_scene
 from granular.state import law_table
 
-from conftest import UNDRAINED_BASE, solve_all
-
-INC = '[[stages]]\nkind = "strain"\nd_eps_x = 1e-7\nd_eps_y = 2e-7\nsteps = 1\n'
-TIGHT = "\n[dem]\nunbalanced_tol = 1e-8\nkinetic_tol = 1e-10\n"
-
-
-def _touching(st):
-    p = st.pairs
-    a = p.active()
-    return set(zip(p.i[a].tolist(), p.j[a].tolist()))
-
-
-def _scene(stages=""):
-    text = UNDRAINED_BASE.format(stages=stages, water="", extra="density = 2.53")
-    return parse_scene(text.replace("accuracy = 0.5", "accuracy = 0.01") + TIGHT)
+R, N_SIDE, OVERLAP = 0.5, 6, 1e-4
+INC = '[[stages]]\nkind = "strain"\nd_eps_x = 1e-6\nd_eps_y = 2e-6\nsteps = 1\n'
 
 
 @pytest.fixture(scope="module")
-def consolidated():
-    return solve_all(_scene())
+def lattice():
+    d = 2 * R - OVERLAP
+    x = [[R - OVERLAP + i * d, R - OVERLAP + j * d] for j in range(N_SIDE)
+         for i in range(N_SIDE)]
+    L = (N_SIDE - 1) * d + 2 * (R - OVERLAP)
+    return make(INC, x, np.full(N_SIDE ** 2, R), box=(0.0, L, 0.0, L), phi=80.0, phi_w=80.0,
+                solver="accuracy = 1e-3",
+                extra="density = 2.53\n[dem]\nunbalanced_tol = 1e-9\nkinetic_tol = 1e-14\n")
 
 
-def test_the_global_stiffness_is_symmetric_and_carries_the_contacts(consolidated):
-    law = law_table(_scene(), "test")
-    K = global_stiffness(consolidated, law)
+def test_the_global_stiffness_is_symmetric_and_only_walls_resist_a_translation(lattice):
+    scene, st = lattice
+    K = global_stiffness(st, law_table(scene))
     assert abs(K - K.T).max() <= 1e-9 * abs(K).max()
-    # a rigid translation of all grains loads only the wall contacts
-    u = np.tile([1.0, 0.0, 0.0], consolidated.n)
-    f = K @ u
-    p = consolidated.pairs
+    f = (K @ np.tile([1.0, 0.0, 0.0], st.n)).reshape(-1, 3)
+    p = st.pairs
     a = p.active()
-    on_walls = np.unique(p.i[a][p.j[a] >= consolidated.n])
-    inner = np.setdiff1d(np.arange(consolidated.n), on_walls)
-    assert np.abs(f.reshape(-1, 3)[inner]).max() <= 1e-6 * abs(K).max()
+    on_walls = np.unique(p.i[a][p.j[a] >= st.n])
+    inner = np.setdiff1d(np.arange(st.n), on_walls)
+    assert inner.size and np.abs(f[inner]).max() <= 1e-6 * abs(K).max()
+    assert np.abs(f[on_walls]).max() > 0.1 * abs(K).max()
 
 
-def test_gem_dem_and_the_linear_solve_agree_on_an_elastic_increment(consolidated):
-    scene = _scene(INC)
-    law = law_table(scene, "test")
-    step = [s for s in programme(scene) if s.stage == 1][0]
-    dX_lin, ds_lin = elastic_increment(consolidated, law, step.d_eps)
-    s0 = analysis.boundary_stress(consolidated)
-    rat = analysis.rattlers(consolidated)
-    out = {}
+def test_gem_dem_and_the_linear_solve_agree_on_an_elastic_increment(lattice):
+    scene, st = lattice
+    assert len(st.pairs.active()) == 2 * N_SIDE * (N_SIDE - 1) + 4 * N_SIDE
+    step = next(iter(programme(scene)))
+    dX_lin, ds_lin = elastic_increment(st, law_table(scene), step.d_eps)
+    s0 = analysis.boundary_stress(st)
+    assert ds_lin[1] > 100.0                                   # a real increment
     for name in ("gem", "dem"):
-        st = copy.deepcopy(consolidated)
-        x0, w0 = st.x.copy(), st.w.copy()
-        solver = GEMSolver(scene) if name == "gem" else DEMSolver(scene, st)
-        solver.solve_step_inplace(st, step)
-        # the elastic regime: no contact opened or closed, none slid
-        assert _touching(st) == _touching(consolidated), name
-        dX = np.column_stack([st.x - x0, (st.w - w0) * st.r])
-        out[name] = (dX, analysis.boundary_stress(st) - s0)
-    assert abs(ds_lin[1]) > 1.0                                    # a real increment
-    for name, (dX, ds) in out.items():
-        err = np.linalg.norm((dX - dX_lin)[~rat]) / np.linalg.norm(dX_lin[~rat])
-        assert err <= 0.01, (name, err)
-        np.testing.assert_allclose(ds[:2], ds_lin[:2], rtol=5e-3, err_msg=name)
+        c = copy.deepcopy(st)
+        x0, w0 = c.x.copy(), c.w.copy()
+        (GEMSolver(scene) if name == "gem" else DEMSolver(scene, c)).solve_step_inplace(c, step)
+        dX = np.column_stack([c.x - x0, (c.w - w0) * c.r])
+        err = np.linalg.norm(dX - dX_lin) / np.linalg.norm(dX_lin)
+        assert err <= 0.01, (name, err)                        # measured 1.5e-5, 1.0e-5
+        np.testing.assert_allclose((analysis.boundary_stress(c) - s0)[:2], ds_lin[:2],
+                                   rtol=5e-3, err_msg=name)    # measured 2.6e-4

@@ -11,8 +11,12 @@ forces by -B^T of it, so that equilibrium of an increment reads
 
 This is the stiffness of the current contact network with no sliding (contacts without
 Coulomb strength, such as frictionless walls, carry no tangential stiffness), no
-separation and no change of geometry: the exact answer in the elastic regime that GEM and the DEM must
-both reach (tests/test_comparisons_elastic.py). Rattlers carry nothing and are left out.
+separation and no change of geometry: the answer in the elastic regime that GEM and the
+DEM must both reach where the stiffness determines it (tests/test_comparisons_elastic.py:
+within 1.5e-5 on a square lattice). Rattlers carry nothing and are left out. Random
+packings have soft modes (barely touching contacts, counter-rotations against
+frictionless walls) along which K nearly vanishes; there the solvers' displacements are
+not determined by K and differ, while their stresses agree.
 
     >>> from comparisons.stiffness import elastic_increment            # doctest: +SKIP
     >>> dX, dsigma = elastic_increment(state, law, d_eps=(0.0, 1e-5))
@@ -23,7 +27,6 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from granular import analysis
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.state import State, boundary_increment
 
