@@ -23,8 +23,8 @@ from numba import njit
 
 from granular.boundary.kernels import boundary_update
 from granular.contact.kernels import (DISSIP, SLIP, UT, WALL_NX, WALL_NY, contact_class,
-                                      contact_update, disc_geometry, move_inplace,
-                                      tangential_increment, wall_geometry)
+                                      contact_update, disc_geometry, list_outdated,
+                                      move_inplace, tangential_increment, wall_geometry)
 
 CONVERGED = 0
 NEEDS_REBUILD = 1
@@ -307,17 +307,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
         elastic = update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny,
                                         delta, fn, ft, law, acc, du_t, period, v, om, m,
                                         wall_vel, visc, F, Fd, wall_fd, wall_force, wall_k, nc)
-        # neighbour-list validity, as in GEM
-        dmax2 = 0.0
-        for a in range(N):
-            ddx = x[a, 0] - x_ref[a, 0]
-            ddy = x[a, 1] - x_ref[a, 1]
-            dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
-        dmax = np.sqrt(dmax2)
-        wmax = 0.0
-        for k in range(wall_pos.shape[0]):
-            wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
-        if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
+        if list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
             return NEEDS_REBUILD
     return BLOCK_DONE
 

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update  # noqa: F401
-from granular.contact.kernels import DISSIP, contact_class, move_and_update
+from granular.contact.kernels import DISSIP, contact_class, list_outdated, move_and_update
 
 CONVERGED = 0
 NEEDS_REBUILD = 1
@@ -267,17 +267,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
     back = num / den if den > 0.0 else 1.0
     move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
                     law, acc, du_t, period)
-    # neighbour-list validity: relative approach bounded by the sum of displacements
-    dmax2 = 0.0
-    for a in range(N):
-        ddx = x[a, 0] - x_ref[a, 0]
-        ddy = x[a, 1] - x_ref[a, 1]
-        dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
-    dmax = np.sqrt(dmax2)
-    wmax = 0.0
-    for k in range(wall_pos.shape[0]):
-        wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
-    if dmax > half_skin or dmax + wmax > 2.0 * half_skin:
+    if list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
         return NEEDS_REBUILD, back, moved
     return BLOCK_DONE, back, moved
 

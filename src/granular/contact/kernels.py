@@ -362,3 +362,20 @@ def move_inplace(x, w, r, dX, dwall, wall_pos):
         x[a, 0] += dX[a, 0]
         x[a, 1] += dX[a, 1]
         w[a] += dX[a, 2] / r[a]
+
+
+@njit(cache=True)
+def list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
+    """True when the pair list built at x_ref, wall_ref may miss a contact: some grain moved
+    more than half the skin, or a grain and a wall together closed more than the skin
+    (the relative approach is bounded by the sum of the displacements)."""
+    dmax2 = 0.0
+    for a in range(x.shape[0]):
+        ddx = x[a, 0] - x_ref[a, 0]
+        ddy = x[a, 1] - x_ref[a, 1]
+        dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
+    dmax = np.sqrt(dmax2)
+    wmax = 0.0
+    for k in range(wall_pos.shape[0]):
+        wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
+    return dmax > half_skin or dmax + wmax > 2.0 * half_skin
