@@ -1,0 +1,90 @@
+"""One equilibrium evaluator for every solver: it does not trust a solver's own report.
+
+`evaluate(state, law)` recomputes every contact force from the positions and the
+tangential history (p_n = kn delta from the overlaps, p_t as recorded and capped by the
+law: `granular.contact.kernels.reset_forces`), then measures
+- the unbalanced force of every free grain with contacts: max and mean |F| over the mean
+  normal contact force (the DEM's unbalanced ratio), max |F| [dyn] (GEM's residual, with
+  the moment residual as the third component), the largest moment residual alone;
+- the walls' balance: left against right (no body force along x), bottom against top plus
+  the grains' weight, each over the mean wall force.
+
+`evaluate_run(path, k)` does it for recorded step k of any run file (GEM, DEM, pymunk:
+for pymunk the forces are recomputed with the scene's kn, so its rigid contacts are
+measured as springs; the result says so).
+
+    >>> from comparisons.evaluate import evaluate_run                  # doctest: +SKIP
+    >>> evaluate_run("reports/iso_dem.h5", -1)["unbalanced_ratio"]
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from granular.contact.kernels import reset_forces
+from granular.state import State, law_table
+
+__all__ = ["evaluate", "evaluate_run"]
+
+
+def evaluate(state: State, law) -> dict:
+    """Equilibrium measures of `state` with its forces recomputed (see the module)."""
+    N = state.n
+    p = state.pairs
+    fn, ft = p.fn[:p.n].copy(), p.ft[:p.n].copy()
+    reset_forces(p.delta, p.j, p.n, N, law, fn, ft)
+    a = np.flatnonzero(p.delta[:p.n] > 0.0)
+    i, j = p.i[a], p.j[a]
+    nx, ny, pn, pt = p.nx[a], p.ny[a], fn[a], ft[a]
+    gx = pn * nx - pt * ny          # g = p_n n + p_t t: the force on i is -g, on j +g
+    gy = pn * ny + pt * nx
+    F = np.zeros((N, 3))
+    F[:, :2] = state.body
+    np.add.at(F[:, 0], i, -gx)
+    np.add.at(F[:, 1], i, -gy)
+    np.add.at(F[:, 2], i, -pt)
+    disc = j < N
+    np.add.at(F[:, 0], j[disc], gx[disc])
+    np.add.at(F[:, 1], j[disc], gy[disc])
+    np.add.at(F[:, 2], j[disc], -pt[disc])
+    nc = np.bincount(i, minlength=N) + np.bincount(j[disc], minlength=N)
+    free = ~state.kinematic & (nc > 0)
+    mean_fn = float(pn.mean()) if pn.size else 0.0
+    fxy = np.hypot(F[:, 0], F[:, 1])
+    f3 = np.sqrt((F ** 2).sum(axis=1))
+    out = {
+        "contacts": int(a.size),
+        "mean_contact_force": mean_fn,
+        "unbalanced_ratio": float(fxy[free].mean() / mean_fn) if mean_fn > 0 else 0.0,
+        "max_unbalanced_ratio": float(fxy[free].max() / mean_fn) if mean_fn > 0 else 0.0,
+        "residual": float(f3[~state.kinematic].max()) if N else 0.0,
+        "worst_grain": int(np.argmax(np.where(state.kinematic, -1.0, f3))) if N else -1,
+        "max_moment_residual": float(np.abs(F[~state.kinematic, 2]).max()) if N else 0.0,
+    }
+    if state.has_walls:
+        w = np.zeros(4)
+        np.add.at(w, j[~disc] - N, pn[~disc])
+        mean_w = float(w.mean())
+        weight = float(-state.body[:, 1].sum())
+        out["wall_forces"] = w.tolist()
+        out["wall_balance_x"] = float((w[0] - w[1]) / mean_w) if mean_w > 0 else 0.0
+        out["wall_balance_y"] = float((w[2] - w[3] - weight) / mean_w) if mean_w > 0 else 0.0
+    return out
+
+
+def evaluate_run(path, k: int = -1) -> dict:
+    """`evaluate` of recorded step k (0-based, negative from the end) of a run file, with
+    the law of the stage that step belongs to."""
+    from granular.runfile import open_run
+    from granular.scene import parse_scene
+    from granular.state import state_from_run
+    with open_run(path) as rf:
+        scene = parse_scene(rf.scene_text, src=str(path))
+        row = rf.steps.iloc[k]
+        kind = rf.attrs.get("solver_kind", "gem")
+    stage = scene.stages[int(row["stage"])]
+    state = state_from_run(scene, path, k)
+    out = evaluate(state, law_table(scene, stage.friction))
+    out["solver_kind"] = kind
+    if kind == "pymunk":
+        out["note"] = "pymunk's rigid contacts measured as springs of the scene's kn"
+    return out
