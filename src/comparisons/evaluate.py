@@ -18,8 +18,12 @@ measured as springs; the result says so).
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
+
 import numpy as np
 
+from granular import analysis
 from granular.contact.kernels import reset_forces
 from granular.state import State, law_table
 
@@ -27,25 +31,18 @@ __all__ = ["evaluate", "evaluate_run"]
 
 
 def evaluate(state: State, law) -> dict:
-    """Equilibrium measures of `state` with its forces recomputed (see the module)."""
+    """Equilibrium measures of `state` with its forces recomputed (see the module); the
+    state itself is not changed."""
     N = state.n
-    p = state.pairs
-    fn, ft = p.fn[:p.n].copy(), p.ft[:p.n].copy()
-    reset_forces(p.delta, p.j, p.n, N, law, fn, ft)
-    a = np.flatnonzero(p.delta[:p.n] > 0.0)
-    i, j = p.i[a], p.j[a]
-    nx, ny, pn, pt = p.nx[a], p.ny[a], fn[a], ft[a]
-    gx = pn * nx - pt * ny          # g = p_n n + p_t t: the force on i is -g, on j +g
-    gy = pn * ny + pt * nx
-    F = np.zeros((N, 3))
-    F[:, :2] = state.body
-    np.add.at(F[:, 0], i, -gx)
-    np.add.at(F[:, 1], i, -gy)
-    np.add.at(F[:, 2], i, -pt)
+    p = copy.copy(state.pairs)
+    p.fn, p.ft = state.pairs.fn.copy(), state.pairs.ft.copy()
+    reset_forces(p.delta, p.j, p.n, N, law, p.fn, p.ft)
+    recomputed = dataclasses.replace(state, pairs=p)
+    # the fixing forces F = sum T^t P - B (granular.analysis): minus the resultants
+    F = analysis.residuals(recomputed)
+    a = p.active()
+    i, j, pn = p.i[a], p.j[a], p.fn[a]
     disc = j < N
-    np.add.at(F[:, 0], j[disc], gx[disc])
-    np.add.at(F[:, 1], j[disc], gy[disc])
-    np.add.at(F[:, 2], j[disc], -pt[disc])
     nc = np.bincount(i, minlength=N) + np.bincount(j[disc], minlength=N)
     free = ~state.kinematic & (nc > 0)
     mean_fn = float(pn.mean()) if pn.size else 0.0
@@ -61,8 +58,7 @@ def evaluate(state: State, law) -> dict:
         "max_moment_residual": float(np.abs(F[~state.kinematic, 2]).max()) if N else 0.0,
     }
     if state.has_walls:
-        w = np.zeros(4)
-        np.add.at(w, j[~disc] - N, pn[~disc])
+        w = analysis.boundary_forces(recomputed)
         mean_w = float(w.mean())
         weight = float(-state.body[:, 1].sum())
         out["wall_forces"] = w.tolist()

@@ -285,24 +285,13 @@ class PymunkSolver:
         """(unbalanced ratio, max |resultant| [dyn], its grain) of pymunk's last contact
         forces and the body forces (numpy: once a loading step)."""
         from dem_reference import kernels as K
+        from granular import analysis
         N = state.n
         p = state.pairs
-        act = p.active()
-        i, j = p.i[act], p.j[act]
-        nx, ny = p.nx[act], p.ny[act]
-        fn, ft = p.fn[act], p.ft[act]
-        gx = fn * nx - ft * ny      # g = p_n n + p_t t; the force on i is -g, on j +g
-        gy = fn * ny + ft * nx
-        F = np.zeros((N, 3))
-        F[:, :2] = state.body
-        np.add.at(F[:, 0], i, -gx)
-        np.add.at(F[:, 1], i, -gy)
-        np.add.at(F[:, 2], i, -ft)
-        disc = j < N
-        np.add.at(F[:, 0], j[disc], gx[disc])
-        np.add.at(F[:, 1], j[disc], gy[disc])
-        np.add.at(F[:, 2], j[disc], -ft[disc])
-        nc = np.bincount(i, minlength=N) + np.bincount(j[disc], minlength=N)
+        a = p.active()
+        i, j = p.i[a], p.j[a]
+        nc = np.bincount(i, minlength=N) + np.bincount(j[j < N], minlength=N)
+        F = analysis.residuals(state)  # the fixing force, minus the resultant: same norms
         ratio, res, worst = K.unbalance(F, state.kinematic, nc.astype(np.int64), p.fn,
                                         p.delta, p.n, state.r)
         return float(ratio), float(res), int(worst)
