@@ -28,8 +28,8 @@ from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import PymunkSettings, Scene
-from granular.state import (N_WALLS, State, boundary_increment, default_skin,
-                            drainage_inplace, law_table)
+from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_increment,
+                            default_skin, drainage_inplace, law_table)
 
 AXIS = ((1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, 1.0))  # direction each wall moves along
 
@@ -275,9 +275,7 @@ class PymunkSolver:
             b.velocity = (0.0, 0.0)
         self._sync_out(state, law, dt)
         ratio, residual, worst = self._unbalance(state, law)
-        W, H = state.box_size()
-        state.eps += np.log([size0[0] / W, size0[1] / H])
-        state.step += 1
+        add_step_strain_inplace(state, size0, de)
         return PymunkStepStats(n, residual, worst, float(serr), 1, time.perf_counter() - t0,
                                dt, n * dt, kin, mean_speed, ratio, capped)
 

@@ -19,14 +19,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from dem_reference import kernels as K
-from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED
+from granular.boundary import DRY, step_boundary
+from granular.boundary.kernels import HOLD
 from granular import record
 from granular.contact.kernels import reset_forces
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
-from granular.state import (N_WALLS, State, default_skin,
+from granular.state import (N_WALLS, State, add_step_strain_inplace, default_skin,
                             drainage_inplace, law_table)
 
 BLOCK = 20_000  # time steps per numba call between progress reports
@@ -61,10 +62,9 @@ def masses(scene: Scene, r: np.ndarray) -> np.ndarray:
     return rho * math.pi * r ** 2 * scene.dem.mass_scale
 
 
-def critical_dt(scene: Scene, r: np.ndarray) -> float:
-    """2 sqrt(m_min / k_max) [s]: the central-difference limit of the lightest disc on the
-    stiffest contact spring (kn of disc-disc or disc-wall contacts)."""
-    m = masses(scene, r)
+def critical_dt(scene: Scene, m: np.ndarray) -> float:
+    """2 sqrt(m_min / k_max) [s]: the central-difference limit of the lightest disc (masses
+    m, from `masses`) on the stiffest contact spring (kn or kt, disc-disc or disc-wall)."""
     mat = scene.materials
     kmax = max(mat.disc_disc.kn, mat.disc_wall.kn, mat.disc_disc.kt, mat.disc_wall.kt)
     return 2.0 * math.sqrt(float(m.min()) / kmax)
@@ -92,7 +92,7 @@ class DEMSolver:
         d = scene.dem
         src = scene.path or scene.name
         self.m = masses(scene, state.r)
-        self.dt_crit = critical_dt(scene, state.r)
+        self.dt_crit = critical_dt(scene, self.m)
         if d.dt is not None and d.dt > self.dt_crit:
             raise InputError(f"{src}: dem.dt: {d.dt:g} s is above the critical time step "
                              f"{self.dt_crit:.4g} s (2 sqrt(m_min / k_max))")
@@ -115,48 +115,60 @@ class DEMSolver:
         self.err = np.zeros(2)
         self.info = np.zeros(10)
         self.wparams = np.array([d.servo_gain, d.servo_step_max, scene.materials.disc_wall.kn])
-        self._no_water = np.zeros(4)
         self._law_key = None
+
+    def _prepare(self, state: State, friction: str):
+        """The law of a run of time steps (forces made to obey it when it changes) and a
+        pair list valid for half a skin of travel from here; returns (law, skin)."""
+        scene = self.scene
+        law = law_table(scene, friction)
+        skin = scene.solver.skin or default_skin(state.r)
+        p = state.pairs
+        if self._law_key != friction:
+            reset_forces(p.delta, p.j, p.n, state.n, law, p.fn, p.ft)
+            self._law_key = friction
+        state.pairs = rebuild(p, state.x, state.r, state.wall_pos,
+                              N_WALLS if state.has_walls else 0, skin, law, state.period)
+        return law, skin
+
+    def _steps(self, state, law, skin, refs, boundary, water, Minv, stress_mode, target,
+               ramp_de, ramp_left, steps, check_every, tols):
+        """Up to `steps` time steps (kernels.run_steps); on NEEDS_REBUILD the pair list is
+        rebuilt here and `refs` (x_ref, wall_ref) reset. Returns the kernel's status."""
+        p = state.pairs
+        status = K.run_steps(
+            boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic, self.v,
+            self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
+            state.wall_pos, self.wall_vel, Minv, stress_mode, target, self.wparams, water,
+            self.dt, self.local, self.visc, ramp_de, state.centre, ramp_left, steps,
+            check_every, tols[0], tols[1], tols[2], refs[0], refs[1], 0.5 * skin, self.F,
+            self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,
+            self.sigma, self.err, self.info, state.period)
+        if status == K.NEEDS_REBUILD:
+            state.pairs = rebuild(p, state.x, state.r, state.wall_pos,
+                                  N_WALLS if state.has_walls else 0, skin, law, state.period)
+            refs[0][:] = state.x
+            refs[1][:] = state.wall_pos
+        return status
 
     def advance_inplace(self, state: State, n_steps: int, friction: str = "test") -> np.ndarray:
         """Exactly `n_steps` time steps with the boundary held (no servo, no ramp, no
         convergence test): free dynamics from the current velocities, for tests and
         studies. Returns a copy of the kernel's info array (see kernels.run_steps); its
         damping energy info[6] is that of these steps [erg]."""
-        scene = self.scene
-        law = law_table(scene, friction)
-        skin = scene.solver.skin or default_skin(state.r)
-        n_walls = N_WALLS if state.has_walls else 0
-        p = state.pairs
-        if self._law_key != friction:
-            reset_forces(p.delta, p.j, p.n, state.n, law, p.fn, p.ft)
-            self._law_key = friction
-        info = self.info
-        info[:] = 0.0
+        law, skin = self._prepare(state, friction)
+        self.info[:] = 0.0
+        refs = (state.x.copy(), state.wall_pos.copy())
         done = 0
-        # the list is valid for half a skin of travel from here (calls may be one step each)
-        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law,
-                                      state.period)
-        x_ref = state.x.copy()
-        wall_ref = state.wall_pos.copy()
         while done < n_steps:
-            status = K.run_steps(
-                HOLD, state.x, state.w, state.r, self.m, state.body, state.kinematic, self.v,
-                self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
-                state.wall_pos, self.wall_vel, np.eye(2), np.zeros(2, np.bool_), np.zeros(2),
-                self.wparams, self._no_water, self.dt, self.local, self.visc, np.zeros(2), state.centre,
-                0, n_steps - done, n_steps + 1, -1.0, -1.0, 0.0, x_ref, wall_ref, 0.5 * skin,
-                self.F, self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,
-                self.sigma, self.err, info, state.period)
-            done += int(info[0])
+            status = self._steps(state, law, skin, refs, HOLD, DRY, np.eye(2),
+                                 np.zeros(2, np.bool_), np.zeros(2), np.zeros(2), 0,
+                                 n_steps - done, n_steps + 1, (-1.0, -1.0, 0.0))
+            done += int(self.info[0])
             if status in (K.NOT_FINITE, K.TOO_FAST):
-                raise SolverError(f"the DEM blew up at time step {done} (grain {int(info[5])})")
-            if status == K.NEEDS_REBUILD:
-                p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin,
-                                          law, state.period)
-                x_ref[:] = state.x
-                wall_ref[:] = state.wall_pos
-        return info.copy()
+                raise SolverError(f"the DEM blew up at time step {done} (grain "
+                                  f"{int(self.info[5])})")
+        return self.info.copy()
 
     def solve_step_inplace(self, state: State, step: LoadStep, progress=None) -> DEMStepStats:
         """Bring `state` to a quasi-static state under `step`, in place.
@@ -168,13 +180,8 @@ class DEMSolver:
         """
         t0 = time.perf_counter()
         scene, d = self.scene, self.scene.dem
-        law = law_table(scene, step.friction)
-        skin = scene.solver.skin or default_skin(state.r)
-        n_walls = N_WALLS if state.has_walls else 0
+        law, skin = self._prepare(state, step.friction)
         p = state.pairs
-        if self._law_key != step.friction:
-            reset_forces(p.delta, p.j, p.n, state.n, law, p.fn, p.ft)
-            self._law_key = step.friction
         p.reset_accumulators_inplace()
         if state.water is not None:
             drainage_inplace(state, step.undrained)
@@ -185,18 +192,10 @@ class DEMSolver:
         # the servo's moves in between do not change the strain it applies (GEM applies
         # the same increment at once)
         ramp_de = de / max(ramp, 1)
-        if not state.has_walls:
-            boundary, water = HOLD, self._no_water
-        elif step.undrained:
-            boundary, water = WALLS_UNDRAINED, state.water
-        else:
-            boundary, water = WALLS, self._no_water
+        boundary, water = step_boundary(state, step)
         Minv = np.linalg.inv(step.M)
-        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law,
-                                      state.period)
         rebuilds = 1
-        x_ref = state.x.copy()
-        wall_ref = state.wall_pos.copy()
+        refs = (state.x.copy(), state.wall_pos.copy())
         info = self.info
         info[:] = 0.0
         info[9] = ramp
@@ -204,15 +203,10 @@ class DEMSolver:
         A0 = state.area()
         while True:
             block = min(BLOCK, d.max_steps - total)
-            status = K.run_steps(
-                boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic,
-                self.v, self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du,
-                law, state.wall_pos, self.wall_vel, Minv, step.stress_mode, step.target,
-                self.wparams, water, self.dt, self.local, self.visc, ramp_de, state.centre,
-                int(info[9]), block, d.check_every, d.unbalanced_tol, d.kinetic_tol,
-                scene.solver.stress_tol, x_ref, wall_ref, 0.5 * skin, self.F, self.Fd,
-                self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall, self.sigma,
-                self.err, info, state.period)
+            status = self._steps(state, law, skin, refs, boundary, water, Minv,
+                                 step.stress_mode, step.target, ramp_de, int(info[9]), block,
+                                 d.check_every, (d.unbalanced_tol, d.kinetic_tol,
+                                                 scene.solver.stress_tol))
             total += int(info[0])
             if progress is not None:
                 progress(total, float(info[4]), float(info[3]))
@@ -226,10 +220,6 @@ class DEMSolver:
                     f"{what} (grain {int(info[5])}, dt = {self.dt:.3g} s, kinetic energy "
                     f"{info[2]:.3g} erg); lower dem.safety or dem.servo_gain")
             if status == K.NEEDS_REBUILD:
-                p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin,
-                                          law, state.period)
-                x_ref[:] = state.x
-                wall_ref[:] = state.wall_pos
                 rebuilds += 1
                 continue
             if total >= d.max_steps:
@@ -240,12 +230,7 @@ class DEMSolver:
                     f"elastic energy {info[2] / max(info[7], 1e-300):.3g} (tol "
                     f"{d.kinetic_tol:g}), stress error {info[3]:.4g} dyn/cm, max |F| "
                     f"{info[4]:.4g} dyn at grain {int(info[5])}")
-        if state.has_walls:
-            W, H = state.box_size()
-            state.eps += np.log([size0[0] / W, size0[1] / H])
-        else:
-            state.eps += de
-        state.step += 1
+        add_step_strain_inplace(state, size0, de)
         kin = float(info[2])
         return DEMStepStats(total, float(info[4]), int(info[5]), float(info[3]), rebuilds,
                             time.perf_counter() - t0, self.dt, total * self.dt,

@@ -21,8 +21,9 @@ from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
-from granular.state import (N_WALLS, State, boundary_increment, default_skin,
-                            drainage_inplace, law_table)
+from granular.boundary import step_boundary
+from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_increment,
+                            default_skin, drainage_inplace, law_table)
 
 BLOCK = 4096  # iterations per numba call between progress reports
 CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle
@@ -63,7 +64,6 @@ class GEMSolver:
                                 scene.materials.disc_disc.kn])
         self.wparams = np.array([s.wall_alpha, s.wall_step_max, scene.materials.disc_wall.kn])
         self.a2 = s.accuracy ** 2
-        self._no_water = np.zeros(4)  # the dry boundary kernels take and ignore it
         self._law_key = None
 
     def _buffers(self, N):
@@ -154,12 +154,7 @@ class GEMSolver:
                     f"{step.index + 1}): not converged after {total} iterations: max |F| = "
                     f"{residual:.4g} dyn at grain {worst} (a = {scene.solver.accuracy:g} dyn), "
                     f"stress error {serr:.4g} dyn/cm (stress_tol = {scene.solver.stress_tol:g})")
-        if state.has_walls:  # strain from the walls' travel, stress-controlled modes included
-            W, H = state.box_size()
-            state.eps += np.log([size0[0] / W, size0[1] / H])
-        else:
-            state.eps += step.d_eps
-        state.step += 1
+        add_step_strain_inplace(state, size0, step.d_eps)
         return StepStats(total, residual, worst, serr, rebuilds, time.perf_counter() - t0,
                          cases=cases, alpha=float(params[0]), cycles=cycles)
 
@@ -167,12 +162,7 @@ class GEMSolver:
                  cases):
         """One block of iterations with the boundary kernel for the parts this step has:
         walls drained or undrained, or boundary discs held in place."""
-        if not state.has_walls:
-            boundary, water = K.HOLD, self._no_water
-        elif step.undrained:
-            boundary, water = K.WALLS_UNDRAINED, state.water
-        else:
-            boundary, water = K.WALLS, self._no_water
+        boundary, water = step_boundary(state, step)
         p = state.pairs
         return K.iterate(boundary, state.x, state.w, state.r, state.body, state.kinematic,
                          p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,

@@ -56,6 +56,14 @@ SCALARS = {
     "fabric_xy": ("-", "fabric tensor"),
 }
 
+# what the time-stepping solvers (DEM, pymunk) both report
+_DYNAMIC = {
+    "dt": ("s", "time step", np.float64),
+    "time": ("s", "simulated time of the step", np.float64),
+    "kinetic_energy": ("erg", "kinetic energy at the end of the step (per unit depth)", np.float64),
+    "servo_capped": ("-", "time steps in which the servo's wall travel hit servo_step_max", np.int64),
+}
+
 # what one solver alone reports: name: (unit, meaning, dtype)
 SOLVER_SCALARS = {
     "gem": {
@@ -67,22 +75,16 @@ SOLVER_SCALARS = {
         "cycles": ("-", "limit cycles of the release detected and broken in the step", np.int64),
     },
     "dem": {
-        "dt": ("s", "time step", np.float64),
-        "time": ("s", "simulated time of the step", np.float64),
+        **_DYNAMIC,
         "mass_scale": ("-", "factor on every mass (1: none)", np.float64),
         "unbalanced_ratio": ("-", "mean abs(resultant) of free grains with contacts / mean normal contact force, at the end", np.float64),
-        "kinetic_energy": ("erg", "kinetic energy at the end of the step (per unit depth)", np.float64),
         "kinetic_ratio": ("-", "kinetic energy / elastic energy of the contacts, at the end", np.float64),
         "e_damping": ("dyn/cm", "energy taken by the damping (local or dashpots) in the step / A", np.float64),
-        "servo_capped": ("-", "time steps in which the servo's wall travel hit servo_step_max", np.int64),
     },
     "pymunk": {
-        "dt": ("s", "time step", np.float64),
-        "time": ("s", "simulated time of the step", np.float64),
-        "kinetic_energy": ("erg", "kinetic energy at the end of the step (per unit depth)", np.float64),
+        **_DYNAMIC,
         "mean_speed": ("cm/s", "mean speed of the grains at the end of the step", np.float64),
         "unbalanced_ratio": ("-", "mean abs(resultant) / mean normal force, of pymunk's last impulses / dt", np.float64),
-        "servo_capped": ("-", "time steps in which the servo's wall travel hit servo_step_max", np.int64),
     },
 }
 

@@ -87,6 +87,13 @@ class _Table:
             self.fail(key, f"must be {'non-negative' if zero_ok else 'positive'}, got {v:g}")
         return v
 
+    def int_in(self, key, lo, hi, default=_MISSING):
+        """An integer in [lo, hi]; one line naming the field otherwise."""
+        v = self.get(key, int, default)
+        if not lo <= v <= hi:
+            self.fail(key, f"must be between {lo:,} and {hi:,}, got {v}")
+        return v
+
     def done(self):
         extra = sorted(set(self.data) - self.taken)
         if extra:
@@ -549,10 +556,7 @@ def _stage(t: _Table) -> Stage:
 
 
 def _steps(t: _Table) -> int:
-    n = t.get("steps", int)
-    if not 1 <= n <= 1_000_000:
-        t.fail("steps", f"must be between 1 and 1,000,000, got {n}")
-    return n
+    return t.int_in("steps", 1, 1_000_000)
 
 
 def _solver(t: _Table | None) -> SolverSettings:
@@ -600,13 +604,8 @@ def _dem(t: _Table) -> DEMSettings:
         t.fail("viscous_ratio", f"must be in [0, 1] (a fraction of critical damping), got {vr:g}")
     ut = t.positive("unbalanced_tol", d.unbalanced_tol)
     kt = t.positive("kinetic_tol", d.kinetic_tol)
-    ints = {}
-    for key, lo, hi in (("max_steps", 1, 10**10), ("check_every", 1, 10**6),
-                        ("ramp_steps", 1, 10**7)):
-        v = t.get(key, int, getattr(d, key))
-        if not lo <= v <= hi:
-            t.fail(key, f"must be between {lo} and {hi:,}, got {v}")
-        ints[key] = v
+    ints = {key: t.int_in(key, 1, hi, getattr(d, key))
+            for key, hi in (("max_steps", 10**10), ("check_every", 10**6), ("ramp_steps", 10**7))}
     gain = t.positive("servo_gain", d.servo_gain)
     if gain > 1.0:
         t.fail("servo_gain", f"must be at most 1 (a fraction of the stiffness correction), "
@@ -627,12 +626,9 @@ def _pymunk(t: _Table) -> PymunkSettings:
         if not 0 < x <= 1:
             t.fail(key, f"must be in (0, 1] (a fraction kept per second), got {x:g}")
         v[key] = x
-    for key, lo, hi in (("iterations", 1, 10_000), ("max_steps", 1, 10**9),
-                        ("check_every", 1, 10**6), ("ramp_steps", 1, 10**7)):
-        x = t.get(key, int, getattr(d, key))
-        if not lo <= x <= hi:
-            t.fail(key, f"must be between {lo} and {hi:,}, got {x}")
-        v[key] = x
+    for key, hi in (("iterations", 10_000), ("max_steps", 10**9), ("check_every", 10**6),
+                    ("ramp_steps", 10**7)):
+        v[key] = t.int_in(key, 1, hi, getattr(d, key))
     g = t.positive("servo_gain", d.servo_gain)
     if g > 1:
         t.fail("servo_gain", f"must be at most 1, got {g:g}")

@@ -278,3 +278,15 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
 def _without_from_run(scene: Scene) -> Scene:
     from dataclasses import replace
     return replace(scene, specimen=replace(scene.specimen, from_run=None))
+
+
+def add_step_strain_inplace(state: State, size0, d_eps) -> None:
+    """Count a finished loading step: the strain from the walls' travel since the box was
+    `size0` (stress-controlled modes included), or the applied increment `d_eps` when the
+    boundary is not walls; and the step counter."""
+    if state.has_walls:
+        W, H = state.box_size()
+        state.eps += np.log([size0[0] / W, size0[1] / H])
+    else:
+        state.eps += d_eps
+    state.step += 1
