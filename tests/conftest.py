@@ -46,6 +46,14 @@ def make_case():
     return make
 
 
+def gemlab(*args, cwd=None, timeout=600):
+    """The `gemlab` command in a subprocess, as a user runs it: CompletedProcess with text."""
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "gemlab", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout)
+
+
 def run_steps(scene, state):
     """Solve every loading step of the scene in place; returns the StepStats list."""
     from gem.solver import GEMSolver

@@ -6,14 +6,10 @@ from pathlib import Path
 import pytest
 
 from granular.runfile import open_run
+from conftest import gemlab
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
-
-
-def gemlab(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "gemlab", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
 
 
 @pytest.fixture(scope="module")

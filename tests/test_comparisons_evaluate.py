@@ -1,14 +1,12 @@
 """The shared evaluator agrees with each solver's own convergence report (issue 5, item 6),
 recomputing every force from the recorded positions and tangential history."""
-import subprocess
-import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from comparisons.evaluate import evaluate_run
 from granular.runfile import open_run
+from conftest import gemlab
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -23,9 +21,7 @@ def runs(tmp_path_factory):
     out = {}
     for solver in ("gem", "dem"):
         out[solver] = tmp / f"{solver}.h5"
-        res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--solver", solver,
-                              "--out", str(out[solver]), "--quiet"], capture_output=True,
-                             text=True, timeout=600)
+        res = gemlab("run", str(f), "--solver", solver, "--out", str(out[solver]), "--quiet")
         assert res.returncode == 0, res.stderr
     return out
 

@@ -1,9 +1,8 @@
 """`gemlab paper` end to end on a small, short cyclic run: every figure, table and summary."""
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
+from conftest import gemlab
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -16,10 +15,8 @@ def test_paper_command_writes_every_part(tmp_path):
     scene = tmp_path / "small_cyclic.toml"
     scene.write_text(text)
     out = tmp_path / "paper"
-    res = subprocess.run([sys.executable, "-m", "gemlab", "paper", "--scene", str(scene),
-                          "--out", str(out), "--quiet", "--seeds", "1,4", "--jobs", "2",
-                          "--preparation-friction", "17.5,20"],
-                         capture_output=True, text=True, timeout=600)
+    res = gemlab("paper", "--scene", str(scene), "--out", str(out), "--quiet", "--seeds", "1,4",
+                 "--jobs", "2", "--preparation-friction", "17.5,20")
     assert res.returncode == 0, res.stderr
     seeds = pd.read_csv(out / "seeds.csv")
     assert list(seeds["seed"]) == [1, 4, 1, 4] and (seeds["status"] == "complete").all()
@@ -47,12 +44,10 @@ def test_paper_command_writes_every_part(tmp_path):
     assert "friction 17.5 deg" in summary and "friction 20 deg" in summary
     assert "by preparation: 17.5 deg:" in summary and "20 deg:" in summary
     # the report alone, from the run files
-    res = subprocess.run([sys.executable, "-m", "gemlab", "report",
-                          str(out / "small_cyclic.h5"), "--out", str(tmp_path / "again"),
-                          "--seeds", str(out / "seeds" / "seed_4.h5"),
-                          str(out / "seeds" / "prep_20_seed_1.h5"),
-                          str(out / "seeds" / "prep_20_seed_4.h5")],
-                         capture_output=True, text=True, timeout=600)
+    res = gemlab("report", str(out / "small_cyclic.h5"), "--out", str(tmp_path / "again"),
+                 "--seeds", str(out / "seeds" / "seed_4.h5"),
+                 str(out / "seeds" / "prep_20_seed_1.h5"),
+                 str(out / "seeds" / "prep_20_seed_4.h5"))
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "again" / "table2.md").read_text() == (out / "table2.md").read_text()
     again = (tmp_path / "again" / "summary.md").read_text()
@@ -65,10 +60,8 @@ def test_report_refuses_a_run_without_a_cyclic_stage(tmp_path):
     scene = tmp_path / "iso.toml"
     scene.write_text(text)
     h5 = tmp_path / "iso.h5"
-    assert subprocess.run([sys.executable, "-m", "gemlab", "run", str(scene), "--out", str(h5),
-                           "--quiet"], capture_output=True).returncode == 0
-    res = subprocess.run([sys.executable, "-m", "gemlab", "report", str(h5)],
-                         capture_output=True, text=True)
+    assert gemlab("run", str(scene), "--out", str(h5), "--quiet").returncode == 0
+    res = gemlab("report", str(h5))
     assert res.returncode == 2 and "cyclic report needs" in res.stderr
 
 
@@ -89,8 +82,6 @@ def test_paper_refuses_bad_seeds_and_friction(tmp_path):
                        (["--preparation-friction", "15,x"], "--preparation-friction"),
                        (["--preparation-friction", "15,15"], "twice"),
                        (["--jobs", "0"], "--jobs")):
-        res = subprocess.run([sys.executable, "-m", "gemlab", "paper", "--out",
-                              str(tmp_path / "p"), *args], capture_output=True, text=True,
-                             cwd=ROOT, timeout=120)
+        res = gemlab("paper", "--out", str(tmp_path / "p"), *args, cwd=ROOT, timeout=120)
         assert res.returncode == 2 and word in res.stderr and "Traceback" not in res.stderr
         assert not (tmp_path / "p").exists()

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import make
+from conftest import gemlab, make
 
 HOLD = "[[stages]]\nkind = \"strain\"\nd_eps_x = 0.0\nd_eps_y = 0.0\nsteps = 1\n"
 
@@ -143,13 +143,9 @@ def _scene_file(tmp_path, materials_extra="density = 2.53\n", dem=""):
     ("density = -1\n", "", "materials.density: must be positive"),
 ])
 def test_bad_dem_input_is_one_line_and_exit_2(tmp_path, materials, dem, word):
-    import subprocess
-    import sys
     f = _scene_file(tmp_path, materials, dem)
     out = tmp_path / "run.h5"
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--solver", "dem",
-                          "--out", str(out), "--quiet"], capture_output=True, text=True,
-                         timeout=300)
+    res = gemlab("run", str(f), "--solver", "dem", "--out", str(out), "--quiet", timeout=300)
     assert res.returncode == 2, res.stderr
     assert word in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
@@ -157,15 +153,11 @@ def test_bad_dem_input_is_one_line_and_exit_2(tmp_path, materials, dem, word):
 
 
 def test_gemlab_run_with_the_dem_writes_the_shared_record(tmp_path):
-    import subprocess
-    import sys
 
     from granular.runfile import open_run
     f = _scene_file(tmp_path)
     out = tmp_path / "dem.h5"
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--solver", "dem",
-                          "--out", str(out), "--quiet"], capture_output=True, text=True,
-                         timeout=600)
+    res = gemlab("run", str(f), "--solver", "dem", "--out", str(out), "--quiet")
     assert res.returncode == 0, res.stderr
     with open_run(out) as rf:
         assert rf.status == "complete" and rf.attrs["solver_kind"] == "dem"
@@ -180,23 +172,19 @@ def test_gemlab_run_with_the_dem_writes_the_shared_record(tmp_path):
 def test_every_solver_starts_from_one_recorded_state(tmp_path):
     """A GEM run's last recorded step, read back, is the same equilibrium: GEM needs no
     iteration on it, and the DEM started from it stays at its stress."""
-    import subprocess
-    import sys
 
     from granular.runfile import open_run
     f = _scene_file(tmp_path)
     gem_run = tmp_path / "gem.h5"
-    assert subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--out",
-                           str(gem_run), "--quiet"], capture_output=True).returncode == 0
+    assert gemlab("run", str(f), "--out", str(gem_run), "--quiet").returncode == 0
     hold = f.read_text().split("[[stages]]")[0] + (
         "[[stages]]\nkind = \"isotropic\"\npressures = [1.5e5]\n")
     h = tmp_path / "hold.toml"
     h.write_text(hold)
     for solver in ("gem", "dem"):
         out = tmp_path / f"hold_{solver}.h5"
-        res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(h), "--solver", solver,
-                              "--from", str(gem_run), "--out", str(out), "--quiet"],
-                             capture_output=True, text=True, timeout=600)
+        res = gemlab("run", str(h), "--solver", solver, "--from", str(gem_run), "--out",
+                     str(out), "--quiet")
         assert res.returncode == 0, res.stderr
         with open_run(gem_run) as a, open_run(out) as b:
             start = a.step(-1)
@@ -213,12 +201,9 @@ def test_every_solver_starts_from_one_recorded_state(tmp_path):
 
 
 def test_a_missing_start_run_is_one_line_and_exit_2(tmp_path):
-    import subprocess
-    import sys
     f = _scene_file(tmp_path)
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--from",
-                          str(tmp_path / "nope.h5"), "--out", str(tmp_path / "o.h5"), "--quiet"],
-                         capture_output=True, text=True, timeout=300)
+    res = gemlab("run", str(f), "--from", str(tmp_path / "nope.h5"), "--out",
+                 str(tmp_path / "o.h5"), "--quiet", timeout=300)
     assert res.returncode == 2 and "specimen.from_run" in res.stderr and "nope.h5" in res.stderr
     assert "Traceback" not in res.stderr and not (tmp_path / "o.h5").exists()
 

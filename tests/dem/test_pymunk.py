@@ -1,13 +1,11 @@
 """pymunk as a qualitative reference: the wrapper's forces, units and refusals on a few discs."""
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import make
+from conftest import gemlab, make
 
 ROOT = Path(__file__).resolve().parents[2]
 HOLD = "[[stages]]\nkind = \"strain\"\nd_eps_x = 0.0\nd_eps_y = 0.0\nsteps = 1\n"
@@ -67,9 +65,7 @@ def test_pymunk_consolidation_meets_every_target_and_contact_stress_agrees(tmp_p
     f = tmp_path / "s.toml"
     f.write_text(text)
     out = tmp_path / "pm.h5"
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--solver", "pymunk",
-                          "--out", str(out), "--quiet"], capture_output=True, text=True,
-                         timeout=600)
+    res = gemlab("run", str(f), "--solver", "pymunk", "--out", str(out), "--quiet")
     assert res.returncode == 0, res.stderr
     with open_run(out) as rf:
         st = rf.steps
@@ -84,9 +80,8 @@ def test_pymunk_consolidation_meets_every_target_and_contact_stress_agrees(tmp_p
 def test_pymunk_refuses_an_undrained_stage(tmp_path):
     f = tmp_path / "u.toml"
     f.write_text((ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text())
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--solver", "pymunk",
-                          "--out", str(tmp_path / "o.h5"), "--quiet"], capture_output=True,
-                         text=True, timeout=300)
+    res = gemlab("run", str(f), "--solver", "pymunk", "--out", str(tmp_path / "o.h5"),
+                 "--quiet", timeout=300)
     assert res.returncode == 2 and "constant_volume_shear" in res.stderr
     assert "Traceback" not in res.stderr and not (tmp_path / "o.h5").exists()
 
@@ -104,9 +99,7 @@ def test_pymunk_constant_volume_cycle_and_its_report(tmp_path):
     f = tmp_path / "cv.toml"
     f.write_text(text)
     out = tmp_path / "cv.h5"
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(f), "--solver", "pymunk",
-                          "--out", str(out), "--quiet"], capture_output=True, text=True,
-                         timeout=600)
+    res = gemlab("run", str(f), "--solver", "pymunk", "--out", str(out), "--quiet")
     assert res.returncode == 0, res.stderr
     with open_run(out) as rf:
         st = rf.steps[rf.steps["stage"] == 1]
@@ -114,7 +107,6 @@ def test_pymunk_constant_volume_cycle_and_its_report(tmp_path):
         np.testing.assert_allclose(st["eps_v"], st["eps_v"].iloc[0], atol=1e-12)
         q = [2.5e3, 5e3, 2.5e3, 0.0, -2.5e3, -5e3, -2.5e3, 0.0]
         np.testing.assert_allclose(st["q"], q, atol=25.0)
-    res = subprocess.run([sys.executable, "-m", "gemlab", "report", str(out), "--out",
-                          str(tmp_path / "rep")], capture_output=True, text=True, timeout=300)
+    res = gemlab("report", str(out), "--out", str(tmp_path / "rep"), timeout=300)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "rep" / "fig6_stress_path.png").exists()
