@@ -133,18 +133,18 @@ def seed_outcome(path) -> dict:
     return row
 
 
-def _run_one(text, src, base, out, seed, q):
-    """Worker: one seed's run; progress goes to the parent through q."""
+def _run_one(text, src, base, out, key, q):
+    """Worker: one run (key: its (friction, seed)); progress goes to the parent through q."""
     from gemlab.api import run
     scene = parse_scene(text, src=src, base=base)
 
     def monitor(done, total, it, res, serr):
-        q.put((seed, done, total, it, res, serr))
+        q.put((key, done, total, it, res, serr))
     try:
         run(scene, out, progress=False, overwrite=True, monitor=monitor)
-        return seed, None
+        return key, None
     except GemlabError as e:
-        return seed, str(e)
+        return key, str(e)
 
 
 def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int = 2,
@@ -196,14 +196,14 @@ def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int 
 def _run_all(texts, paths, labels, base, src, jobs, progress) -> dict:
     from tqdm import tqdm
     order = list(texts)
-    bars = {}  # made at a seed's first report, when its number of steps is known
+    bars = {}  # made at a run's first report, when its number of steps is known
 
-    def bar(seed, total):
-        if progress and seed not in bars:
-            bars[seed] = tqdm(total=total, position=order.index(seed), unit="step",
-                              file=sys.stderr, dynamic_ncols=True, desc=labels[seed],
+    def bar(key, total):
+        if progress and key not in bars:
+            bars[key] = tqdm(total=total, position=order.index(key), unit="step",
+                              file=sys.stderr, dynamic_ncols=True, desc=labels[key],
                               leave=True)
-        return bars.get(seed)
+        return bars.get(key)
     failed: dict[str, str] = {}
     ctx = mp.get_context("spawn")  # numba and h5py are not fork-safe
     with ctx.Manager() as manager:
@@ -214,8 +214,8 @@ def _run_all(texts, paths, labels, base, src, jobs, progress) -> dict:
             try:
                 while pending:
                     try:
-                        seed, done, total, it, res, serr = q.get(timeout=0.5)
-                        b = bar(seed, total)
+                        key, done, total, it, res, serr = q.get(timeout=0.5)
+                        b = bar(key, total)
                         if b is not None:
                             b.update(done - b.n)
                             now = "done" if done >= total else f"step {done + 1}"
@@ -225,11 +225,11 @@ def _run_all(texts, paths, labels, base, src, jobs, progress) -> dict:
                         pass
                     for f in [f for f in pending if f.done()]:
                         pending.discard(f)
-                        seed, err = f.result()
+                        key, err = f.result()
                         if err:
-                            failed[labels[seed]] = err
-                            if seed in bars:
-                                bars[seed].set_postfix_str("stopped: " + err[:60], refresh=True)
+                            failed[labels[key]] = err
+                            if key in bars:
+                                bars[key].set_postfix_str("stopped: " + err[:60], refresh=True)
             except KeyboardInterrupt:
                 for f in pending:
                     f.cancel()
