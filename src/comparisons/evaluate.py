@@ -27,7 +27,7 @@ from granular import analysis
 from granular.contact.kernels import reset_forces
 from granular.state import State, law_table
 
-__all__ = ["evaluate", "evaluate_run"]
+__all__ = ["evaluate", "evaluate_run", "stress_difference"]
 
 
 def evaluate(state: State, law) -> dict:
@@ -65,6 +65,17 @@ def evaluate(state: State, law) -> dict:
         out["wall_balance_x"] = float((w[0] - w[1]) / mean_w) if mean_w > 0 else 0.0
         out["wall_balance_y"] = float((w[2] - w[3] - weight) / mean_w) if mean_w > 0 else 0.0
     return out
+
+
+def stress_difference(state: State, reference: State) -> float:
+    """The stress difference from a reference state of the same grains (a tightly converged
+    solution of the same loading): max |sigma - sigma_ref| over the components (xx, yy,
+    xy) of the contact stress (Love-Weber, from the forces as recorded), over the
+    reference's mean stress (sigma_xx + sigma_yy) / 2."""
+    s = analysis.contact_stress(state)
+    ref = analysis.contact_stress(reference)
+    mean = 0.5 * abs(ref[0] + ref[1])
+    return float(np.abs(s - ref).max() / mean) if mean > 0 else float(np.abs(s - ref).max())
 
 
 def evaluate_run(path, k: int = -1) -> dict:

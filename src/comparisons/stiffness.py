@@ -30,12 +30,12 @@ import scipy.sparse.linalg as spla
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.state import State, boundary_increment
 
-__all__ = ["global_stiffness", "elastic_increment"]
+__all__ = ["global_stiffness", "grain_stiffness", "elastic_increment"]
 
 
-def _blocks(state: State, law, a=None):
+def _blocks(state: State, law, a=None, slide_free=True):
     """Per touching contact (or the pairs `a`): i, j (or -1 for a wall), B_i (2, 3),
-    B_j (2, 3), D (2,)."""
+    B_j (2, 3), D (2,). slide_free: contacts without Coulomb strength get kt = 0."""
     p = state.pairs
     a = p.active() if a is None else a
     N = state.n
@@ -46,7 +46,8 @@ def _blocks(state: State, law, a=None):
     kn, kt = law[cls, 0], law[cls, 1]
     # a contact with no Coulomb strength (tan phi = c = 0, e.g. the paper's frictionless
     # walls) slides at any tangential load: no tangential stiffness
-    kt = np.where((law[cls, 2] == 0.0) & (law[cls, 3] == 0.0), 0.0, kt)
+    if slide_free:
+        kt = np.where((law[cls, 2] == 0.0) & (law[cls, 3] == 0.0), 0.0, kt)
     Bi = np.zeros((len(a), 2, 3))
     Bi[:, 0, 0], Bi[:, 0, 1] = nx, ny
     Bi[:, 1, 0], Bi[:, 1, 1], Bi[:, 1, 2] = -ny, nx, 1.0
@@ -80,6 +81,19 @@ def global_stiffness(state: State, law, a=None) -> sp.csr_matrix:
     K = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(3 * N, 3 * N))
     return K.tocsr()
+
+
+def grain_stiffness(state: State, law) -> np.ndarray:
+    """(N, 3, 3) each grain's own contact stiffness matrix S = sum_c T_c^t S_c T_c (Eq. 7),
+    the diagonal blocks of the global stiffness with kt on every touching contact, as GEM
+    assembles it (frictionless walls included: gem.kernels.assemble's NOTE)."""
+    N = state.n
+    _, i, j, Bi, Bj, D, wall = _blocks(state, law, slide_free=False)
+    S = np.zeros((N, 3, 3))
+    np.add.at(S, i, np.einsum("cki,ck,ckj->cij", Bi, D, Bi))
+    disc = ~wall
+    np.add.at(S, j[disc], np.einsum("cki,ck,ckj->cij", Bj[disc], D[disc], Bj[disc]))
+    return S
 
 
 def elastic_increment(state: State, law, d_eps) -> tuple[np.ndarray, np.ndarray]:

@@ -8,7 +8,7 @@ from comparisons.evaluate import evaluate_run
 from granular.runfile import open_run
 from conftest import gemlab
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
