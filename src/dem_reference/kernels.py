@@ -178,7 +178,8 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
 @njit(cache=True)
 def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX):
     """Velocities to t + dt/2 and the moves dX = (v dt, r omega dt) [cm]; returns
-    (energy the damping took in this step [erg] >= 0, kinetic energy at t + dt/2 [erg],
+    (energy the damping took in this step [erg] >= 0, kinetic energy at t + dt/2 [erg]
+    (spins without a resisting moment left out),
     largest |dX| / r, its grain). local = Cundall's coefficient (0: none): each component's
     force is reduced by local |F| against its velocity. The damping forces (local, and the
     dashpots' Fd) do the work f.(v_old + v_new)/2 dt: the leapfrog's work over the step."""
@@ -216,8 +217,14 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX):
         dX[a, 0] = v[a, 0] * dt
         dX[a, 1] = v[a, 1] * dt
         dX[a, 2] = om[a] * r[a] * dt
-        kin += 0.5 * m[a] * (v[a, 0] * v[a, 0] + v[a, 1] * v[a, 1]) \
-            + 0.5 * inertia * om[a] * om[a]
+        kin += 0.5 * m[a] * (v[a, 0] * v[a, 0] + v[a, 1] * v[a, 1])
+        # NOTE: a spin that no contact resists (no contact, or only contacts without
+        # Coulomb strength: zero moment) changes no force and is never damped, as
+        # Cundall's damping acts on forces; it is left out of the kinetic energy that
+        # decides the end of a step (comparisons.suite, case kt_1: a disc spinning on a
+        # frictionless wall)
+        if F[a, 2] != 0.0:
+            kin += 0.5 * inertia * om[a] * om[a]
         s = np.sqrt(dX[a, 0] * dX[a, 0] + dX[a, 1] * dX[a, 1]) / r[a]
         if not np.isfinite(s):
             s = np.inf

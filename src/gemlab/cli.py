@@ -22,6 +22,9 @@ EXAMPLES = {
              "  gemlab paper --seeds 1 --out reports/paper1          # one seed only\n"
              "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15\n"
              "  gemlab paper --preparation-friction 17.5,15 --out reports/preps",
+    "compare": "examples:\n  gemlab compare                          # reports/comparison, about 15 min\n"
+               "  gemlab compare --quick --out /tmp/cmp   # a small instance, about 2 min\n"
+               "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400",
 }
 
 
@@ -99,6 +102,26 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--preparation-friction", default=None, metavar="DEG[,DEG...]",
                    help="replace the scene's materials.preparation_friction_deg [deg]; a list "
                         "runs every seed of each preparation, side by side in summary.md")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("compare", help="GEM against the DEM and pymunk: the comparison report",
+                       epilog=EXAMPLES["compare"], formatter_class=fmt,
+                       description="Consolidate one packing of the paper's material with GEM, "
+                       "then compare GEM, the explicit DEM and pymunk from that state: "
+                       "movement directions, equilibrium accuracy, error against run time, "
+                       "the cyclic undrained response, and the stiff and extreme cases. "
+                       "Writes report.md, report.html and the CSV tables behind them.")
+    p.add_argument("--out", default="reports/comparison",
+                   help="output folder (default reports/comparison)")
+    p.add_argument("--scene", default=None,
+                   help="the undrained cyclic scene whose material and programme are used "
+                        "(default scenes/undrained_cyclic_paper.toml)")
+    p.add_argument("--discs", type=int, default=None, help="packing size (default 150)")
+    p.add_argument("--cycles", type=int, default=None,
+                   help="cycles of the paper's programme (default 2)")
+    p.add_argument("--seed", type=int, default=None, help="packing seed (default 1)")
+    p.add_argument("--quick", action="store_true",
+                   help="a small instance (40 discs, 1 cycle, short sweeps, 5 suite cases)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -273,5 +296,29 @@ def _seed_line(r) -> str:
             f"{at('ru_0.9')}; DA >= 5% at {at('da_5pct')}{stop}")
 
 
+def _compare(args) -> int:
+    from dataclasses import replace
+    from pathlib import Path
+    from gemlab.compare import PAPER_SCENE, QUICK, Plan, run_compare
+    scene = Path(args.scene) if args.scene else PAPER_SCENE
+    if not scene.exists():
+        raise InputError(f"{scene}: scene not found (run from the repository root, or pass "
+                         "--scene)")
+    plan = QUICK if args.quick else Plan()
+    for key, lo, hi in (("discs", 10, 20000), ("cycles", 1, 20), ("seed", 0, 2 ** 31)):
+        v = getattr(args, key)
+        if v is not None:
+            if not lo <= v <= hi:
+                raise InputError(f"--{key}: must be in [{lo}, {hi}], got {v}")
+            plan = replace(plan, **{key: v})
+    res = run_compare(args.out, plan, scene_path=scene, progress=not args.quiet)
+    print(f"{res['report']}: comparison written ({res['total_seconds'] / 60:.1f} min); "
+          f"also {Path(args.out) / 'report.html'}")
+    fails = res["suite"][res["suite"]["verdict"].str.startswith("FAIL")]
+    for _, r in fails.iterrows():
+        print(f"  suite: {r['solver']} on {r['case']}: {r['verdict']}")
+    return 0
+
+
 _COMMANDS = {"run": _run, "check": _check, "info": _info, "pack": _pack, "report": _report,
-             "paper": _paper}
+             "paper": _paper, "compare": _compare}

@@ -242,7 +242,7 @@ class DEMSettings:
     applied per time step; servo_step_max: the largest wall travel in one time step [cm].
     """
     dt: float | None = None
-    safety: float = 0.2
+    safety: float = 0.1
     mass_scale: float = 1.0
     damping: str = "local"
     local_damping: float = 0.7

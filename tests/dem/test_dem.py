@@ -40,11 +40,14 @@ def test_two_disc_collision_lasts_the_analytic_contact_time_and_rebounds_elastic
 
 def test_damped_disc_settles_on_the_bottom_wall_to_weight_over_kn():
     from granular.protocols import programme
-    s, st, sol = _dem("damping = \"local\"\n", [[2.0, 0.6]], [0.5], weight=1.5e3)
+    # the stop at an unbalanced ratio u leaves the overlap within about u of weight / kn:
+    # u = 1e-6 here, for a check to 1e-4
+    s, st, sol = _dem("damping = \"local\"\nunbalanced_tol = 1e-6\nkinetic_tol = 1e-12\n",
+                      [[2.0, 0.6]], [0.5], weight=1.5e3)
     stats = sol.solve_step_inplace(st, next(iter(programme(s))))
     weight = 1.5e3 * math.pi * 0.5 ** 2
     assert 0.5 - st.x[0, 1] == pytest.approx(weight / 1e8, rel=1e-4)
-    assert stats.unbalanced_ratio <= 1e-3 and stats.kinetic_ratio <= 1e-6
+    assert stats.unbalanced_ratio <= 1e-6 and stats.kinetic_ratio <= 1e-12
 
 
 def test_viscous_damping_also_settles_and_accounts_for_the_energy():

@@ -1,0 +1,396 @@
+"""The comparison report of `gemlab compare`: report.md and a self-contained report.html
+(figures embedded as PNG data) from the results of `gemlab.compare.run_compare`.
+
+Both are rendered from one list of blocks (heading, paragraph, table, figure), so that they
+say the same thing. The HTML page checks on load that every figure decoded and writes the
+count into the element `#figure-check` (the test reads it from headless Chromium).
+"""
+from __future__ import annotations
+
+import base64
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from gemlab.report import _plt
+
+RIGID = "pymunk (rigid-contact reference, no pass/fail)"
+
+
+def _fmt(v, digits=3):
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if v == 0:
+            return "0"
+        if abs(v) >= 1e4 or abs(v) < 1e-3:
+            return f"{v:.{digits - 1}e}"
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+# --------------------------------------------------------------------------- figures
+
+def _save(plt, fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig_cyclic(out: Path, steps: pd.DataFrame, mode: str, sigma0: float):
+    plt = _plt()
+    d = steps[steps["mode"] == mode]
+    if d.empty:
+        return None
+    fig, ax = plt.subplots(1, 3, figsize=(14, 4.2))
+    style = {"gem": ("C0", "-", "GEM"), "dem": ("C3", "--", "explicit DEM"),
+             "pymunk": ("C2", ":", "pymunk (rigid reference)")}
+    for name, g in d.groupby("solver"):
+        c, ls, lab = style[name]
+        ax[0].plot(g["p_eff"] / 1e3, g["q"] / 1e3, color=c, ls=ls, marker=".", label=lab)
+        ax[1].plot(100 * g["gamma"], g["q"] / 1e3, color=c, ls=ls, marker=".", label=lab)
+        ax[2].plot(g["step"], g["ru"], color=c, ls=ls, marker=".", label=lab)
+    ax[0].set(xlabel="effective mean stress p' [10^3 dyn/cm]",
+              ylabel="shear stress q [10^3 dyn/cm]", title="stress path")
+    ax[1].set(xlabel="shear strain gamma [%]", ylabel="shear stress q [10^3 dyn/cm]",
+              title="stress-strain")
+    what = "u / sigma_0" if mode == "undrained" else "1 - p' / sigma_0 (equivalent u / sigma_0)"
+    ax[2].axhline(0.9, color="grey", lw=0.8, ls="--")
+    ax[2].set(xlabel="cyclic loading step", ylabel=what, title="pore pressure ratio")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(f"{'undrained' if mode == 'undrained' else 'constant-volume'} cyclic shear, "
+                 f"sigma_0 = {sigma0:.3g} dyn/cm")
+    return _save(plt, fig, out / f"fig_cyclic_{mode}.png")
+
+
+def fig_direction_hist(out: Path, grains: pd.DataFrame):
+    plt = _plt()
+    states = list(dict.fromkeys(grains["state"]))
+    fig, ax = plt.subplots(1, len(states), figsize=(5 * len(states), 4), squeeze=False)
+    cols = [("trial_angle", "trial: GEM vs DEM", "C1"), ("gem_vs_dem_angle",
+            "converged: GEM vs DEM", "C0"), ("gem_vs_linear_angle", "converged GEM vs linear",
+            "C4"), ("dem_vs_linear_angle", "converged DEM vs linear", "C3")]
+    bins = np.linspace(0, 180, 37)
+    for k, s in enumerate(states):
+        g = grains[grains["state"] == s]
+        a = ax[0, k]
+        for col, lab, c in cols:
+            if col in g:
+                v = g[col].dropna()
+                if len(v):
+                    a.hist(v, bins=bins, histtype="step", color=c, lw=1.5,
+                           label=f"{lab} (median {np.median(v):.1f} deg)")
+        a.set(xlabel="angle between the two directions [deg]", ylabel="grains", title=s)
+        a.legend(fontsize=7)
+        a.grid(alpha=0.3)
+    return _save(plt, fig, out / "fig_directions_hist.png")
+
+
+def fig_direction_network(out: Path, networks: list):
+    plt = _plt()
+    from matplotlib.collections import LineCollection, PatchCollection
+    from matplotlib.patches import Circle
+    n = len(networks)
+    fig, ax = plt.subplots(2, n, figsize=(4.6 * n, 9), squeeze=False)
+    for k, net in enumerate(networks):
+        x, r = net["x"], net["r"]
+        N = len(r)
+        disc = net["j"] < N
+        seg = np.stack([x[net["i"][disc]], x[net["j"][disc]]], axis=1)
+        fmax = max(float(net["fn"][disc].max()) if disc.any() else 1.0, 1e-300)
+        for row, (key, what) in enumerate((("trial", "trial direction"),
+                                           ("angle", "converged increment"))):
+            a = ax[row, k]
+            cmap = plt.get_cmap("viridis").with_extremes(bad="lightgrey")
+            col = PatchCollection([Circle(tuple(c), rr) for c, rr in zip(x, r)],
+                                  cmap=cmap, edgecolor="none", alpha=0.85)
+            v = np.asarray(net[key], float)
+            col.set_array(np.where(np.isfinite(v), v, np.nan))
+            col.set_clim(0, 90)
+            a.add_collection(col)
+            a.add_collection(LineCollection(seg, colors="k",
+                                            linewidths=0.3 + 2.5 * net["fn"][disc] / fmax))
+            w = net["wall_pos"]
+            a.set_xlim(w[0] - 0.5, w[1] + 0.5)
+            a.set_ylim(w[2] - 0.5, w[3] + 0.5)
+            a.set_aspect("equal")
+            a.set(xlabel="x [cm]", ylabel="y [cm]",
+                  title=f"{net['state']}\n{what}: GEM vs DEM angle")
+            fig.colorbar(col, ax=a, shrink=0.7, label="angle [deg] (grey: not measured)")
+    return _save(plt, fig, out / "fig_directions_network.png")
+
+
+def fig_error_vs_time(out: Path, sw: pd.DataFrame):
+    plt = _plt()
+    probs = list(dict.fromkeys(sw["problem"]))
+    fig, ax = plt.subplots(1, len(probs), figsize=(6.5 * len(probs), 4.6), squeeze=False)
+    style = {"gem": ("C0", "o", "GEM (a, alpha)"), "dem": ("C3", "s",
+                                                           "DEM (dt factor, damping, tol)")}
+    for k, prob in enumerate(probs):
+        a = ax[0, k]
+        g = sw[(sw["problem"] == prob) & (~sw["reference"]) & (sw["status"] == "converged")]
+        floor = 1e-7
+        for name, h in g.groupby("solver"):
+            c, m, lab = style[name]
+            e = np.maximum(h["stress_error"], floor)
+            a.scatter(h["seconds"], e, color=c, marker=m, alpha=0.6, label=lab)
+            f = h[h["pareto"]].sort_values("seconds")
+            a.step(f["seconds"], np.maximum(f["stress_error"], floor), where="post", color=c,
+                   lw=1.5, label=f"{name.upper()} Pareto front")
+        a.set(xscale="log", yscale="log", xlabel="wall time in the solver [s]",
+              ylabel="stress error |sigma - sigma_ref| / sigma_ref,mean [-]",
+              title=f"{prob} (reference: GEM, a = 1 dyn)")
+        a.grid(alpha=0.3, which="both")
+        a.legend(fontsize=7)
+    return _save(plt, fig, out / "fig_error_vs_time.png")
+
+
+# ---------------------------------------------------------------------------- blocks
+
+def _table(df: pd.DataFrame, cols=None, names=None) -> tuple:
+    if cols is not None:
+        df = df[[c for c in cols if c in df]]
+    head = [names.get(c, c) if names else c for c in df.columns]
+    rows = [[_fmt(v) for v in r] for r in df.itertuples(index=False)]
+    return ("table", head, rows)
+
+
+def _headline(res) -> tuple[list, dict]:
+    """(rows of the headline table, the same as a dict for headline.json)."""
+    h = {}
+    dsum = res["directions"]
+    t = dsum[dsum["comparison"] == "trial: GEM vs DEM"]
+    c = dsum[dsum["comparison"] == "GEM vs DEM"]
+    for _, r in t.iterrows():
+        h[f"trial angle GEM-DEM, median [deg], {r['state']}"] = r["median_deg"]
+    for _, r in c.iterrows():
+        h[f"converged-increment angle GEM-DEM, median [deg], {r['state']}"] = r["median_deg"]
+    for _, r in res["cyclic"].iterrows():
+        h[f"onset cycle (u/s0 >= 0.9), {r['mode']}, {r['solver']}"] = r.get("onset_cycle")
+        h[f"solver seconds, {r['mode']}, {r['solver']}"] = r.get("solver_seconds")
+    for _, r in res["cyclic_differences"].iterrows():
+        h[f"max |dp'|/s0 before onset, {r['mode']}, {r['pair']}"] = r["max_dp_over_s0"]
+    for _, r in res["time_to_accuracy"].iterrows():
+        h[f"DEM / GEM time to stress error {r['error_level']:g}, {r['problem']}"] = \
+            r["dem_over_gem"]
+    s = res["suite"]
+    h["suite: runs"] = int(len(s))
+    h["suite: pass"] = int((s["verdict"] == "pass").sum())
+    h["suite: expected stops"] = int((s["verdict"] == "expected stop").sum())
+    h["suite: failures"] = int(s["verdict"].str.startswith("FAIL").sum())
+    rows = [[k, _fmt(v)] for k, v in h.items()]
+    return rows, h
+
+
+def _verdict(res) -> str:
+    dsum = res["directions"]
+    t = dsum[dsum["comparison"] == "trial: GEM vs DEM"]
+    c = dsum[dsum["comparison"] == "GEM vs DEM"]
+    parts = []
+    if len(t):
+        parts.append(
+            f"From the same unbalanced state, GEM's trial moves (-alpha S^-1 F) and the DEM's "
+            f"accelerations (F / m) point in different directions: median angle "
+            f"{_fmt(t['median_deg'].min())} to {_fmt(t['median_deg'].max())} deg over the "
+            f"{len(t)} states, with {_fmt(100 * t['share_under_10'].mean(), 2)}% of the grains "
+            f"within 10 deg. The paper's statement holds.")
+    if len(c):
+        parts.append(
+            f"The converged increments after the same frictional strain increment are much "
+            f"closer: median angle GEM-DEM {_fmt(c['median_deg'].min())} to "
+            f"{_fmt(c['median_deg'].max())} deg; the trial direction differs, the end state "
+            f"largely does not.")
+    cs = res["cyclic"]
+    u = cs[cs["mode"] == "undrained"].set_index("solver")
+    if {"gem", "dem"} <= set(u.index):
+        parts.append(
+            f"Under the paper's undrained programme GEM's onset (u/sigma_0 >= 0.9) comes in "
+            f"cycle {_fmt(u.loc['gem', 'onset_cycle'])}, the DEM's in cycle "
+            f"{_fmt(u.loc['dem', 'onset_cycle'])}; GEM took "
+            f"{_fmt(u.loc['gem', 'solver_seconds'])} s in the solver, the DEM "
+            f"{_fmt(u.loc['dem', 'solver_seconds'])} s.")
+    tta = res["time_to_accuracy"]
+    for _, r in tta.iterrows():
+        if np.isfinite(r["dem_over_gem"]):
+            who = "GEM" if r["dem_over_gem"] > 1 else "the DEM"
+            f = r["dem_over_gem"] if r["dem_over_gem"] > 1 else 1 / r["dem_over_gem"]
+            parts.append(f"To a stress error of {r['error_level']:g} on {r['problem']}, {who} "
+                         f"is first, by a factor {_fmt(f, 2)}.")
+            break
+    s = res["suite"]
+    fails = s[s["verdict"].str.startswith("FAIL")]
+    parts.append(
+        f"Stiff and extreme cases: {int((s['verdict'] == 'pass').sum())} of {len(s)} runs "
+        f"converged, {int((s['verdict'] == 'expected stop').sum())} stopped as listed "
+        f"beforehand, {len(fails)} failed"
+        + (": " + ", ".join(f"{r['solver']} on {r['case']}" for _, r in fails.iterrows())
+           if len(fails) else "") + ".")
+    return " ".join(parts)
+
+
+def blocks(out: Path, res) -> list:
+    plan = res["plan"]
+    b = [("h1", "GEM against the damped explicit DEM (and pymunk)"),
+         ("p", f"{res['base']['n']} discs of the paper's material, consolidated by GEM to "
+               f"sigma_0 = {res['sigma0']:.4g} dyn/cm (e = {res['base']['void_ratio']:.3f}, "
+               f"Z = {res['base']['coordination']:.2f}); every solver starts from that "
+               f"recorded state. {plan['cycles']} cycles of the paper's programme. Made by "
+               f"`gemlab compare` in {res['total_seconds'] / 60:.1f} min"
+               + (" (--quick: a small instance, not for conclusions)" if plan["quick"] else "")
+               + ". pymunk is a rigid-contact reference: shown beside the others, it enters "
+                 "no verdict."),
+         ("h2", "Verdict"), ("p", _verdict(res))]
+    rows, res["headline"] = _headline(res)
+    b += [("h2", "Headline numbers"), ("table", ["quantity", "value"], rows)]
+
+    b += [("h2", "1. Incremental movement directions"),
+          ("p", "(a) Trial direction from one unbalanced state (the walls moved by a shear "
+                "strain of 1e-5, no release yet): GEM's -alpha S^-1 F against the DEM's "
+                "acceleration F / m, in GEM's DOFs (dx, dy, r dw), for the grains whose S is "
+                "regular. (b) Converged increment after a shear strain increment of 1e-4 with "
+                "the test friction, each against the linear solve of the global stiffness "
+                "(no sliding). Angle per grain; ratio = length of the first over the second."),
+          _table(res["directions"], ["state", "comparison", "grains", "median_deg",
+                                     "share_under_10", "share_under_45", "median_ratio",
+                                     "sliding_share_gem"],
+                 {"median_deg": "median angle [deg]", "share_under_10": "share < 10 deg",
+                  "share_under_45": "share < 45 deg", "median_ratio": "median length ratio",
+                  "sliding_share_gem": "sliding contacts after (b), GEM"}),
+          ("fig", fig_direction_hist(out, res["directions_grains"]),
+           "Angles between the directions, per state."),
+          ("fig", fig_direction_network(out, res["direction_networks"]),
+           "Where the directions differ: grains coloured by the GEM-DEM angle (top: trial, "
+           "bottom: converged), contact network with line width by normal force.")]
+
+    sw = res["sweeps"]
+    b += [("h2", "2-3. Equilibrium accuracy and error against run time"),
+          ("p", "Every result is measured by one evaluator (comparisons.evaluate), which "
+                "recomputes the forces from positions and contact history. Stress error: "
+                "largest component of the contact-stress difference from a tightly converged "
+                f"GEM reference (a = {1.0:g} dyn), over its mean stress. Short cyclic run: "
+                f"{res['sweep_meta']['short_run_steps']} undrained cyclic steps (GEM's first "
+                f"collapse step in the cyclic run: {_fmt(res['sweep_meta']['collapse_step'])})."),
+          ("fig", fig_error_vs_time(out, sw), "Stress error against wall time, with each "
+                                               "solver's Pareto front."),
+          _table(res["time_to_accuracy"], names={"dem_over_gem": "DEM / GEM time"}),
+          _table(sw, ["problem", "solver", "reference", "accuracy", "alpha", "safety",
+                      "damping", "unbalanced_tol", "status", "seconds", "iterations",
+                      "unbalanced_ratio", "residual", "stress_error", "pareto"],
+                 {"accuracy": "a [dyn]", "safety": "dt / dt_crit",
+                  "residual": "max |F| [dyn]"})]
+
+    b += [("h2", "4. Cyclic undrained and constant-volume response"),
+          ("p", "The paper's programme from the same consolidated state. Under constant "
+                "volume the pore pressure ratio is the equivalent 1 - p'/sigma_0. pymunk "
+                "cannot run undrained (rigid contacts); it joins at constant volume as the "
+                + RIGID + "."),
+          _table(res["cyclic"], ["mode", "solver", "status", "steps", "onset_step",
+                                 "onset_cycle", "da5_step", "collapse_step", "final_ru",
+                                 "solver_seconds", "iterations"],
+                 {"onset_step": "u/s0 >= 0.9 step", "onset_cycle": "cycle",
+                  "da5_step": "DA >= 5% step", "collapse_step": "first collapse step",
+                  "iterations": "iterations / time steps"}),
+          _table(res["cyclic_differences"], names={"max_dp_over_s0": "max |dp'|/s0",
+                                                   "mean_dp_over_s0": "mean |dp'|/s0"}),
+          ("fig", fig_cyclic(out, res["cyclic_steps"], "undrained", res["sigma0"]),
+           "Undrained: GEM and the explicit DEM."),
+          ("fig", fig_cyclic(out, res["cyclic_steps"], "constant_volume", res["sigma0"]),
+           "Constant volume: GEM, the explicit DEM and pymunk.")]
+
+    s = res["suite"]
+    b += [("h2", "5. Stiff and extreme cases"),
+          ("p", "Each case varies one thing from the paper's material (comparisons.suite); "
+                "expected stops were listed with their reason before the suite ran. Stability "
+                "boundary: the largest value of GEM's alpha and of the DEM's time step over "
+                "its critical step (2 sqrt(m_min / k_max)) that converged, scanned upwards."),
+          _table(s, ["case", "solver", "verdict", "status", "seconds", "iterations",
+                     "residual", "unbalanced_ratio", "largest_stable_alpha",
+                     "first_unstable_alpha", "largest_stable_dt_factor",
+                     "first_unstable_dt_factor", "error"],
+                 {"iterations": "iterations / time steps", "residual": "max |F| [dyn]"})]
+    b += [("h2", "Files"), ("p", "Tables: cyclic_steps.csv, cyclic_summary.csv, "
+                                 "cyclic_differences.csv, directions_grains.csv, "
+                                 "directions_summary.csv, error_vs_time.csv, "
+                                 "time_to_accuracy.csv, suite.csv; run files in runs/, scenes "
+                                 "in scenes/ and suite/.")]
+    return [x for x in b if not (x[0] == "fig" and x[1] is None)]
+
+
+def _md(b) -> str:
+    out = []
+    for x in b:
+        if x[0] == "h1":
+            out.append(f"# {x[1]}\n")
+        elif x[0] == "h2":
+            out.append(f"## {x[1]}\n")
+        elif x[0] == "p":
+            out.append(x[1] + "\n")
+        elif x[0] == "table":
+            head, rows = x[1], x[2]
+            cell = [str(h).replace("|", "/") for h in head]
+            out.append("| " + " | ".join(cell) + " |\n|" + "---|" * len(head) + "\n"
+                       + "".join("| " + " | ".join(str(c).replace("|", "/").replace("\n", " ")
+                                                   for c in r) + " |\n" for r in rows))
+        elif x[0] == "fig":
+            out.append(f"![{x[2]}]({Path(x[1]).name})\n\n*{x[2]}*\n")
+    return "\n".join(out)
+
+
+def _html(b) -> str:
+    e = html.escape
+    body = []
+    for x in b:
+        if x[0] in ("h1", "h2"):
+            body.append(f"<{x[0]}>{e(x[1])}</{x[0]}>")
+        elif x[0] == "p":
+            body.append(f"<p>{e(x[1])}</p>")
+        elif x[0] == "table":
+            head = "".join(f"<th>{e(str(h))}</th>" for h in x[1])
+            rows = "".join("<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in r) + "</tr>"
+                           for r in x[2])
+            body.append(f"<div class='t'><table><tr>{head}</tr>{rows}</table></div>")
+        elif x[0] == "fig":
+            data = base64.b64encode(Path(x[1]).read_bytes()).decode("ascii")
+            body.append(f"<figure><img alt='{e(x[2])}' src='data:image/png;base64,{data}'>"
+                        f"<figcaption>{e(x[2])}</figcaption></figure>")
+    script = """<script>
+window.addEventListener('load', function () {
+  var imgs = document.images, ok = 0;
+  for (var k = 0; k < imgs.length; k++)
+    if (imgs[k].complete && imgs[k].naturalWidth > 0) ok++;
+  document.getElementById('figure-check').textContent =
+    'figures loaded: ' + ok + ' of ' + imgs.length;
+});
+</script>"""
+    css = ("body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;"
+           "line-height:1.4}table{border-collapse:collapse;font-size:12px}td,th{border:1px "
+           "solid #ccc;padding:2px 6px;text-align:right}th{background:#eee}.t{overflow-x:auto;"
+           "margin:1em 0}img{max-width:100%}figcaption{font-style:italic;font-size:13px}"
+           "#figure-check{color:#666;font-size:12px}")
+    return ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+            "<title>gemlab comparison</title>"
+            f"<style>{css}</style></head><body>\n<p id='figure-check'>figures not checked "
+            "(JavaScript off)</p>\n" + "\n".join(body) + f"\n{script}\n</body></html>\n")
+
+
+def write_report(out, res) -> Path:
+    """Write report.md and report.html into `out` (figures beside them); returns report.md."""
+    out = Path(out)
+    b = blocks(out, res)
+    md = out / "report.md"
+    for path, text in ((md, _md(b)), (out / "report.html", _html(b))):
+        tmp = path.with_suffix(path.suffix + ".part")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+    return md

@@ -1,0 +1,89 @@
+"""`gemlab compare` end to end on a tiny instance: every section's table, the Markdown and
+HTML report, and the HTML page rendered in headless Chromium with every figure loaded."""
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from conftest import gemlab
+from gemlab.compare import Plan, run_compare
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = Plan(discs=24, cycles=1, sweep_steps=3, gem_sweep=((300.0, 0.75), (30.0, 0.75)),
+            dem_sweep=((0.1, "local", 1e-2), (0.1, "local", 1e-3)), suite=("base",), scans=(),
+            quick=True)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp")
+    res = run_compare(out, TINY, scene_path=ROOT / "scenes" / "undrained_cyclic_paper.toml",
+                      progress=False)
+    return out, res
+
+
+def test_every_section_writes_its_table(report):
+    out, res = report
+    for f in ("cyclic_steps.csv", "cyclic_summary.csv", "cyclic_differences.csv",
+              "directions_grains.csv", "directions_summary.csv", "error_vs_time.csv",
+              "time_to_accuracy.csv", "suite.csv", "report.md", "report.html",
+              "headline.json"):
+        assert (out / f).stat().st_size > 0, f
+    d = pd.read_csv(out / "directions_summary.csv")
+    assert set(d["comparison"]) >= {"trial: GEM vs DEM", "GEM vs DEM"}
+    assert d["state"].nunique() == 3                     # isotropic, mid-way, before onset
+    ok = d[d["comparison"] == "GEM vs DEM"]
+    assert ((ok["median_deg"] >= 0) & (ok["median_deg"] <= 180)).all()
+    sw = pd.read_csv(out / "error_vs_time.csv")
+    assert set(sw["solver"]) == {"gem", "dem"} and sw["reference"].sum() == 2
+    ref = sw[sw["reference"]]
+    assert (ref["stress_error"] == 0).all()              # the reference against itself
+    s = pd.read_csv(out / "suite.csv")
+    assert set(s["solver"]) == {"gem", "dem", "pymunk"}
+    # pymunk is a reference: it has no pass/fail verdict
+    assert s[s["solver"] == "pymunk"]["verdict"].str.startswith("reference").all()
+    assert not s[s["solver"] != "pymunk"]["verdict"].str.startswith("FAIL").any()
+
+
+def test_the_report_opens_with_a_verdict_and_the_headline_table(report):
+    out, _ = report
+    md = (out / "report.md").read_text()
+    heads = re.findall(r"(?m)^## (.*)$", md)
+    assert heads[:2] == ["Verdict", "Headline numbers"]
+    assert "rigid-contact reference" in md
+    for png in re.findall(r"\]\((fig_[a-z_]+\.png)\)", md):
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_the_html_page_loads_every_figure_in_chromium(report):
+    out, _ = report
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.skip("no chromium on this machine (Debian: apt-get install chromium); "
+                    ".ci/run installs it")
+    page = out / "report.html"
+    n_img = page.read_text().count("<img ")
+    assert n_img >= 5
+    r = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu",
+                        "--virtual-time-budget=10000", "--dump-dom", page.as_uri()],
+                       capture_output=True, text=True, timeout=120)
+    m = re.search(r"figures loaded: (\d+) of (\d+)", r.stdout)
+    assert m, r.stdout[-500:] + r.stderr[-500:]
+    assert int(m.group(1)) == int(m.group(2)) == n_img
+
+
+def test_bad_arguments_exit_2_with_one_line(tmp_path):
+    r = gemlab("compare", "--discs", "3", "--out", str(tmp_path / "c"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--discs" in r.stderr
+    r = gemlab("compare", "--scene", str(tmp_path / "none.toml"), "--out", str(tmp_path / "c"))
+    assert r.returncode == 2 and "scene not found" in r.stderr
+    assert not (tmp_path / "c").exists()
+    r = gemlab("compare", "--scene", str(ROOT / "scenes" / "isotropic_paper.toml"),
+               "--out", str(tmp_path / "c"))
+    assert r.returncode == 2 and "undrained" in r.stderr
+    assert not (tmp_path / "c").exists()
+    h = gemlab("compare", "--help")
+    assert h.returncode == 0 and "example" in h.stdout
