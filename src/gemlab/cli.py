@@ -22,8 +22,8 @@ EXAMPLES = {
              "  gemlab paper --seeds 1 --out reports/paper1          # one seed only\n"
              "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15\n"
              "  gemlab paper --preparation-friction 17.5,15 --out reports/preps",
-    "compare": "examples:\n  gemlab compare                          # reports/comparison, about 15 min\n"
-               "  gemlab compare --quick --out /tmp/cmp   # a small instance, about 2 min\n"
+    "compare": "examples:\n  gemlab compare                         # reports/comparison\n"
+               "  gemlab compare --quick --out /tmp/cmp  # a small instance, about 5 min\n"
                "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400",
 }
 

@@ -65,8 +65,8 @@ class Plan:
                              for dmp in ("local", "viscous") for tol in (1e-2, 1e-3, 1e-4))
     suite: tuple | None = None
     scans: tuple | None = None
-    gem_alphas: tuple = (0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
-    dem_factors: tuple = (0.2, 0.4, 0.6, 0.8, 0.95)
+    gem_alphas: tuple = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
+    dem_factors: tuple = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6)
     quick: bool = False
 
 
@@ -74,7 +74,7 @@ QUICK = Plan(discs=40, cycles=1, sweep_steps=6,
              gem_sweep=((1000.0, 0.75), (100.0, 0.75), (10.0, 0.75)),
              dem_sweep=((0.2, "local", 1e-2), (0.2, "local", 1e-3), (0.4, "viscous", 1e-3)),
              suite=("base", "kn_1e2", "kt_0", "kw_1e14", "hex_crystal"), scans=("base",),
-             gem_alphas=(0.75, 1.5), dem_factors=(0.2, 0.8), quick=True)
+             gem_alphas=(0.75, 1.5), dem_factors=(0.1, 0.4), quick=True)
 
 
 # ---------------------------------------------------------------------------- scenes
@@ -427,7 +427,10 @@ def sweeps(sc: Scenes, plan: Plan, base_run: Path, collapse_step: int | None,
                    unbalanced_tol=(dem or {}).get("unbalanced_tol"), error=o.error)
         if o.status == "converged":
             ev = evaluate(o.state, law_table(scene))
-            row.update(unbalanced_ratio=ev["unbalanced_ratio"], residual=ev["residual"])
+            row.update(unbalanced_ratio=ev["unbalanced_ratio"], residual=ev["residual"],
+                       max_unbalanced_ratio=ev["max_unbalanced_ratio"],
+                       moment_residual=ev["max_moment_residual"],
+                       wall_balance_x=ev["wall_balance_x"], wall_balance_y=ev["wall_balance_y"])
             if is_ref:
                 refs[prob] = o.state
             row["stress_error"] = stress_difference(o.state, refs[prob]) if prob in refs \
@@ -495,7 +498,8 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
                    iterations=o.iterations, steps=o.steps, own_residual=o.residual,
                    error_type=o.error_type, error=o.error, finite=_finite(o.state))
         if o.status == "converged":
-            ev = evaluate(o.state, law_table(scene))
+            # the law of the case's last stage (the very loose case ends with its 45 deg)
+            ev = evaluate(o.state, law_table(scene, scene.stages[-1].friction))
             row.update(residual=ev["residual"], unbalanced_ratio=ev["unbalanced_ratio"],
                        n_discs=o.state.n)
         row["verdict"] = _verdict(row)
@@ -504,9 +508,13 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
     scans = [c for c in cases if plan.scans is None or c.name in plan.scans]
     stab = []
     sjobs = [(c, "gem") for c in scans] + [(c, "dem") for c in scans]
+    own = {(r["case"], r["solver"]): r for r in rows}
     for c, name in _bar(sjobs, progress, "stability scans"):
         scene, st0 = scenes[c.name]
-        stab.append(dict(case=c.name, solver=name, **_scan(scene, st0, name, plan)))
+        r = own[(c.name, name)]
+        per_step = r["iterations"] / max(r["steps"], 1) if r["status"] == "converged" else 0
+        budget = int(max(SCAN_BUDGET[name], 2 * per_step))
+        stab.append(dict(case=c.name, solver=name, **_scan(scene, st0, name, plan, budget)))
     if stab:
         df = df.merge(pd.DataFrame(stab), on=["case", "solver"], how="left")
     return df
@@ -524,17 +532,22 @@ def _verdict(row) -> str:
     return f"FAIL: unexpected stop ({row['error_type']})"
 
 
-def _scan(scene: Scene, st0, name: str, plan: Plan) -> dict:
-    """The largest stable value of alpha (GEM) or of dt over the critical step (DEM) among
-    the plan's values, scanned upwards until the first one that does not converge."""
+SCAN_BUDGET = {"gem": 400_000, "dem": 2_000_000}  # iterations / time steps a loading step
+
+
+def _scan(scene: Scene, st0, name: str, plan: Plan, budget: int) -> dict:
+    """The largest value of alpha (GEM) or of dt over the critical step (DEM) among the
+    plan's values that converges, scanned upwards until the first one that does not within
+    `budget` iterations or time steps a loading step (twice the case's own, at least
+    SCAN_BUDGET); why: SolverError (blew up) or ConvergenceError (did not settle)."""
     values = plan.gem_alphas if name == "gem" else plan.dem_factors
     best, first_bad, why = None, None, ""
     for v in values:
         if name == "gem":
-            s = replace(scene, solver=replace(scene.solver, alpha=v, max_iter=400_000))
+            s = replace(scene, solver=replace(scene.solver, alpha=v, max_iter=budget))
         else:
             s = scene.with_solver("dem")
-            s = replace(s, dem=replace(s.dem, safety=v, max_steps=400_000))
+            s = replace(s, dem=replace(s.dem, safety=v, max_steps=budget))
         o = solve(s, st0, name)
         if o.status == "converged" and _finite(o.state):
             best = v
@@ -544,7 +557,7 @@ def _scan(scene: Scene, st0, name: str, plan: Plan) -> dict:
     key = "alpha" if name == "gem" else "dt_factor"
     return {f"largest_stable_{key}": best, f"first_unstable_{key}": first_bad,
             "unstable_because": why,
-            "scan_values": ", ".join(f"{v:g}" for v in values)}
+            "scan_budget": budget, "scan_values": ", ".join(f"{v:g}" for v in values)}
 
 
 def _bar(items, progress, desc):
@@ -611,6 +624,9 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
     res["suite"] = suite
     res["total_seconds"] = time.perf_counter() - t_start
 
+    import pickle
+    with open(out / "results.pkl", "wb") as f:  # the report can be made again from it
+        pickle.dump(res, f)
     from gemlab.compare_report import write_report
     res["report"] = write_report(out, res)
     (out / "headline.json").write_text(json.dumps(res["headline"], indent=2, default=str))

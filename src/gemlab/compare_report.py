@@ -185,55 +185,76 @@ def _headline(res) -> tuple[list, dict]:
         h[f"DEM / GEM time to stress error {r['error_level']:g}, {r['problem']}"] = \
             r["dem_over_gem"]
     s = res["suite"]
-    h["suite: runs"] = int(len(s))
-    h["suite: pass"] = int((s["verdict"] == "pass").sum())
-    h["suite: expected stops"] = int((s["verdict"] == "expected stop").sum())
-    h["suite: failures"] = int(s["verdict"].str.startswith("FAIL").sum())
+    j = s[s["solver"] != "pymunk"]
+    h["suite: GEM and DEM runs"] = int(len(j))
+    h["suite: converged"] = int((j["verdict"] == "pass").sum())
+    h["suite: expected stops"] = int((j["verdict"] == "expected stop").sum())
+    h["suite: failures"] = int(j["verdict"].str.startswith("FAIL").sum())
+    h["suite: pymunk (reference) converged"] = int((s["verdict"] == "reference: converged")
+                                                   .sum())
     rows = [[k, _fmt(v)] for k, v in h.items()]
     return rows, h
 
 
 def _verdict(res) -> str:
+    """The opening paragraph: each sentence follows from the numbers of the run."""
     dsum = res["directions"]
     t = dsum[dsum["comparison"] == "trial: GEM vs DEM"]
     c = dsum[dsum["comparison"] == "GEM vs DEM"]
     parts = []
     if len(t):
+        lo, hi = t["median_deg"].min(), t["median_deg"].max()
+        within = 100 * t["share_under_10"].mean()
+        differ = lo > 5.0 and within < 90.0
         parts.append(
             f"From the same unbalanced state, GEM's trial moves (-alpha S^-1 F) and the DEM's "
-            f"accelerations (F / m) point in different directions: median angle "
-            f"{_fmt(t['median_deg'].min())} to {_fmt(t['median_deg'].max())} deg over the "
-            f"{len(t)} states, with {_fmt(100 * t['share_under_10'].mean(), 2)}% of the grains "
-            f"within 10 deg. The paper's statement holds.")
-    if len(c):
+            f"accelerations (F / m) differ in direction by a median {_fmt(lo)} to {_fmt(hi)} "
+            f"deg over the {len(t)} states; {_fmt(within, 2)}% of the grains are within "
+            f"10 deg. " + ("The paper's statement that they do not generally coincide holds."
+                           if differ else "Here they mostly coincide, against the paper's "
+                           "statement."))
+    if len(c) and len(t):
+        lo, hi = c["median_deg"].min(), c["median_deg"].max()
+        closer = hi < t["median_deg"].min()
         parts.append(
-            f"The converged increments after the same frictional strain increment are much "
-            f"closer: median angle GEM-DEM {_fmt(c['median_deg'].min())} to "
-            f"{_fmt(c['median_deg'].max())} deg; the trial direction differs, the end state "
-            f"largely does not.")
+            f"After the same frictional strain increment the converged increments of GEM and "
+            f"the DEM differ by a median {_fmt(lo)} to {_fmt(hi)} deg: "
+            + ("closer than the trial directions; the end state depends less on the method "
+               "than the first move." if closer else "no closer than the trial directions: "
+               "where contacts slide, each method's path leads to its own end state."))
     cs = res["cyclic"]
     u = cs[cs["mode"] == "undrained"].set_index("solver")
-    if {"gem", "dem"} <= set(u.index):
+
+    def onset(name):
+        v = u.loc[name, "onset_cycle"]
+        return (f"in cycle {_fmt(v)}" if pd.notna(v) else
+                f"not at all in {res['plan']['cycles']} cycles (u/sigma_0 at most "
+                f"{_fmt(u.loc[name, 'final_ru'])} at the end)")
+    if {"gem", "dem"} <= set(u.index) and "onset_cycle" in u:
         parts.append(
-            f"Under the paper's undrained programme GEM's onset (u/sigma_0 >= 0.9) comes in "
-            f"cycle {_fmt(u.loc['gem', 'onset_cycle'])}, the DEM's in cycle "
-            f"{_fmt(u.loc['dem', 'onset_cycle'])}; GEM took "
+            f"Under the paper's undrained programme GEM liquefies (u/sigma_0 >= 0.9) "
+            f"{onset('gem')}, the DEM {onset('dem')}; GEM took "
             f"{_fmt(u.loc['gem', 'solver_seconds'])} s in the solver, the DEM "
             f"{_fmt(u.loc['dem', 'solver_seconds'])} s.")
     tta = res["time_to_accuracy"]
-    for _, r in tta.iterrows():
-        if np.isfinite(r["dem_over_gem"]):
-            who = "GEM" if r["dem_over_gem"] > 1 else "the DEM"
-            f = r["dem_over_gem"] if r["dem_over_gem"] > 1 else 1 / r["dem_over_gem"]
-            parts.append(f"To a stress error of {r['error_level']:g} on {r['problem']}, {who} "
-                         f"is first, by a factor {_fmt(f, 2)}.")
-            break
+    lines = []
+    for prob, g in tta.groupby("problem", sort=False):
+        for _, r in g.iterrows():
+            if np.isfinite(r["dem_over_gem"]):
+                who = "GEM" if r["dem_over_gem"] > 1 else "the DEM"
+                f = r["dem_over_gem"] if r["dem_over_gem"] > 1 else 1 / r["dem_over_gem"]
+                lines.append(f"{who} by {_fmt(f, 2)}x to {r['error_level']:g}")
+        if lines:
+            parts.append(f"First to a given stress error on {prob}: " + ", ".join(lines) + ".")
+            lines = []
     s = res["suite"]
-    fails = s[s["verdict"].str.startswith("FAIL")]
+    judged = s[s["solver"] != "pymunk"]
+    fails = judged[judged["verdict"].str.startswith("FAIL")]
     parts.append(
-        f"Stiff and extreme cases: {int((s['verdict'] == 'pass').sum())} of {len(s)} runs "
-        f"converged, {int((s['verdict'] == 'expected stop').sum())} stopped as listed "
-        f"beforehand, {len(fails)} failed"
+        f"Stiff and extreme cases (GEM and the DEM): {int((judged['verdict'] == 'pass').sum())}"
+        f" of {len(judged)} runs converged, "
+        f"{int((judged['verdict'] == 'expected stop').sum())} stopped as listed beforehand, "
+        f"{len(fails)} failed"
         + (": " + ", ".join(f"{r['solver']} on {r['case']}" for _, r in fails.iterrows())
            if len(fails) else "") + ".")
     return " ".join(parts)
@@ -245,8 +266,8 @@ def blocks(out: Path, res) -> list:
          ("p", f"{res['base']['n']} discs of the paper's material, consolidated by GEM to "
                f"sigma_0 = {res['sigma0']:.4g} dyn/cm (e = {res['base']['void_ratio']:.3f}, "
                f"Z = {res['base']['coordination']:.2f}); every solver starts from that "
-               f"recorded state. {plan['cycles']} cycles of the paper's programme. Made by "
-               f"`gemlab compare` in {res['total_seconds'] / 60:.1f} min"
+               f"recorded state. {plan['cycles']} cycle{'s' if plan['cycles'] != 1 else ''}"
+               f" of the paper's programme. Made by `gemlab compare` in {res['total_seconds'] / 60:.1f} min"
                + (" (--quick: a small instance, not for conclusions)" if plan["quick"] else "")
                + ". pymunk is a rigid-contact reference: shown beside the others, it enters "
                  "no verdict."),
@@ -286,9 +307,13 @@ def blocks(out: Path, res) -> list:
           _table(res["time_to_accuracy"], names={"dem_over_gem": "DEM / GEM time"}),
           _table(sw, ["problem", "solver", "reference", "accuracy", "alpha", "safety",
                       "damping", "unbalanced_tol", "status", "seconds", "iterations",
-                      "unbalanced_ratio", "residual", "stress_error", "pareto"],
+                      "unbalanced_ratio", "max_unbalanced_ratio", "residual",
+                      "moment_residual", "wall_balance_x", "wall_balance_y", "stress_error",
+                      "pareto"],
                  {"accuracy": "a [dyn]", "safety": "dt / dt_crit",
-                  "residual": "max |F| [dyn]"})]
+                  "max_unbalanced_ratio": "max unbalanced ratio",
+                  "residual": "max |F| [dyn]", "moment_residual": "max |M / r| [dyn]",
+                  "wall_balance_x": "wall balance x", "wall_balance_y": "wall balance y"})]
 
     b += [("h2", "4. Cyclic undrained and constant-volume response"),
           ("p", "The paper's programme from the same consolidated state. Under constant "
@@ -313,12 +338,21 @@ def blocks(out: Path, res) -> list:
           ("p", "Each case varies one thing from the paper's material (comparisons.suite); "
                 "expected stops were listed with their reason before the suite ran. Stability "
                 "boundary: the largest value of GEM's alpha and of the DEM's time step over "
-                "its critical step (2 sqrt(m_min / k_max)) that converged, scanned upwards."),
+                "its critical step (2 sqrt(m_min / k_max)) that converged, scanned upwards "
+                "until the first that did not (SolverError: it blew up; ConvergenceError: it "
+                "did not settle within the scan's budget). pymunk's residual is its rigid "
+                "contacts measured as springs of the scene's kn (its overlaps are Chipmunk's "
+                "slop, not elastic): it is not comparable with the others'."),
           _table(s, ["case", "solver", "verdict", "status", "seconds", "iterations",
                      "residual", "unbalanced_ratio", "largest_stable_alpha",
                      "first_unstable_alpha", "largest_stable_dt_factor",
-                     "first_unstable_dt_factor", "error"],
-                 {"iterations": "iterations / time steps", "residual": "max |F| [dyn]"})]
+                     "first_unstable_dt_factor", "unstable_because", "scan_budget", "error"],
+                 {"iterations": "iterations / time steps", "residual": "max |F| [dyn]",
+                  "largest_stable_alpha": "largest converged alpha",
+                  "first_unstable_alpha": "first failing alpha",
+                  "largest_stable_dt_factor": "largest converged dt / dt_crit",
+                  "first_unstable_dt_factor": "first failing dt / dt_crit",
+                  "unstable_because": "failing because", "scan_budget": "scan budget a step"})]
     b += [("h2", "Files"), ("p", "Tables: cyclic_steps.csv, cyclic_summary.csv, "
                                  "cyclic_differences.csv, directions_grains.csv, "
                                  "directions_summary.csv, error_vs_time.csv, "
