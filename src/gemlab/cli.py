@@ -24,7 +24,8 @@ EXAMPLES = {
              "  gemlab paper --preparation-friction 17.5,15 --out reports/preps",
     "compare": "examples:\n  gemlab compare                         # reports/comparison\n"
                "  gemlab compare --quick --out /tmp/cmp  # a small instance, about 5 min\n"
-               "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400",
+               "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400\n"
+               "  gemlab compare --report-only --out reports/comparison  # the report again",
 }
 
 
@@ -122,6 +123,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="packing seed (default 1)")
     p.add_argument("--quick", action="store_true",
                    help="a small instance (40 discs, 1 cycle, short sweeps, 5 suite cases)")
+    p.add_argument("--report-only", action="store_true",
+                   help="write the report of a finished --out folder again (from its "
+                        "results.pkl), running nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -299,7 +303,11 @@ def _seed_line(r) -> str:
 def _compare(args) -> int:
     from dataclasses import replace
     from pathlib import Path
-    from gemlab.compare import PAPER_SCENE, QUICK, Plan, run_compare
+    from gemlab.compare import PAPER_SCENE, QUICK, Plan, rewrite_report, run_compare
+    if args.report_only:
+        res = rewrite_report(args.out)
+        print(f"{res['report']}: comparison report written again")
+        return 0
     scene = Path(args.scene) if args.scene else PAPER_SCENE
     if not scene.exists():
         raise InputError(f"{scene}: scene not found (run from the repository root, or pass "

@@ -302,6 +302,33 @@ def cyclic_differences(steps: pd.DataFrame, summary: pd.DataFrame, sigma0: float
     return out
 
 
+def run_accuracy(runs: dict) -> pd.DataFrame:
+    """Item 2 on the cyclic runs: every recorded step of every run measured by the one
+    evaluator (forces recomputed from positions and history); per run the largest
+    unbalanced ratios, residual, moment residual and wall imbalance over its steps."""
+    from comparisons.evaluate import evaluate_run
+    rows = []
+    for (mode, solver), r in runs.items():
+        try:
+            with open_run(r["path"]) as rf:
+                n = rf.n_steps
+        except (InputError, OSError):
+            continue
+        ev = [evaluate_run(r["path"], k) for k in range(n)]
+        if not ev:
+            continue
+        rows.append(dict(
+            mode=mode, solver=solver, steps=n,
+            mean_unbalanced_ratio=float(np.mean([e["unbalanced_ratio"] for e in ev])),
+            max_unbalanced_ratio=float(max(e["unbalanced_ratio"] for e in ev)),
+            max_grain_unbalanced_ratio=float(max(e["max_unbalanced_ratio"] for e in ev)),
+            max_residual=float(max(e["residual"] for e in ev)),
+            max_moment_residual=float(max(e["max_moment_residual"] for e in ev)),
+            max_wall_imbalance=float(max(max(abs(e["wall_balance_x"]), abs(e["wall_balance_y"]))
+                                         for e in ev))))
+    return pd.DataFrame(rows)
+
+
 def direction_states(base_run: Path, cyc: dict, summary: pd.DataFrame) -> list:
     """(label, run file, 0-based step) of the three states of item 1."""
     f = cyc[("undrained", "gem")]["path"]
@@ -568,6 +595,32 @@ def _bar(items, progress, desc):
 
 # ------------------------------------------------------------------------------ main
 
+def rewrite_report(out) -> dict:
+    """Write the report of a finished `gemlab compare` folder again from its results.pkl
+    (after a change of the report, without running anything); tables that the results
+    lack are measured from the folder's run files."""
+    import pickle
+    out = Path(out)
+    f = out / "results.pkl"
+    if not f.exists():
+        raise InputError(f"{out}: no results.pkl (not a finished gemlab compare folder)")
+    with open(f, "rb") as fh:
+        res = pickle.load(fh)
+    if "accuracy" not in res:
+        runs = {}
+        for mode in ("undrained", "constant_volume"):
+            for solver in ("gem", "dem", "pymunk"):
+                p = out / "runs" / f"{mode}_{solver}.h5"
+                if p.exists():
+                    runs[(mode, solver)] = dict(path=p)
+        res["accuracy"] = run_accuracy(runs)
+        res["accuracy"].to_csv(out / "accuracy.csv", index=False)
+    from gemlab.compare_report import write_report
+    res["report"] = write_report(out, res)
+    (out / "headline.json").write_text(json.dumps(res["headline"], indent=2, default=str))
+    return res
+
+
 def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=True) -> dict:
     """Run every section and write the report into `out` (see the module); returns the
     results. Completed sections' tables stay on disk if a later one fails."""
@@ -602,6 +655,9 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
     res["cyclic_steps"] = steps
     res["cyclic_differences"] = pd.DataFrame(cyclic_differences(steps, summ, sc.sigma0))
     res["cyclic_differences"].to_csv(out / "cyclic_differences.csv", index=False)
+    res["cyclic_runs"] = {f"{m}_{s}": dict(v, path=str(v["path"])) for (m, s), v in cyc.items()}
+    res["accuracy"] = run_accuracy(cyc)
+    res["accuracy"].to_csv(out / "accuracy.csv", index=False)
 
     states = direction_states(base, cyc, summ)
     grains, dsum, res["direction_networks"] = directions(sc, states, progress)

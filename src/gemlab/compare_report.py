@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from gemlab.compare import REFERENCE_A
 from gemlab.report import _plt
 
 RIGID = "pymunk (rigid-contact reference, no pass/fail)"
@@ -150,7 +151,7 @@ def fig_error_vs_time(out: Path, sw: pd.DataFrame):
                    lw=1.5, label=f"{name.upper()} Pareto front")
         a.set(xscale="log", yscale="log", xlabel="wall time in the solver [s]",
               ylabel="stress error |sigma - sigma_ref| / sigma_ref,mean [-]",
-              title=f"{prob} (reference: GEM, a = 1 dyn)")
+              title=f"{prob}\n(reference: GEM, a = {REFERENCE_A:g} dyn)")
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=7)
     return _save(plt, fig, out / "fig_error_vs_time.png")
@@ -159,6 +160,8 @@ def fig_error_vs_time(out: Path, sw: pd.DataFrame):
 # ---------------------------------------------------------------------------- blocks
 
 def _table(df: pd.DataFrame, cols=None, names=None) -> tuple:
+    if df is None or df.empty:
+        return ("p", "(no rows: nothing of this was measured)")
     if cols is not None:
         df = df[[c for c in cols if c in df]]
     head = [names.get(c, c) if names else c for c in df.columns]
@@ -267,7 +270,8 @@ def blocks(out: Path, res) -> list:
                f"sigma_0 = {res['sigma0']:.4g} dyn/cm (e = {res['base']['void_ratio']:.3f}, "
                f"Z = {res['base']['coordination']:.2f}); every solver starts from that "
                f"recorded state. {plan['cycles']} cycle{'s' if plan['cycles'] != 1 else ''}"
-               f" of the paper's programme. Made by `gemlab compare` in {res['total_seconds'] / 60:.1f} min"
+               f" of the paper's programme. Made by `gemlab compare` in "
+               f"{res['total_seconds'] / 60:.1f} min"
                + (" (--quick: a small instance, not for conclusions)" if plan["quick"] else "")
                + ". pymunk is a rigid-contact reference: shown beside the others, it enters "
                  "no verdict."),
@@ -295,13 +299,25 @@ def blocks(out: Path, res) -> list:
            "bottom: converged), contact network with line width by normal force.")]
 
     sw = res["sweeps"]
+    collapse = _fmt(res["sweep_meta"]["collapse_step"])
     b += [("h2", "2-3. Equilibrium accuracy and error against run time"),
           ("p", "Every result is measured by one evaluator (comparisons.evaluate), which "
                 "recomputes the forces from positions and contact history. Stress error: "
                 "largest component of the contact-stress difference from a tightly converged "
-                f"GEM reference (a = {1.0:g} dyn), over its mean stress. Short cyclic run: "
-                f"{res['sweep_meta']['short_run_steps']} undrained cyclic steps (GEM's first "
-                f"collapse step in the cyclic run: {_fmt(res['sweep_meta']['collapse_step'])})."),
+                f"GEM reference (a = {REFERENCE_A:g} dyn), over its mean stress. Short "
+                f"cyclic run: {res['sweep_meta']['short_run_steps']} undrained cyclic steps "
+                f"(GEM's first collapse step in the cyclic run: {collapse})."),
+          ("p", "Every recorded step of the cyclic runs (section 4), measured alike: the "
+                "largest over the steps of the mean and the largest grain's unbalanced force "
+                "over the mean contact force, of the residual |F| and of |M / r|, and the "
+                "walls' imbalance over the mean wall force."),
+          _table(res.get("accuracy", pd.DataFrame()),
+                 names={"mean_unbalanced_ratio": "mean unbalanced ratio",
+                        "max_unbalanced_ratio": "largest unbalanced ratio",
+                        "max_grain_unbalanced_ratio": "largest grain's ratio",
+                        "max_residual": "largest |F| [dyn]",
+                        "max_moment_residual": "largest |M / r| [dyn]",
+                        "max_wall_imbalance": "largest wall imbalance"}),
           ("fig", fig_error_vs_time(out, sw), "Stress error against wall time, with each "
                                                "solver's Pareto front."),
           _table(res["time_to_accuracy"], names={"dem_over_gem": "DEM / GEM time"}),
@@ -353,7 +369,7 @@ def blocks(out: Path, res) -> list:
                   "largest_stable_dt_factor": "largest converged dt / dt_crit",
                   "first_unstable_dt_factor": "first failing dt / dt_crit",
                   "unstable_because": "failing because", "scan_budget": "scan budget a step"})]
-    b += [("h2", "Files"), ("p", "Tables: cyclic_steps.csv, cyclic_summary.csv, "
+    b += [("h2", "Files"), ("p", "Tables: accuracy.csv, cyclic_steps.csv, cyclic_summary.csv, "
                                  "cyclic_differences.csv, directions_grains.csv, "
                                  "directions_summary.csv, error_vs_time.csv, "
                                  "time_to_accuracy.csv, suite.csv; run files in runs/, scenes "

@@ -87,3 +87,17 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
     assert not (tmp_path / "c").exists()
     h = gemlab("compare", "--help")
     assert h.returncode == 0 and "example" in h.stdout
+
+
+def test_the_report_is_written_again_from_the_results_alone(report):
+    out, _ = report
+    (out / "report.md").unlink()
+    r = gemlab("compare", "--report-only", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    md = (out / "report.md").read_text()
+    assert "## Verdict" in md and "largest unbalanced ratio" in md
+    acc = pd.read_csv(out / "accuracy.csv")
+    # GEM stops at max |F| <= a = 100 dyn on every step; the evaluator finds it again
+    assert (acc[acc["solver"] == "gem"]["max_residual"] <= 100.0 + 1e-6).all()
+    r = gemlab("compare", "--report-only", "--out", str(out / "nothing"))
+    assert r.returncode == 2 and "results.pkl" in r.stderr
