@@ -36,6 +36,9 @@ class Case:
     consolidated: start from the base case's packing consolidated by GEM with the paper's
     kn (the stiffness cases: so that they measure how a solver copes with the stiffness,
     not how long it takes to compact a loose packing at moves of about a / kn);
+    wall_kt: False gives the frictionless walls kt = 0, the other reading of a frictionless
+    wall (NOTES.md): they carry no tangential force either way, but GEM's S then has no
+    tangential stiffness from them;
     expected: {solver: reason} for the solvers that are expected to stop."""
     name: str
     vary: str
@@ -47,6 +50,7 @@ class Case:
     shear: str | None = None        # None, "undrained" or "constant_volume"
     kw: float = 1e10
     consolidated: bool = False      # start from the base case consolidated by GEM
+    wall_kt: bool = True            # frictionless walls keep kt (the paper's reading)
     expected: dict = field(default_factory=dict)
 
 
@@ -61,6 +65,10 @@ CASES = [
          consolidated=True),
     Case("kn_1e6", "kn / sigma_0 = 1e6 (stiff: overlaps of 1e-6 d), from the consolidated "
          "base", kn_over_s0=1e6, consolidated=True),
+    Case("kn_1e4_wall_kt0", "kn / sigma_0 = 1e4 with kt = 0 on the frictionless walls",
+         kn_over_s0=1e4, consolidated=True, wall_kt=False),
+    Case("kn_1e6_wall_kt0", "kn / sigma_0 = 1e6 with kt = 0 on the frictionless walls",
+         kn_over_s0=1e6, consolidated=True, wall_kt=False),
     Case("kt_0", "kt / kn = 0 (no tangential stiffness: S singular)", kt_over_kn=0.0),
     Case("kt_0.1", "kt / kn = 0.1", kt_over_kn=0.1),
     Case("kt_1", "kt / kn = 1", kt_over_kn=1.0),
@@ -155,7 +163,7 @@ description = "{case.vary}"
 
 [materials]
 disc_disc = {{ kn = {kn:g}, kt = {kt:g}, friction_deg = {case.friction_deg:g} }}
-disc_wall = {{ kn = {kn:g}, kt = {kt:g}, friction_deg = 0.0 }}
+disc_wall = {{ kn = {kn:g}, kt = {kt if case.wall_kt else 0.0:g}, friction_deg = 0.0 }}
 preparation_friction_deg = {prep:g}
 density = 2.53
 
