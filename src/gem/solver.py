@@ -27,6 +27,8 @@ from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_in
 
 BLOCK = 4096  # iterations per numba call between progress reports
 CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle
+OVERLAP_MAX = 0.5  # a contact overlapping by more than this share of its smaller radius:
+#                    the release has diverged (SolverError)
 
 
 @dataclass(frozen=True)
@@ -131,6 +133,8 @@ class GEMSolver:
             if status == K.NOT_FINITE:
                 raise SolverError(f"loading step {state.step + 1}: a force stopped being finite "
                                   f"after {total} iterations (grain {worst})")
+            if status in (K.NEEDS_REBUILD, K.BLOCK_DONE):
+                self._check_diverged(state, step, total)
             if status == K.CYCLE:
                 # NOTE: departure from the paper, which keeps alpha constant. Contacts that
                 # open and close in turn can lock the Jacobi release into a two-cycle at
@@ -157,6 +161,29 @@ class GEMSolver:
         add_step_strain_inplace(state, size0, step.d_eps)
         return StepStats(total, residual, worst, serr, rebuilds, time.perf_counter() - t0,
                          cases=cases, alpha=float(params[0]), cycles=cycles)
+
+    def _check_diverged(self, state: State, step: LoadStep, total: int) -> None:
+        """Stop with SolverError when the release has diverged (alpha too large for the
+        packing, say): a position that is not finite, or a contact overlapping by more than
+        OVERLAP_MAX of its smaller radius (no equilibrium of the law has that)."""
+        p = state.pairs
+        if not np.isfinite(state.x).all():
+            bad = int(np.argmax(~np.isfinite(state.x).all(axis=1)))
+            raise SolverError(f"loading step {state.step + 1}: the release diverged after "
+                              f"{total} iterations: grain {bad}'s position is not finite")
+        a = p.active()
+        if not a.size:
+            return
+        i, j = p.i[a], p.j[a]
+        rj = np.where(j < state.n, state.r[np.minimum(j, state.n - 1)], np.inf)
+        share = p.delta[a] / np.minimum(state.r[i], rj)
+        c = int(np.argmax(share))
+        if share[c] > OVERLAP_MAX:
+            other = f"grain {int(j[c])}" if j[c] < state.n else f"wall {int(j[c]) - state.n}"
+            raise SolverError(
+                f"loading step {state.step + 1}: the release diverged after {total} "
+                f"iterations: grain {int(i[c])} overlaps {other} by {share[c]:.3g} of the "
+                f"smaller radius (alpha = {self.scene.solver.alpha:g}; lower solver.alpha)")
 
     def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
                  cases):

@@ -563,28 +563,51 @@ SCAN_BUDGET = {"gem": 400_000, "dem": 2_000_000}  # iterations / time steps a lo
 
 
 def _scan(scene: Scene, st0, name: str, plan: Plan, budget: int) -> dict:
-    """The largest value of alpha (GEM) or of dt over the critical step (DEM) among the
-    plan's values that converges, scanned upwards until the first one that does not within
-    `budget` iterations or time steps a loading step (twice the case's own, at least
-    SCAN_BUDGET); why: SolverError (blew up) or ConvergenceError (did not settle)."""
-    values = plan.gem_alphas if name == "gem" else plan.dem_factors
-    best, first_bad, why = None, None, ""
-    for v in values:
+    """The stability boundary among the plan's values of alpha (GEM) or of dt over the
+    critical step (DEM): from the scene's own value upwards until the first value that
+    does not converge within `budget` iterations or time steps a loading step (twice the
+    case's own, at least SCAN_BUDGET), or, when the scene's own value does not, downwards
+    until one does. why: SolverError (it blew up) or ConvergenceError (did not settle)."""
+    values = sorted(plan.gem_alphas if name == "gem" else plan.dem_factors)
+    own = scene.solver.alpha if name == "gem" else scene.with_solver("dem").dem.safety
+    start = min(range(len(values)), key=lambda k: abs(values[k] - own))
+
+    def ok(v):
         if name == "gem":
             s = replace(scene, solver=replace(scene.solver, alpha=v, max_iter=budget))
         else:
             s = scene.with_solver("dem")
             s = replace(s, dem=replace(s.dem, safety=v, max_steps=budget))
         o = solve(s, st0, name)
-        if o.status == "converged" and _finite(o.state):
+        good = o.status == "converged" and _finite(o.state)
+        return good, ("" if good else (o.error_type or "non-finite"))
+
+    tried = {}
+    best, first_bad, why = None, None, ""
+    good, w = ok(values[start])
+    tried[values[start]] = good
+    if good:
+        best = values[start]
+        for v in values[start + 1:]:
+            good, w = ok(v)
+            tried[v] = good
+            if not good:
+                first_bad, why = v, w
+                break
             best = v
-        else:
-            first_bad, why = v, o.error_type or "non-finite"
-            break
+    else:
+        first_bad, why = values[start], w
+        for v in reversed(values[:start]):
+            good, w2 = ok(v)
+            tried[v] = good
+            if good:
+                best = v
+                break
+            first_bad, why = v, w2
     key = "alpha" if name == "gem" else "dt_factor"
     return {f"largest_stable_{key}": best, f"first_unstable_{key}": first_bad,
-            "unstable_because": why,
-            "scan_budget": budget, "scan_values": ", ".join(f"{v:g}" for v in values)}
+            "unstable_because": why, "scan_budget": budget,
+            "scan": ", ".join(f"{v:g} {'ok' if g else 'no'}" for v, g in sorted(tried.items()))}
 
 
 def _bar(items, progress, desc):

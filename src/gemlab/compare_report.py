@@ -354,21 +354,24 @@ def blocks(out: Path, res) -> list:
           ("p", "Each case varies one thing from the paper's material (comparisons.suite); "
                 "expected stops were listed with their reason before the suite ran. Stability "
                 "boundary: the largest value of GEM's alpha and of the DEM's time step over "
-                "its critical step (2 sqrt(m_min / k_max)) that converged, scanned upwards "
-                "until the first that did not (SolverError: it blew up; ConvergenceError: it "
-                "did not settle within the scan's budget). pymunk's residual is its rigid "
+                "its critical step (2 sqrt(m_min / k_max)) that converged, scanned from the "
+                "scene's own value upwards until the first that did not (or downwards when "
+                "that one did not; SolverError: it blew up; ConvergenceError: it did not "
+                "settle within the scan's budget). pymunk's residual is its rigid "
                 "contacts measured as springs of the scene's kn (its overlaps are Chipmunk's "
                 "slop, not elastic): it is not comparable with the others'."),
           _table(s, ["case", "solver", "verdict", "status", "seconds", "iterations",
                      "residual", "unbalanced_ratio", "largest_stable_alpha",
                      "first_unstable_alpha", "largest_stable_dt_factor",
-                     "first_unstable_dt_factor", "unstable_because", "scan_budget", "error"],
+                     "first_unstable_dt_factor", "unstable_because", "scan", "scan_budget",
+                     "error"],
                  {"iterations": "iterations / time steps", "residual": "max |F| [dyn]",
                   "largest_stable_alpha": "largest converged alpha",
                   "first_unstable_alpha": "first failing alpha",
                   "largest_stable_dt_factor": "largest converged dt / dt_crit",
                   "first_unstable_dt_factor": "first failing dt / dt_crit",
-                  "unstable_because": "failing because", "scan_budget": "scan budget a step"})]
+                  "unstable_because": "failing because", "scan": "values tried",
+                  "scan_budget": "scan budget a step"})]
     b += [("h2", "Files"), ("p", "Tables: accuracy.csv, cyclic_steps.csv, cyclic_summary.csv, "
                                  "cyclic_differences.csv, directions_grains.csv, "
                                  "directions_summary.csv, error_vs_time.csv, "

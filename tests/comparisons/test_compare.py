@@ -13,8 +13,8 @@ from gemlab.compare import Plan, run_compare
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = Plan(discs=24, cycles=1, sweep_steps=3, gem_sweep=((300.0, 0.75), (30.0, 0.75)),
-            dem_sweep=((0.1, "local", 1e-2), (0.1, "local", 1e-3)), suite=("base",), scans=(),
-            quick=True)
+            dem_sweep=((0.1, "local", 1e-2), (0.1, "local", 1e-3)), suite=("base",),
+            scans=("base",), gem_alphas=(0.75, 4.0), dem_factors=(0.1, 0.9), quick=True)
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +46,12 @@ def test_every_section_writes_its_table(report):
     # pymunk is a reference: it has no pass/fail verdict
     assert s[s["solver"] == "pymunk"]["verdict"].str.startswith("reference").all()
     assert not s[s["solver"] != "pymunk"]["verdict"].str.startswith("FAIL").any()
+    # the scans start at the scene's own values (alpha 0.75, dt 0.1 of the critical step),
+    # which converge, and find the boundary below a far larger value
+    g = s[s["solver"] == "gem"].iloc[0]
+    d = s[s["solver"] == "dem"].iloc[0]
+    assert g["largest_stable_alpha"] == 0.75 and g["first_unstable_alpha"] == 4.0
+    assert d["largest_stable_dt_factor"] == 0.1 and d["first_unstable_dt_factor"] == 0.9
 
 
 def test_the_report_opens_with_a_verdict_and_the_headline_table(report):
