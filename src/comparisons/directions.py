@@ -77,11 +77,13 @@ def trial_directions(state: State, law, masses: np.ndarray, dt: float = 1.0) -> 
     S = grain_stiffness(state, law)
     p = state.pairs
     a = p.active()
-    nc = np.bincount(p.i[a], minlength=N) + np.bincount(p.j[a][p.j[a] < N], minlength=N)
+    nc = analysis.contacts_per_grain(p.i[a], p.j[a], N)
     regular = (nc >= 2) & ~state.kinematic
     # scale-free test, as GEM's rcond3: 1-norm condition number of S
-    with np.errstate(all="ignore"):
-        cond = np.array([np.linalg.cond(S[k], 1) if regular[k] else np.inf for k in range(N)])
+    cond = np.full(N, np.inf)
+    if regular.any():
+        with np.errstate(all="ignore"):
+            cond[regular] = np.linalg.cond(S[regular], 1)
     regular &= np.isfinite(cond) & (1.0 / cond > RCOND_TOL)
     gem = np.zeros((N, 3))
     if regular.any():

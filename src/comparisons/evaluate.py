@@ -41,9 +41,8 @@ def evaluate(state: State, law) -> dict:
     # the fixing forces F = sum T^t P - B (granular.analysis): minus the resultants
     F = analysis.residuals(recomputed)
     a = p.active()
-    i, j, pn = p.i[a], p.j[a], p.fn[a]
-    disc = j < N
-    nc = np.bincount(i, minlength=N) + np.bincount(j[disc], minlength=N)
+    pn = p.fn[a]
+    nc = analysis.contacts_per_grain(p.i[a], p.j[a], N)
     free = ~state.kinematic & (nc > 0)
     mean_fn = float(pn.mean()) if pn.size else 0.0
     fxy = np.hypot(F[:, 0], F[:, 1])

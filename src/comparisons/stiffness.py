@@ -27,6 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from granular.analysis import contacts_per_grain
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.state import State, boundary_increment
 
@@ -129,7 +130,7 @@ def _solve(state, law, d_eps, a):
     b = np.zeros(3 * N)
     np.add.at(b, (3 * i[:, None] + np.arange(3)[None, :]).ravel(), rhs.ravel())
     # grains held by fewer than two of these contacts carry nothing (rattlers)
-    cnt = np.bincount(i, minlength=N) + np.bincount(j[j >= 0], minlength=N)
+    cnt = contacts_per_grain(i, p.j[a], N)
     free = (cnt >= 2) & ~state.kinematic
     keep = np.repeat(free, 3)
     x = np.zeros(3 * N)

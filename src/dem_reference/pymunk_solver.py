@@ -287,8 +287,7 @@ class PymunkSolver:
         N = state.n
         p = state.pairs
         a = p.active()
-        i, j = p.i[a], p.j[a]
-        nc = np.bincount(i, minlength=N) + np.bincount(j[j < N], minlength=N)
+        nc = analysis.contacts_per_grain(p.i[a], p.j[a], N)
         F = analysis.residuals(state)  # the fixing force, minus the resultant: same norms
         ratio, res, worst = K.unbalance(F, state.kinematic, nc.astype(np.int64), p.fn,
                                         p.delta, p.n, state.r)

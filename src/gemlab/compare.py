@@ -26,7 +26,7 @@ from __future__ import annotations
 import copy
 import json
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -171,7 +171,6 @@ class Outcome:
     status: str = "converged"
     error: str = ""
     error_type: str = ""
-    extra: dict = field(default_factory=dict)
 
 
 def solve(scene: Scene, state, solver_name: str, steps=None) -> Outcome:
@@ -194,8 +193,6 @@ def solve(scene: Scene, state, solver_name: str, steps=None) -> Outcome:
             out.iterations += int(stats.iterations)
             out.steps += 1
             out.residual = float(stats.residual)
-            if solver_name == "dem":
-                out.extra["dt_over_critical"] = solver.dt / solver.dt_crit
     except GemlabError as e:
         out.status = "refused" if isinstance(e, InputError) else "stopped"
         out.error, out.error_type = str(e), type(e).__name__

@@ -121,6 +121,12 @@ def body_force_stress(state: State) -> np.ndarray:
                 np.sum(b[:, 0] * d[:, 1]), np.sum(b[:, 1] * d[:, 0])) / A
 
 
+def contacts_per_grain(i: np.ndarray, j: np.ndarray, n: int) -> np.ndarray:
+    """(n,) how many of the contacts (i, j) each grain has: every contact counts for
+    grain i, and for grain j when j is a grain (j < n; walls are n, n+1, ...)."""
+    return np.bincount(i, minlength=n) + np.bincount(j[j < n], minlength=n)
+
+
 def rattlers(state: State) -> np.ndarray:
     """(N,) bool: free grains with fewer than two force-carrying contacts, removed
     repeatedly (a grain left with one contact once its rattler neighbours go is a rattler).
@@ -133,9 +139,7 @@ def rattlers(state: State) -> np.ndarray:
     rat = np.zeros(N, bool)
     while True:
         live = ~(rat[i] | (j < N) & rat[np.minimum(j, N - 1)])
-        cnt = np.bincount(i[live], minlength=N)
-        jd = j[live]
-        cnt += np.bincount(jd[jd < N], minlength=N)
+        cnt = contacts_per_grain(i[live], j[live], N)
         new = free & ~rat & (cnt < 2)
         if not new.any():
             return rat
@@ -149,16 +153,12 @@ def coordination(state: State, rat: np.ndarray) -> tuple[float, float]:
     a = p.active()
     i, j = p.i[a], p.j[a]
     N = state.n
-    cnt = np.bincount(i, minlength=N)
-    jd = j[j < N]
-    cnt += np.bincount(jd, minlength=N)
+    cnt = contacts_per_grain(i, j, N)
     free = ~state.kinematic
     z = float(cnt[free].mean()) if free.any() else 0.0
     keep = free & ~rat
     live = ~(rat[i] | (j < N) & rat[np.minimum(j, N - 1)])
-    cnt2 = np.bincount(i[live], minlength=N)
-    jl = j[live]
-    cnt2 += np.bincount(jl[jl < N], minlength=N)
+    cnt2 = contacts_per_grain(i[live], j[live], N)
     znr = float(cnt2[keep].mean()) if keep.any() else 0.0
     return z, znr
 
