@@ -98,6 +98,8 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
              **_versions()}
     if scene.specimen.from_run is not None:
         attrs["started_from"] = f"{scene.specimen.from_run} step {scene.specimen.from_step}"
+        # the recorded state's shear strain, from which this run's own stages count theirs
+        attrs["start_gamma"] = float(state.eps[1] - state.eps[0])
     # the file says "running" until finish(): a crash never leaves it looking complete
     try:
         writer = RunWriter(out, scene_text=scene.text, attrs=attrs, **record.fields(scene, state))

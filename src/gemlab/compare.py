@@ -232,12 +232,11 @@ def cyclic_runs(sc: Scenes, base_run: Path, runs: Path, progress) -> dict:
     return out
 
 
-def cyclic_tables(runs: dict, sigma0: float, gamma0: float = 0.0
-                  ) -> tuple[pd.DataFrame, pd.DataFrame]:
+def cyclic_tables(runs: dict, sigma0: float) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per step of every cyclic run (long table) and per run its onset and totals. Shear
-    strain is counted from the start of the cyclic stage (gamma0: the base state's, as
-    every run starts from it). For constant volume the pore pressure ratio is the
-    equivalent one, 1 - p' / sigma_0 (what incompressible water would carry)."""
+    strain is counted from the start of the cyclic stage (gemlab.report.cyclic_table).
+    For constant volume the pore pressure ratio is the equivalent one, 1 - p' / sigma_0
+    (what incompressible water would carry)."""
     from gemlab.report import cyclic_table, events
     rows, summ = [], []
     for (mode, solver), r in runs.items():
@@ -252,8 +251,6 @@ def cyclic_tables(runs: dict, sigma0: float, gamma0: float = 0.0
             continue
         if mode == "constant_volume":
             d["ru"] = 1.0 - d["p"] / sigma0
-        d["gamma_c"] = d["gamma_c"] - gamma0
-        d["dgamma"] = np.abs(np.diff(np.concatenate([[0.0], d["gamma_c"].to_numpy()])))
         ev = events(d)
         for _, x in d.iterrows():
             rows.append(dict(mode=mode, solver=solver, step=int(x["k"]), cycle=int(x["cycle"]),
@@ -665,10 +662,10 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
     with open_run(base) as rf:
         last = rf.steps.iloc[-1]
         res["base"] = dict(n=int(rf.static["r"].shape[0]), void_ratio=float(last["void_ratio"]),
-                           coordination=float(last["coordination"]), gamma=float(last["gamma"]))
+                           coordination=float(last["coordination"]))
 
     cyc = cyclic_runs(sc, base, runs, progress)
-    steps, summ = cyclic_tables(cyc, sc.sigma0, res["base"]["gamma"])
+    steps, summ = cyclic_tables(cyc, sc.sigma0)
     steps.to_csv(out / "cyclic_steps.csv", index=False)
     summ.to_csv(out / "cyclic_summary.csv", index=False)
     res["cyclic"] = summ

@@ -55,7 +55,10 @@ def cyclic_table(rf) -> pd.DataFrame:
     if len(d) < 2:
         raise InputError(f"{rf.path}: the last stage has fewer than two recorded steps")
     before = st[st["stage"] < last]
-    g0 = float(before["gamma"].iloc[-1]) if len(before) else 0.0
+    # shear strain from the stage's start: the step before it, or for a run whose first
+    # stage is the cyclic one the state it started from (0 for a generated packing)
+    g0 = (float(before["gamma"].iloc[-1]) if len(before)
+          else float(rf.attrs.get("start_gamma", 0.0)))
     d["k"] = np.arange(1, len(d) + 1)
     d["gamma_c"] = d["gamma"] - g0
     sigma0 = float(d["p_total"].iloc[0]) if "p_total" in d else float(d["p"].iloc[0])

@@ -37,6 +37,16 @@ def test_every_section_writes_its_table(report):
     assert d["state"].nunique() == 3                     # isotropic, mid-way, before onset
     ok = d[d["comparison"] == "GEM vs DEM"]
     assert ((ok["median_deg"] >= 0) & (ok["median_deg"] <= 180)).all()
+    # shear strain counted from the consolidated state every cyclic run starts from
+    from granular.runfile import open_run
+    with open_run(out / "runs" / "base_gem.h5") as rf:
+        g_base = float(rf.steps["gamma"].iloc[-1])
+    cyc = pd.read_csv(out / "cyclic_steps.csv")
+    for solver in ("gem", "dem"):
+        with open_run(out / "runs" / f"undrained_{solver}.h5") as rf:
+            g1 = float(rf.steps["gamma"].iloc[0])
+        first = cyc[(cyc["mode"] == "undrained") & (cyc["solver"] == solver)].iloc[0]
+        assert first["gamma"] == pytest.approx(g1 - g_base, rel=1e-9, abs=1e-15)
     sw = pd.read_csv(out / "error_vs_time.csv")
     assert set(sw["solver"]) == {"gem", "dem"} and sw["reference"].sum() == 2
     ref = sw[sw["reference"]]
