@@ -32,7 +32,8 @@ from granular import analysis
 from granular.contact.kernels import move_and_update
 from granular.state import State, boundary_increment
 
-__all__ = ["angle_deg", "unbalanced", "trial_directions", "increment", "summary"]
+__all__ = ["angle_deg", "length_ratio", "unbalanced", "trial_directions", "increment",
+           "summary"]
 
 RCOND_TOL = 1e-8  # below it S counts as singular (GEM's solver.rcond_tol default)
 
@@ -48,7 +49,8 @@ def angle_deg(u: np.ndarray, v: np.ndarray, floor: float = 0.0) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-def _ratio(u, v):
+def length_ratio(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Per row |u| / |v|; NaN where v is zero."""
     nu = np.linalg.norm(u, axis=1)
     nv = np.linalg.norm(v, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -92,7 +94,7 @@ def trial_directions(state: State, law, masses: np.ndarray, dt: float = 1.0) -> 
     dem[state.kinematic] = 0.0
     ang = angle_deg(gem, dem)
     ang[~regular] = np.nan
-    ratio = _ratio(gem, dem)
+    ratio = length_ratio(gem, dem)
     ratio[~regular] = np.nan
     return {"gem": gem, "dem": dem, "regular": regular, "angle": ang, "ratio": ratio,
             "contacts": nc}

@@ -36,6 +36,7 @@ from comparisons import directions as D
 from comparisons import suite as S
 from comparisons.evaluate import evaluate, stress_difference
 from comparisons.stiffness import elastic_increment
+from granular.contact.kernels import reset_forces
 from granular.errors import GemlabError, InputError
 from granular.protocols import programme
 from granular.runfile import open_run
@@ -344,7 +345,7 @@ def direction_states(base_run: Path, cyc: dict, summary: pd.DataFrame) -> list:
 def directions(sc: Scenes, states: list, progress) -> tuple:
     """Item 1 at each state: (a) trial directions; (b) converged increments of GEM, the DEM
     and pymunk after a shear strain increment D_GAMMA_STEP, against the linear solve."""
-    from dem_reference.solver import critical_dt, masses
+    from dem_reference.solver import DEMSolver
     per_grain, summ, networks = [], [], []
     de_a = np.array([-0.5, 0.5]) * D_GAMMA_TRIAL
     de_b = np.array([-0.5, 0.5]) * D_GAMMA_STEP
@@ -356,12 +357,10 @@ def directions(sc: Scenes, states: list, progress) -> tuple:
                          "increment")
         st = state_from_run(scene, run, k)
         law = law_table(scene)
-        from granular.contact.kernels import reset_forces
         p = st.pairs
         reset_forces(p.delta, p.j, p.n, st.n, law, p.fn, p.ft)  # the test's law from here
-        m = masses(scene.with_solver("dem"), st.r)
-        dt = scene.with_solver("dem").dem.safety * critical_dt(scene, m)
-        t = D.trial_directions(D.unbalanced(st, law, de_a), law, m, dt=dt)
+        dem = DEMSolver(scene.with_solver("dem"), st)           # its masses and time step
+        t = D.trial_directions(D.unbalanced(st, law, de_a), law, dem.m, dt=dem.dt)
         lin, _ = elastic_increment(st, law, de_b)
         res = {name: solve(scene, st, name) for name in ("gem", "dem", "pymunk")}
         inc = {n: D.increment(st, o.state) for n, o in res.items() if o.status == "converged"}
@@ -370,10 +369,10 @@ def directions(sc: Scenes, states: list, progress) -> tuple:
                  contacts=t["contacts"], trial_angle=t["angle"], trial_ratio=t["ratio"])
         for n, v in inc.items():
             g[f"{n}_vs_linear_angle"] = D.angle_deg(v, lin, floor)
-            g[f"{n}_vs_linear_ratio"] = D._ratio(v, lin)
+            g[f"{n}_vs_linear_ratio"] = D.length_ratio(v, lin)
         if "gem" in inc and "dem" in inc:
             g["gem_vs_dem_angle"] = D.angle_deg(inc["gem"], inc["dem"], floor)
-            g["gem_vs_dem_ratio"] = D._ratio(inc["gem"], inc["dem"])
+            g["gem_vs_dem_ratio"] = D.length_ratio(inc["gem"], inc["dem"])
         gdf = pd.DataFrame(g)
         per_grain.append(gdf)
         a = p.active()

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from gemlab.compare import REFERENCE_A
-from gemlab.report import _plt
+from gemlab.report import _plt, _save
 
 RIGID = "pymunk (rigid-contact reference, no pass/fail)"
 
@@ -40,11 +40,7 @@ def _fmt(v, digits=3):
 
 # --------------------------------------------------------------------------- figures
 
-def _save(plt, fig, path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+DPI = 110  # lighter than the paper's figures: the HTML page embeds them
 
 
 def fig_cyclic(out: Path, steps: pd.DataFrame, mode: str, sigma0: float):
@@ -72,7 +68,7 @@ def fig_cyclic(out: Path, steps: pd.DataFrame, mode: str, sigma0: float):
         a.legend(fontsize=8)
     fig.suptitle(f"{'undrained' if mode == 'undrained' else 'constant-volume'} cyclic shear, "
                  f"sigma_0 = {sigma0:.3g} dyn/cm")
-    return _save(plt, fig, out / f"fig_cyclic_{mode}.png")
+    return _save(plt, fig, out / f"fig_cyclic_{mode}.png", dpi=DPI)
 
 
 def fig_direction_hist(out: Path, grains: pd.DataFrame):
@@ -95,7 +91,7 @@ def fig_direction_hist(out: Path, grains: pd.DataFrame):
         a.set(xlabel="angle between the two directions [deg]", ylabel="grains", title=s)
         a.legend(fontsize=7)
         a.grid(alpha=0.3)
-    return _save(plt, fig, out / "fig_directions_hist.png")
+    return _save(plt, fig, out / "fig_directions_hist.png", dpi=DPI)
 
 
 def fig_direction_network(out: Path, networks: list):
@@ -129,7 +125,7 @@ def fig_direction_network(out: Path, networks: list):
             a.set(xlabel="x [cm]", ylabel="y [cm]",
                   title=f"{net['state']}\n{what}: GEM vs DEM angle")
             fig.colorbar(col, ax=a, shrink=0.7, label="angle [deg] (grey: not measured)")
-    return _save(plt, fig, out / "fig_directions_network.png")
+    return _save(plt, fig, out / "fig_directions_network.png", dpi=DPI)
 
 
 def fig_error_vs_time(out: Path, sw: pd.DataFrame):
@@ -154,7 +150,7 @@ def fig_error_vs_time(out: Path, sw: pd.DataFrame):
               title=f"{prob}\n(reference: GEM, a = {REFERENCE_A:g} dyn)")
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=7)
-    return _save(plt, fig, out / "fig_error_vs_time.png")
+    return _save(plt, fig, out / "fig_error_vs_time.png", dpi=DPI)
 
 
 # ---------------------------------------------------------------------------- blocks

@@ -184,10 +184,12 @@ def _force_network(ax, rf, idx, title):
     ax.set_ylabel("y [cm]")
 
 
-def _save(plt, fig, path):
+def _save(plt, fig, path, dpi=150):
+    """Lay out, write and close a figure; returns its path."""
     fig.tight_layout()
-    fig.savefig(path, dpi=150)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
+    return path
 
 
 def _numbered(ax, xv, yv, ks, every=10):
