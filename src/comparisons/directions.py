@@ -27,7 +27,7 @@ import copy
 
 import numpy as np
 
-from comparisons.stiffness import grain_stiffness
+from granular.stiffness import grain_stiffness
 from granular import analysis
 from granular.contact.kernels import move_and_update
 from granular.state import State, boundary_increment

@@ -1,18 +1,14 @@
-"""The assembled global contact stiffness and the linear elastic solution of an increment.
-
-For every touching contact c the relative displacement in its (n, t) frame is
-(d delta, du_t) = B_i dX_i + B_j dX_j + g_c, with dX = (dx, dy, r dw) per grain (GEM's
-DOFs), B_i = [[n_x, n_y, 0], [t_x, t_y, 1]], B_j = [[-n_x, -n_y, 0], [-t_x, -t_y, 1]] and
-g_c the wall's own inward travel for a wall contact (walls do not rotate nor slide). The
-contact force changes by D_c = diag(kn, kt) times that, and the grains' generalised
-forces by -B^T of it, so that equilibrium of an increment reads
+"""The linear elastic solution of an increment on the assembled global contact stiffness
+(granular.stiffness: K = sum_c B_c^T D_c B_c in GEM's DOFs, g_c a wall's inward travel).
+The grains' generalised forces change by -B^T D_c of each contact's relative
+displacement, so that equilibrium of an increment reads
 
     K dX = -sum_c B_i^T D_c g_c,    K = sum_c B_c^T D_c B_c  (sparse, symmetric).
 
 This is the stiffness of the current contact network with no sliding (contacts without
 Coulomb strength, such as frictionless walls, carry no tangential stiffness), no
 separation and no change of geometry: the answer in the elastic regime that GEM and the
-DEM must both reach where the stiffness determines it (tests/test_comparisons_elastic.py:
+DEM must both reach where the stiffness determines it (tests/comparisons/test_elastic.py:
 within 1.5e-5 on a square lattice). Rattlers carry nothing and are left out. Random
 packings have soft modes (barely touching contacts, counter-rotations against
 frictionless walls) along which K nearly vanishes; there the solvers' displacements are
@@ -24,77 +20,14 @@ not determined by K and differ, while their stresses agree.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from granular.analysis import contacts_per_grain
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.state import State, boundary_increment
+from granular.stiffness import blocks, global_stiffness
 
-__all__ = ["global_stiffness", "grain_stiffness", "elastic_increment"]
-
-
-def _blocks(state: State, law, a=None, slide_free=True):
-    """Per touching contact (or the pairs `a`): i, j (or -1 for a wall), B_i (2, 3),
-    B_j (2, 3), D (2,). slide_free: contacts without Coulomb strength get kt = 0."""
-    p = state.pairs
-    a = p.active() if a is None else a
-    N = state.n
-    i, j = p.i[a], p.j[a]
-    nx, ny = p.nx[a], p.ny[a]
-    wall = j >= N
-    cls = wall.astype(int)
-    kn, kt = law[cls, 0], law[cls, 1]
-    # a contact with no Coulomb strength (tan phi = c = 0, e.g. the paper's frictionless
-    # walls) slides at any tangential load: no tangential stiffness
-    if slide_free:
-        kt = np.where((law[cls, 2] == 0.0) & (law[cls, 3] == 0.0), 0.0, kt)
-    Bi = np.zeros((len(a), 2, 3))
-    Bi[:, 0, 0], Bi[:, 0, 1] = nx, ny
-    Bi[:, 1, 0], Bi[:, 1, 1], Bi[:, 1, 2] = -ny, nx, 1.0
-    Bj = np.zeros_like(Bi)
-    Bj[:, 0, 0], Bj[:, 0, 1] = -nx, -ny
-    Bj[:, 1, 0], Bj[:, 1, 1], Bj[:, 1, 2] = ny, -nx, 1.0
-    return a, i, np.where(wall, -1, j), Bi, Bj, np.stack([kn, kt], axis=1), wall
-
-
-def global_stiffness(state: State, law, a=None) -> sp.csr_matrix:
-    """K (3N x 3N, sparse) of the touching contacts (or of the pairs `a`), in GEM's DOFs
-    (dx, dy, r dw)."""
-    N = state.n
-    _, i, j, Bi, Bj, D, wall = _blocks(state, law, a)
-    rows, cols, vals = [], [], []
-
-    def add(gi, gj, A, Dc, C):
-        # block sum_c A_c^T D_c C_c between grains gi and gj
-        blk = np.einsum("cki,ck,ckj->cij", A, Dc, C)
-        r = (3 * gi[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
-        s = (3 * gj[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
-        rows.append(r.ravel())
-        cols.append(s.ravel())
-        vals.append(blk.ravel())
-    add(i, i, Bi, D, Bi)
-    disc = ~wall
-    if disc.any():
-        add(i[disc], j[disc], Bi[disc], D[disc], Bj[disc])
-        add(j[disc], i[disc], Bj[disc], D[disc], Bi[disc])
-        add(j[disc], j[disc], Bj[disc], D[disc], Bj[disc])
-    K = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(3 * N, 3 * N))
-    return K.tocsr()
-
-
-def grain_stiffness(state: State, law) -> np.ndarray:
-    """(N, 3, 3) each grain's own contact stiffness matrix S = sum_c T_c^t S_c T_c (Eq. 7),
-    the diagonal blocks of the global stiffness with kt on every touching contact, as GEM
-    assembles it (frictionless walls included: gem.kernels.assemble's NOTE)."""
-    N = state.n
-    _, i, j, Bi, Bj, D, wall = _blocks(state, law, slide_free=False)
-    S = np.zeros((N, 3, 3))
-    np.add.at(S, i, np.einsum("cki,ck,ckj->cij", Bi, D, Bi))
-    disc = ~wall
-    np.add.at(S, j[disc], np.einsum("cki,ck,ckj->cij", Bj[disc], D[disc], Bj[disc]))
-    return S
+__all__ = ["elastic_increment"]
 
 
 def elastic_increment(state: State, law, d_eps) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +51,7 @@ def elastic_increment(state: State, law, d_eps) -> tuple[np.ndarray, np.ndarray]
 
 def _solve(state, law, d_eps, a):
     N = state.n
-    a, i, j, Bi, Bj, D, wall = _blocks(state, law, a)
+    a, i, j, Bi, Bj, D, wall = blocks(state, law, a)
     _, dwall = boundary_increment(state, np.asarray(d_eps, float))
     p = state.pairs
     k = p.j[a][wall] - N

@@ -6,6 +6,10 @@ targets), then iterate the Jacobi release in numba blocks until every free grain
 F^t F <= a^2 and every stress-controlled mode is within `stress_tol`. Between blocks the
 orchestrator rebuilds the pair list when elements have moved by half the skin, and reports
 progress. Nothing is computed for parts the scene does not declare.
+
+With solver.method = "twolevel" the same loop runs in short blocks, with a global
+correction from the assembled stiffness before each (gem.twolevel), kept only when it
+helps; the problem and the stopping test are the same.
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gem import kernels as K
+from gem.twolevel import TwoLevel
 from granular.contact.kernels import reset_forces
 from granular import record
 from granular.contact.pairs import rebuild
@@ -40,16 +45,21 @@ class StepStats(record.StepStats):
     cases: np.ndarray = None
     alpha: float = 0.0
     cycles: int = 0
+    corrections: int = 0
+    tried: int = 0
+    factorisations: int = 0
 
     def scalars(self) -> dict:
         """GEM's own columns of the record (granular.record.SOLVER_SCALARS["gem"])."""
         return {"case_a": int(self.cases[0]), "case_b": int(self.cases[1]),
                 "case_c": int(self.cases[2]), "case_d": int(self.cases[3]),
-                "alpha": self.alpha, "cycles": self.cycles}
+                "alpha": self.alpha, "cycles": self.cycles, "corrections": self.corrections,
+                "corrections_tried": self.tried, "factorisations": self.factorisations}
 
 
 class GEMSolver:
-    """The granular element method with the simultaneous (Jacobi) release.
+    """The granular element method with the simultaneous (Jacobi) release, or that release
+    accelerated by global corrections (solver.method = "twolevel", gem.twolevel).
 
     Parameters
     ----------
@@ -57,10 +67,9 @@ class GEMSolver:
         a [dyn], stress_tol [dyn/cm], the iteration cap and the wall control settings.
     """
 
-    name = "gem-jacobi"
-
     def __init__(self, scene: Scene):
         self.scene = scene
+        self.name = f"gem-{scene.solver.method}"
         s = scene.solver
         self.params = np.array([s.alpha, s.alpha1, s.beta, s.beta1, s.rcond_tol,
                                 scene.materials.disc_disc.kn])
@@ -118,11 +127,17 @@ class GEMSolver:
         cycles = 0
         total = 0
         cap = scene.solver.max_iter
+        two = None
+        if scene.solver.method == "twolevel":
+            boundary, water = step_boundary(state, step)
+            two = TwoLevel(self, state, step, law, Minv, boundary, water, 0.5 * skin)
         while True:
-            block = min(BLOCK, cap - total)
+            block = min(BLOCK if two is None else two.begin_inplace(), cap - total)
             status = self._iterate(state, step, law, Minv, params, block, x_ref, wall_ref,
                                    0.5 * skin, cases)
             total += int(self.info[0])
+            if two is not None and two.end_inplace(status):
+                continue
             residual = float(np.sqrt(self.info[1]))
             worst = int(self.info[2])
             serr = float(self.info[3])
@@ -153,14 +168,23 @@ class GEMSolver:
                 rebuilds += 1
                 continue
             if total >= cap:
-                raise ConvergenceError(
-                    f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", step "
-                    f"{step.index + 1}): not converged after {total} iterations: max |F| = "
-                    f"{residual:.4g} dyn at grain {worst} (a = {scene.solver.accuracy:g} dyn), "
-                    f"stress error {serr:.4g} dyn/cm (stress_tol = {scene.solver.stress_tol:g})")
+                self._not_converged(state, step, total)
         add_step_strain_inplace(state, size0, step.d_eps)
-        return StepStats(total, residual, worst, serr, rebuilds, time.perf_counter() - t0,
-                         cases=cases, alpha=float(params[0]), cycles=cycles)
+        residual = float(np.sqrt(self.info[1]))
+        return StepStats(total, residual, int(self.info[2]), float(self.info[3]), rebuilds,
+                         time.perf_counter() - t0, cases=cases, alpha=float(params[0]),
+                         cycles=cycles, corrections=0 if two is None else two.corrections,
+                         tried=0 if two is None else two.tried,
+                         factorisations=0 if two is None else two.factorisations)
+
+    def _not_converged(self, state: State, step: LoadStep, total: int) -> None:
+        scene = self.scene
+        raise ConvergenceError(
+            f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", step "
+            f"{step.index + 1}): not converged after {total} iterations: max |F| = "
+            f"{np.sqrt(self.info[1]):.4g} dyn at grain {int(self.info[2])} "
+            f"(a = {scene.solver.accuracy:g} dyn), stress error {self.info[3]:.4g} dyn/cm "
+            f"(stress_tol = {scene.solver.stress_tol:g})")
 
     def _check_diverged(self, state: State, step: LoadStep, total: int) -> None:
         """Stop with SolverError when the release has diverged (alpha too large for the
@@ -210,3 +234,4 @@ class GEMSolver:
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
                           p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,
                           state.period)
+

@@ -13,7 +13,8 @@ from granular.errors import GemlabError, InputError
 EXAMPLES = {
     "run": "examples:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5\n"
            "  gemlab run scenes/isotropic_paper.toml --solver dem --out reports/iso_dem.h5\n"
-           "  gemlab run shear.toml --solver dem --from reports/iso.h5 --out shear_dem.h5",
+           "  gemlab run shear.toml --solver dem --from reports/iso.h5 --out shear_dem.h5\n"
+           "  gemlab run scenes/undrained_cyclic_paper.toml --method twolevel --out cyc.h5",
     "check": "example:\n  gemlab check scenes/isotropic_paper.toml",
     "info": "example:\n  gemlab info reports/iso.h5",
     "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
@@ -21,7 +22,8 @@ EXAMPLES = {
     "paper": "examples:\n  gemlab paper --out reports/paper\n"
              "  gemlab paper --seeds 1 --out reports/paper1          # one seed only\n"
              "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15\n"
-             "  gemlab paper --preparation-friction 17.5,15 --out reports/preps",
+             "  gemlab paper --preparation-friction 17.5,15 --out reports/preps\n"
+             "  gemlab paper --seeds 1 --method twolevel --out reports/paper_tl  # accelerated",
     "compare": "examples:\n  gemlab compare                         # reports/comparison\n"
                "  gemlab compare --quick --out /tmp/cmp  # a small instance, about 5 min\n"
                "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400\n"
@@ -53,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--solver", choices=("gem", "dem", "pymunk"), default=None,
                    help="run with this solver instead of the scene's solver.name")
+    p.add_argument("--method", choices=("jacobi", "twolevel"), default=None,
+                   help="GEM's release instead of the scene's solver.method (the run file's "
+                        "scene text says which)")
     p.add_argument("--from", dest="from_run", metavar="RUN.h5", default=None,
                    help="start from a recorded step of this run file (any solver's) instead "
                         "of the scene's specimen")
@@ -103,6 +108,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--preparation-friction", default=None, metavar="DEG[,DEG...]",
                    help="replace the scene's materials.preparation_friction_deg [deg]; a list "
                         "runs every seed of each preparation, side by side in summary.md")
+    p.add_argument("--method", choices=("jacobi", "twolevel"), default=None,
+                   help="GEM's release instead of the scene's solver.method: the paper's "
+                        "Jacobi release or the accelerated twolevel (docs/performance.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("compare", help="GEM against the DEM and pymunk: the comparison report",
@@ -157,12 +165,20 @@ def _run(args) -> int:
     from gemlab.api import run
     from granular.runfile import open_run
     scene = args.scene
+    if args.method is not None:
+        from pathlib import Path
+
+        from gemlab.paper import variant_text
+        from granular.scene import load_scene, parse_scene
+        sc = load_scene(args.scene)
+        scene = parse_scene(variant_text(sc, method=args.method), src=str(args.scene),
+                            base=Path(sc.path).parent, path=Path(sc.path))
     if args.from_run is not None:
         from dataclasses import replace
         from pathlib import Path
 
         from granular.scene import load_scene
-        scene = load_scene(args.scene)
+        scene = load_scene(args.scene) if args.method is None else scene
         scene = replace(scene, specimen=replace(scene.specimen, from_run=Path(args.from_run),
                                                 from_step=args.from_step))
     out = run(scene, args.out, progress=not args.quiet, overwrite=args.overwrite,
@@ -272,8 +288,8 @@ def _paper(args) -> int:
         if bad:
             raise InputError(f"--preparation-friction: must be in [0, 90) deg, got {bad[0]:g}")
     jobs = args.jobs if args.jobs is not None else max(1, os.cpu_count() or 1)
-    n = run_paper(scene, args.out, seeds=seeds, jobs=jobs,
-                  preparation_friction=frictions, progress=not args.quiet)
+    n = run_paper(scene, args.out, seeds=seeds, jobs=jobs, preparation_friction=frictions,
+                  method=args.method, progress=not args.quiet)
     out = Path(args.out)
     _print_report(out, n)
     for row in n["seeds"]:

@@ -74,10 +74,15 @@ def _set_key(text: str, table: str, key: str, value: str, src: str) -> str:
 
 
 def variant_text(scene: Scene, seed: int | None = None,
-                 preparation_friction: float | None = None) -> str:
-    """The scene's text with another specimen seed and/or preparation friction; the result
-    is parsed back and checked to hold exactly the values asked for."""
+                 preparation_friction: float | None = None, method: str | None = None) -> str:
+    """The scene's text with another specimen seed, preparation friction and/or GEM
+    release method (solver.method); the result is parsed back and checked to hold exactly
+    the values asked for."""
     text, src = scene.text, scene.path or "<scene>"
+    if method is not None:
+        if re.search(r"(?m)^\[solver\]", text) is None:
+            text = text.rstrip("\n") + "\n\n[solver]\n"
+        text = _set_key(text, "solver", "method", f'"{method}"', src)
     if seed is not None:
         if scene.specimen.packing is not None:
             raise InputError(f"{src}: the specimen is read from a CSV packing; --seeds needs a "
@@ -94,6 +99,8 @@ def variant_text(scene: Scene, seed: int | None = None,
     if preparation_friction is not None and \
             v.materials.preparation_friction_deg != float(preparation_friction):
         raise InputError(f"{src}: could not set materials.preparation_friction_deg")
+    if method is not None and v.solver.method != method:
+        raise InputError(f"{src}: could not set solver.method")
     return text
 
 
@@ -148,13 +155,15 @@ def _run_one(text, src, base, out, key, q):
 
 
 def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int = 2,
-              preparation_friction=None, progress: bool = True) -> dict:
+              preparation_friction=None, method: str | None = None,
+              progress: bool = True) -> dict:
     """Run the scene for each seed and preparation friction (a number, a list of numbers, or
     None for the scene's own), in `jobs` processes, and write the report of the first run
     with the seed table of every preparation. The first run's file is DIR/<scene>.h5, the
     other seeds of the first preparation DIR/seeds/seed_<k>.h5, those of further
     preparations DIR/seeds/prep_<deg>_seed_<k>.h5. Returns the report's key numbers plus
-    "seeds" (the table rows) and "failed" (run label -> reason)."""
+    "seeds" (the table rows) and "failed" (run label -> reason). method: GEM's release
+    for every run instead of the scene's solver.method ("jacobi", "twolevel")."""
     from gemlab.report import cyclic_report
     scene = load_scene(scene_path)
     if seeds is None:
@@ -168,7 +177,8 @@ def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int 
     if len(set(frictions)) != len(frictions):
         raise InputError("--preparation-friction: a friction is listed twice")
     keys = [(f, s) for f in frictions for s in seeds]
-    texts = {k: variant_text(scene, seed=k[1], preparation_friction=k[0]) for k in keys}
+    texts = {k: variant_text(scene, seed=k[1], preparation_friction=k[0], method=method)
+             for k in keys}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}

@@ -199,6 +199,10 @@ class SolverSettings:
     smallest radius); rcond_tol: reciprocal condition number below which S is singular;
     cycle_guard: lower alpha for the rest of a step when the release is caught in a
     two-cycle (false: the paper's constant alpha, whatever happens).
+    method: "jacobi", the paper's simultaneous release, or "twolevel", the same release
+    with global corrections from the assembled stiffness (gem.twolevel): coarse_every,
+    Jacobi iterations between two corrections; coarse_damping, share of the elastic
+    diagonal added to the stiffness model [-].
     name: the solver that runs the scene: "gem", "dem" (dem_reference, settings in [dem])
     or "pymunk"; `gemlab run --solver` overrides it. stress_tol, skin and wall_step_max
     apply to every solver.
@@ -217,9 +221,12 @@ class SolverSettings:
     skin: float | None = None
     rcond_tol: float = 1e-10
     cycle_guard: bool = True
+    coarse_every: int = 30
+    coarse_damping: float = 1e-3
 
 
 SOLVERS = ("gem", "dem", "pymunk")
+METHODS = ("jacobi", "twolevel")  # GEM's release: the paper's, or accelerated (gem.twolevel)
 DAMPING = ("local", "viscous", "none")
 
 
@@ -564,8 +571,8 @@ def _solver(t: _Table | None) -> SolverSettings:
         return SolverSettings()
     d = SolverSettings()
     method = t.get("method", str, d.method)
-    if method != "jacobi":
-        t.fail("method", f"unknown method \"{method}\" (known: jacobi)")
+    if method not in METHODS:
+        t.fail("method", f"unknown method \"{method}\" (known: {', '.join(METHODS)})")
     name = t.get("name", str, d.name)
     if name not in SOLVERS:
         t.fail("name", f"unknown solver \"{name}\" (known: {', '.join(SOLVERS)})")
@@ -581,9 +588,13 @@ def _solver(t: _Table | None) -> SolverSettings:
     mi = t.get("max_iter", int, d.max_iter)
     if mi < 1:
         t.fail("max_iter", f"must be at least 1, got {mi}")
+    every = t.get("coarse_every", int, d.coarse_every)
+    if not 1 <= every <= 100_000:
+        t.fail("coarse_every", f"must be between 1 and 100000 iterations, got {every}")
+    damping = t.positive("coarse_damping", d.coarse_damping)
     t.done()
     return SolverSettings(method=method, name=name, max_iter=mi, skin=skin, cycle_guard=guard,
-                          **vals)
+                          coarse_every=every, coarse_damping=damping, **vals)
 
 
 def _dem(t: _Table) -> DEMSettings:

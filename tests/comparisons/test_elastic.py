@@ -16,7 +16,8 @@ import copy
 import numpy as np
 import pytest
 
-from comparisons.stiffness import elastic_increment, global_stiffness
+from comparisons.stiffness import elastic_increment
+from granular.stiffness import global_stiffness
 from conftest import make
 from dem_reference.solver import DEMSolver
 from gem.solver import GEMSolver

@@ -379,3 +379,39 @@ def list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
     for k in range(wall_pos.shape[0]):
         wmax = max(wmax, abs(wall_pos[k] - wall_ref[k]))
     return dmax > half_skin or dmax + wmax > 2.0 * half_skin
+
+
+@njit(cache=True)
+def stiffness_triplets(pos, i, j, Bi, Bj, D, rows, cols, vals):
+    """COO entries of K = sum_c B_c^T D_c B_c (granular.stiffness) in GEM's DOFs, for the
+    grains with pos[g] >= 0 (their index in the matrix; -1: left out, with their coupling).
+
+    i, j: (c,) contact members (j = -1: a wall); Bi, Bj: (c, 2, 3) the contact's relative
+    displacement (d delta, du_t) per grain DOF; D: (c, 2, 2) its tangent [dyn/cm]. rows,
+    cols, vals: outputs of length at least 36 c; returns the number written.
+    """
+    m = 0
+    for c in range(i.shape[0]):
+        for side_a in range(2):
+            ga = i[c] if side_a == 0 else j[c]
+            if ga < 0 or pos[ga] < 0:
+                continue
+            for side_b in range(2):
+                gb = i[c] if side_b == 0 else j[c]
+                if gb < 0 or pos[gb] < 0:
+                    continue
+                for r_ in range(3):
+                    for s_ in range(3):
+                        v = 0.0
+                        for k in range(2):
+                            ak = Bi[c, k, r_] if side_a == 0 else Bj[c, k, r_]
+                            if ak == 0.0:
+                                continue
+                            for l in range(2):
+                                bl = Bi[c, l, s_] if side_b == 0 else Bj[c, l, s_]
+                                v += ak * D[c, k, l] * bl
+                        rows[m] = 3 * pos[ga] + r_
+                        cols[m] = 3 * pos[gb] + s_
+                        vals[m] = v
+                        m += 1
+    return m

@@ -1,0 +1,105 @@
+"""GEM's two releases on the paper's undrained cyclic test, step by step, from one state.
+
+The cyclic stage of scenes/undrained_cyclic_paper.toml (160 undrained steps, 4 cycles)
+from a consolidated specimen (default reports/isotropic_paper.h5, the last step of
+`gemlab run scenes/isotropic_paper.toml --out reports/isotropic_paper.h5`), run by each
+method asked for, one after the other in this process. Printed per step: iterations,
+corrections kept / made and factorisations (twolevel), wall seconds, pore pressure; then
+the totals, the steps where twolevel took more than 10% longer than Jacobi, the first
+step where the pore pressures differ by more than 2% of sigma_0, and each method's onset
+(first u / sigma_0 >= 0.9).
+
+    python benchmarks/bench_gem_cyclic.py [--from RUN.h5] [--steps 160]
+        [--methods jacobi twolevel] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gem.solver import GEMSolver
+from granular.protocols import programme
+from granular.scene import parse_scene
+from granular.state import state_from_run
+
+ROOT = Path(__file__).resolve().parents[1]
+SIGMA_0 = 1.5e5
+
+
+def scene_for(state_file: Path, method: str):
+    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
+    text = re.sub(r"\[specimen\].*?\n\[materials\]",
+                  f'[specimen]\nfrom_run = "{state_file}"\n\n[materials]', text, flags=re.S)
+    text = re.sub(r'\[\[stages\]\]\nkind = "isotropic".*?\[\[stages\]\]', "[[stages]]", text,
+                  flags=re.S)
+    text = text.replace('method = "jacobi"', f'method = "{method}"')
+    return parse_scene(text)
+
+
+def run(state_file: Path, method: str, steps: int) -> list[dict]:
+    scene = scene_for(state_file, method)
+    st = state_from_run(scene, state_file)
+    solver = GEMSolver(scene)
+    rows = []
+    for k, step in enumerate(programme(scene)):
+        if k >= steps:
+            break
+        t0 = time.perf_counter()
+        s = solver.solve_step_inplace(st, step)
+        st.step += 1
+        rows.append({"step": k + 1, "iterations": s.iterations, "corrections": s.corrections,
+                     "tried": s.tried, "factorisations": s.factorisations,
+                     "seconds": time.perf_counter() - t0, "u": float(st.water[3])})
+        r = rows[-1]
+        print(f"{method:>9} {k + 1:4d} {r['iterations']:9d} {r['corrections']:5d}/"
+              f"{r['tried']:<5d} {r['factorisations']:5d} {r['seconds']:8.3f} s "
+              f"u/s0 {r['u'] / SIGMA_0:.4f}", flush=True)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 epilog="example: python benchmarks/bench_gem_cyclic.py "
+                                        "--steps 40 --methods jacobi twolevel")
+    ap.add_argument("--from", dest="src", type=Path,
+                    default=ROOT / "reports" / "isotropic_paper.h5")
+    ap.add_argument("--steps", type=int, default=160)
+    ap.add_argument("--methods", nargs="+", default=["jacobi", "twolevel"],
+                    choices=["jacobi", "twolevel"])
+    ap.add_argument("--json", help="write the rows as JSON here")
+    a = ap.parse_args(argv)
+    if not a.src.exists():
+        raise SystemExit(f"{a.src}: not found; make it with gemlab run "
+                         "scenes/isotropic_paper.toml --out reports/isotropic_paper.h5")
+    out = {m: run(a.src, m, a.steps) for m in a.methods}
+    for m, rows in out.items():
+        u = np.array([r["u"] for r in rows]) / SIGMA_0
+        on = np.flatnonzero(u >= 0.9)
+        print(f"{m}: {sum(r['iterations'] for r in rows)} iterations, "
+              f"{sum(r['seconds'] for r in rows):.1f} s, onset "
+              f"{int(on[0]) + 1 if on.size else 'none'}")
+    if {"jacobi", "twolevel"} <= set(out):
+        tj = np.array([r["seconds"] for r in out["jacobi"]])
+        tt = np.array([r["seconds"] for r in out["twolevel"]])
+        n = min(len(tj), len(tt))
+        slow = np.flatnonzero(tt[:n] > 1.1 * tj[:n])
+        du = np.abs(np.array([r["u"] for r in out["twolevel"]][:n])
+                    - np.array([r["u"] for r in out["jacobi"]][:n])) / SIGMA_0
+        apart = np.flatnonzero(du > 0.02)
+        print(f"twolevel / jacobi time {tt[:n].sum() / tj[:n].sum():.3f}; steps more than 10% "
+              f"slower: {len(slow)} of {n}"
+              + (f" (worst {np.max(tt[slow] / tj[slow]):.2f}x at step "
+                 f"{int(slow[np.argmax(tt[slow] / tj[slow])]) + 1})" if len(slow) else "")
+              + f"; pore pressures first more than 2% of sigma_0 apart at step "
+              f"{int(apart[0]) + 1 if apart.size else 'none'}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

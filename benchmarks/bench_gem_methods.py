@@ -1,0 +1,89 @@
+"""GEM's two releases side by side on one loading step: the paper's Jacobi release and the
+accelerated twolevel release (gem.twolevel), from the same consolidated state.
+
+The states are benchmarks/states/iso_N.h5 (made once by benchmarks/make_states.py: the
+paper's material, DEM-consolidated and brought to GEM's equilibrium at sigma_0 =
+1.5e5 dyn/cm). The step is the issue's isotropic increment of sigma_0 / 10 (to 1.65e5
+dyn/cm, both walls stress-controlled, the preparation friction 17.5 deg) to a = 100 dyn.
+Each method runs it once in this process, in turn, after a warm-up call that loads
+numba's cache (printed apart as the cold time). Printed per size: iterations, global
+corrections kept / made, factorisations, wall seconds of each method and their ratio.
+
+    python benchmarks/bench_gem_methods.py [--sizes 500 2000 8000] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+from pathlib import Path
+
+from gem.solver import GEMSolver
+from granular.protocols import programme
+from granular.scene import parse_scene
+from granular.state import state_from_run
+
+ROOT = Path(__file__).resolve().parents[1]
+STATES = ROOT / "benchmarks" / "states"
+
+
+def scene_for(state_file: Path, method: str, pressure: float = 1.65e5):
+    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
+    text = re.sub(r"\[specimen\].*?\n\[materials\]",
+                  f'[specimen]\nfrom_run = "{state_file}"\n\n[materials]', text, flags=re.S)
+    text = re.sub(r"pressures = \[[^\]]*\]", f"pressures = [{pressure}]", text)
+    text = text.replace('method = "jacobi"', f'method = "{method}"')
+    return parse_scene(text)
+
+
+def one_step(state_file: Path, method: str) -> dict:
+    scene = scene_for(state_file, method)
+    st = state_from_run(scene, state_file)
+    solver = GEMSolver(scene)
+    step = next(iter(programme(scene)))
+    t0 = time.perf_counter()
+    s = solver.solve_step_inplace(st, step)
+    return {"method": method, "discs": st.n, "iterations": s.iterations,
+            "corrections": s.corrections, "tried": s.tried,
+            "factorisations": s.factorisations, "seconds": time.perf_counter() - t0,
+            "residual": s.residual, "stress_error": s.stress_error}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 epilog="example: python benchmarks/bench_gem_methods.py "
+                                        "--sizes 500 2000")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
+    ap.add_argument("--json", help="write the rows as JSON here")
+    a = ap.parse_args(argv)
+    missing = [n for n in a.sizes if not (STATES / f"iso_{n}.h5").exists()]
+    if missing:
+        raise SystemExit(f"no stored state for {missing} discs: run python "
+                         f"benchmarks/make_states.py --sizes {' '.join(map(str, missing))}")
+    t0 = time.perf_counter()
+    for m in ("jacobi", "twolevel"):  # numba cache load, SuperLU import
+        one_step(STATES / f"iso_{min(a.sizes)}.h5", m)
+    cold = time.perf_counter() - t0
+    print(f"cold (numba cache load, first calls, both methods at {min(a.sizes)} discs): "
+          f"{cold:.2f} s")
+    rows = []
+    print(f"{'discs':>6} {'method':>9} {'iterations':>10} {'corr kept/made':>15} "
+          f"{'LU':>4} {'seconds':>8} {'jacobi/twolevel':>16}")
+    for n in a.sizes:
+        f = STATES / f"iso_{n}.h5"
+        pair = [one_step(f, m) for m in ("jacobi", "twolevel")]
+        ratio = pair[0]["seconds"] / pair[1]["seconds"]
+        for r in pair:
+            r["ratio_jacobi_over_twolevel"] = ratio
+            tail = f"{ratio:.2f}" if r["method"] == "twolevel" else ""
+            rows.append(r)
+            print(f"{n:6d} {r['method']:>9} {r['iterations']:10d} "
+                  f"{r['corrections']:7d}/{r['tried']:<7d} {r['factorisations']:4d} "
+                  f"{r['seconds']:8.2f} {tail:>16}")
+    if a.json:
+        Path(a.json).write_text(json.dumps({"cold_s": cold, "rows": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
