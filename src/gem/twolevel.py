@@ -54,6 +54,7 @@ from granular.stiffness import assemble, blocks
 
 __all__ = ["CoarseModel", "TwoLevel"]
 
+FLOOR = 1e-6       # least damping of a DOF, share of the largest elastic diagonal entry
 STEP_SHARE = 0.9   # largest move of a grain or wall in one correction, share of half the skin
 WASTE_SHARE = 0.1  # corrections stop while those taken back have cost more than this share
 #                    of the step's wall time so far
@@ -160,6 +161,9 @@ class CoarseModel:
         Kf = assemble(N, i, j, Bi, Bj, Dm, keep=self.sup)
         # Levenberg-Marquardt damping on the elastic diagonal (kt on every contact)
         d = _elastic_diagonal(N, i, j, Bi, Bj, self.kn, self.kt)[np.repeat(self.sup, 3)]
+        # a rotation that no contact resists (kt = 0 everywhere on the grain) has a zero
+        # diagonal: it gets the damping of the stiffest entry times FLOOR
+        d = np.maximum(d, FLOOR * float(d.max(initial=0.0)))
         Kf = (Kf + sp.diags(self.damping * d)).tocsc()
         self.lu = spla.splu(Kf, permc_spec="COLAMD")
         # the response of the supported grains to a unit move of each wall mode
@@ -327,8 +331,14 @@ class TwoLevel:
         s = self.solver
         m0 = merit(s, state, step, law, Minv, self.boundary, self.water)
         if self.model is None or self.model.pairs is not state.pairs:
-            self.model = CoarseModel(s, state, step, law, Minv,
-                                     s.scene.solver.coarse_damping)
+            try:
+                self.model = CoarseModel(s, state, step, law, Minv,
+                                         s.scene.solver.coarse_damping)
+            except RuntimeError:  # SuperLU: the model is singular; the Jacobi release goes on
+                self.model = None
+                self.wait = self.backoff
+                self.backoff = min(2 * self.backoff, WAIT_MAX)
+                return every
             self.factorisations += 1
         self.pending = (_Snapshot(state), m0)
         self.model.correct_inplace(s, state, step, law, Minv, self.boundary, self.half_skin)

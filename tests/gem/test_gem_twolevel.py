@@ -154,3 +154,39 @@ def test_sliding_tangent_is_the_derivative_of_the_contact_law(consolidated):
     dF = forces() - F1
     pred = (Kt @ (1e-3 * v).ravel()).reshape(N, 3)
     assert np.linalg.norm(dF - pred) <= 0.01 * np.linalg.norm(dF)
+
+
+def test_frictionless_rotations_leave_the_model_regular(consolidated):
+    """kt = 0, no friction: no contact resists a grain's rotation, K has zero rows there
+    (SuperLU: "exactly singular"), and the model's damping floor keeps it regular: the
+    model is built and its move is finite, with no rotation asked for (no F_3)."""
+    import copy
+
+    from gem.solver import GEMSolver
+    from gem.twolevel import CoarseModel, merit
+    from granular.contact.kernels import reset_forces
+    from granular.boundary import step_boundary
+    from granular.protocols import programme
+
+    stage = f'[[stages]]\nkind = "isotropic"\npressures = [{P0 * 1.1}]\n'
+    text = UNDRAINED_BASE.format(stages=stage, water="", extra="")
+    text = text.replace("kt = 7e7", "kt = 0.0").replace("friction_deg = 80.0",
+                                                         "friction_deg = 0.0")
+    text += 'method = "twolevel"\n'
+    scene = parse_scene(text)
+    solver = GEMSolver(scene)
+    solver._buffers(consolidated.n)
+    step = [s for s in programme(scene) if s.stage == 1][0]
+    law = law_table(scene, "test")
+    Minv = np.linalg.inv(step.M)
+    st = copy.deepcopy(consolidated)
+    p = st.pairs
+    reset_forces(p.delta, p.j, p.n, st.n, law, p.fn, p.ft)  # the new law: p_t = 0
+    assert not p.ft[:p.n].any()
+    boundary, water = step_boundary(st, step)
+    merit(solver, st, step, law, Minv, boundary, water)
+    model = CoarseModel(solver, st, step, law, Minv, scene.solver.coarse_damping)
+    dX, dz = model.solve(solver, st, Minv, boundary)
+    assert np.isfinite(dX).all() and np.isfinite(dz).all()
+    assert np.abs(dX[:, 2]).max() <= 1e-12 * np.abs(dX[:, :2]).max()
+    assert np.abs(dz).max() > 0.0
