@@ -7,7 +7,9 @@ paper's material, DEM-consolidated and brought to GEM's equilibrium at sigma_0 =
 dyn/cm, both walls stress-controlled, the preparation friction 17.5 deg) to a = 100 dyn.
 Each method runs it once in this process, in turn, after a warm-up call that loads
 numba's cache (printed apart as the cold time). Printed per size: iterations, global
-corrections kept / made, factorisations, wall seconds of each method and their ratio.
+corrections kept / made, factorisations, wall seconds of each method and their ratio;
+then the exponent of a power law fitted to each method's seconds (and iterations) against
+the number of discs.
 
     python benchmarks/bench_gem_methods.py [--sizes 500 2000 8000] [--json out.json]
 """
@@ -18,6 +20,8 @@ import json
 import re
 import time
 from pathlib import Path
+
+import numpy as np
 
 from gem.solver import GEMSolver
 from granular.protocols import programme
@@ -81,8 +85,18 @@ def main(argv=None):
             print(f"{n:6d} {r['method']:>9} {r['iterations']:10d} "
                   f"{r['corrections']:7d}/{r['tried']:<7d} {r['factorisations']:4d} "
                   f"{r['seconds']:8.2f} {tail:>16}")
+    fits = {}
+    if len(a.sizes) >= 2:
+        for m in ("jacobi", "twolevel"):
+            r = [x for x in rows if x["method"] == m]
+            n = np.log([x["discs"] for x in r])
+            fits[m] = {k: float(np.polyfit(n, np.log([x[k] for x in r]), 1)[0])
+                       for k in ("iterations", "seconds")}
+            print(f"{m}: cost per step ~ N^{fits[m]['seconds']:.2f} "
+                  f"(iterations ~ N^{fits[m]['iterations']:.2f}), fitted over {a.sizes}")
     if a.json:
-        Path(a.json).write_text(json.dumps({"cold_s": cold, "rows": rows}, indent=2))
+        Path(a.json).write_text(json.dumps({"cold_s": cold, "rows": rows, "exponents": fits},
+                                           indent=2))
 
 
 if __name__ == "__main__":
