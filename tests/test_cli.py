@@ -40,6 +40,22 @@ def test_run_writes_a_complete_run_file(small):
         assert last["walls"]["position"].shape == (4,)
 
 
+def test_run_with_the_accelerated_release(small, tmp_path):
+    """--method twolevel: the run file's scene text and solver say so, every step meets the
+    same stopping test, and the steps record their corrections."""
+    scene, _, _ = small
+    out = tmp_path / "tl.h5"
+    res = gemlab("run", scene, "--out", out, "--quiet", "--method", "twolevel")
+    assert res.returncode == 0, res.stderr
+    with open_run(out) as rf:
+        assert rf.status == "complete" and rf.n_steps == 5
+        assert 'method = "twolevel"' in rf.scene_text
+        st = rf.steps
+        assert (st["residual"] <= 100.0).all() and (st["stress_error"] <= 25.0).all()
+        assert st["corrections_tried"].sum() >= 1
+        assert (st["corrections"] <= st["corrections_tried"]).all()
+
+
 def test_info_and_check(small):
     scene, out, _ = small
     res = gemlab("info", out)
