@@ -27,7 +27,9 @@ size of the packing. A global correction removes that error in one move:
    Jacobi release goes on alone, with the next correction tried after a wait that doubles
    with each refusal and halves with each kept correction (1 to WAIT_MAX runs of
    `coarse_every` iterations). No correction is made while those taken back have cost
-   more than WASTE_SHARE of the step's wall time so far. A collapse step is a mechanism
+   more than WASTE_SHARE of the step's work so far, both counted in Jacobi iterations (a
+   factorisation as FACTOR_COST of them), so that every decision, and the run, is
+   reproducible whatever the machine's load. A collapse step is a mechanism
    that no linear model of the current network sees: there the method falls back on the
    Jacobi release by itself, and the record counts both (columns corrections,
    corrections_tried, factorisations).
@@ -42,8 +44,6 @@ contacts all slide can roll); the model adds coarse_damping times K's elastic di
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -57,7 +57,10 @@ __all__ = ["CoarseModel", "TwoLevel"]
 FLOOR = 1e-6       # least damping of a DOF, share of the largest elastic diagonal entry
 STEP_SHARE = 0.9   # largest move of a grain or wall in one correction, share of half the skin
 WASTE_SHARE = 0.1  # corrections stop while those taken back have cost more than this share
-#                    of the step's wall time so far
+#                    of the step's work so far ...
+FACTOR_COST = 200  # ... a model's factorisation counted as this many Jacobi iterations (its
+#                    measured cost: 4 ms at 400 discs, 20 ms at 2,000, 120 ms at 8,000,
+#                    against 0.03, 0.11 and 0.57 ms an iteration)
 WAIT_MAX = 64      # most runs of coarse_every Jacobi iterations between two tries ...
 BLOCK_MAX = 4096   # ... made in runs of at most this many
 SLIDE_TOL = 1e-9   # |p_t| >= (1 - SLIDE_TOL) of the Coulomb cap: the contact slides
@@ -145,19 +148,18 @@ class CoarseModel:
         self.tan_phi, self.coh = law[cls, 2], law[cls, 3]
         fn, ft = p.fn[a], p.ft[a]
         sliding = np.abs(ft) >= (fn * self.tan_phi + self.coh) * (1.0 - SLIDE_TOL)
-        self._factorise(state, Minv, np.ones(len(a), bool), sliding)
+        self._factorise(state, Minv, sliding)
         self.uses = 0
 
-    def _factorise(self, state, Minv, keep, sliding):
+    def _factorise(self, state, Minv, sliding):
         N = self.N
         p = state.pairs
         a, i, j, Bi, Bj, D, wall = self.contacts
-        self.keep = keep
         ft = p.ft[a]
         Dm = np.zeros((len(a), 2, 2))
-        Dm[:, 0, 0] = np.where(keep, self.kn, 0.0)
-        Dm[:, 1, 1] = np.where(keep & ~sliding, D[:, 1], 0.0)
-        Dm[:, 1, 0] = np.where(keep & sliding, np.sign(ft) * self.tan_phi * self.kn, 0.0)
+        Dm[:, 0, 0] = self.kn
+        Dm[:, 1, 1] = np.where(sliding, 0.0, D[:, 1])
+        Dm[:, 1, 0] = np.where(sliding, np.sign(ft) * self.tan_phi * self.kn, 0.0)
         Kf = assemble(N, i, j, Bi, Bj, Dm, keep=self.sup)
         # Levenberg-Marquardt damping on the elastic diagonal (kt on every contact)
         d = _elastic_diagonal(N, i, j, Bi, Bj, self.kn, self.kt)[np.repeat(self.sup, 3)]
@@ -172,7 +174,7 @@ class CoarseModel:
             h = wall_travel(state.wall_pos, Minv)
             G = np.zeros((3 * self.n_sup, len(self.modes)))
             k = p.j[a][wall] - N
-            on = self.sup[i[wall]] & keep[wall]
+            on = self.sup[i[wall]]
             rows = 3 * self.pos[i[wall][on]]
             for col, m in enumerate(self.modes):
                 f = (self.kn[wall] * h[k, m])[on, None] * Bi[wall, 0, :][on]
@@ -223,11 +225,10 @@ class CoarseModel:
         N = self.N
         p = state.pairs
         a, i, j, Bi, Bj, D, wall = self.contacts
-        sel = wall & self.keep
-        iw = i[sel]
-        k = p.j[a][sel] - N
-        kn = self.kn[sel]
-        nrm = Bi[sel, 0, :]
+        iw = i[wall]
+        k = p.j[a][wall] - N
+        kn = self.kn[wall]
+        nrm = Bi[wall, 0, :]
         W = state.wall_pos[1] - state.wall_pos[0]
         H = state.wall_pos[3] - state.wall_pos[2]
         ax = k // 2                                       # 0: left/right, 1: bottom/top
@@ -312,21 +313,20 @@ class TwoLevel:
         self.corrections = 0
         self.tried = 0
         self.factorisations = 0
-        self.t_start = time.perf_counter()
-        self.t_begin = 0.0
-        self.wasted = 0.0  # wall time of the corrections taken back, and of their smoothing
+        self.work = 0      # Jacobi iterations of the step so far, factorisations included
+        self.wasted = 0    # those of corrections taken back (their smoothing undone)
+        self.cost = 0      # those of the correction pending
 
     def begin_inplace(self) -> int:
         """Make a correction when one is due; returns the length of the Jacobi run that
         follows (coarse_every, or the wait's worth of iterations up to gem.solver.BLOCK)."""
         every = self.solver.scene.solver.coarse_every
-        now = time.perf_counter()
-        over = self.wasted > WASTE_SHARE * (now - self.t_start)
-        if self.wait > 0 or over:
+        if self.wait > 0 or self.wasted > WASTE_SHARE * self.work:
             n = min(max(self.wait, 1) * every, BLOCK_MAX)
             self.wait = 0
+            self.work += n
             return n
-        self.t_begin = now
+        self.cost = 0
         state, step, law, Minv = self.args
         s = self.solver
         m0 = merit(s, state, step, law, Minv, self.boundary, self.water)
@@ -338,8 +338,10 @@ class TwoLevel:
                 self.model = None
                 self.wait = self.backoff
                 self.backoff = min(2 * self.backoff, WAIT_MAX)
+                self.work += every
                 return every
             self.factorisations += 1
+            self.cost += FACTOR_COST
         self.pending = (_Snapshot(state), m0)
         self.model.correct_inplace(s, state, step, law, Minv, self.boundary, self.half_skin)
         self.tried += 1
@@ -352,6 +354,8 @@ class TwoLevel:
             return False
         snap, m0 = self.pending
         self.pending = None
+        self.cost += int(self.solver.info[0])
+        self.work += self.cost
         if status == K.CONVERGED:
             self.corrections += 1
             return False
@@ -364,7 +368,7 @@ class TwoLevel:
             self.backoff = max(1, self.backoff // 2)
             return False
         snap.restore_inplace(state)
-        self.wasted += time.perf_counter() - self.t_begin
+        self.wasted += self.cost
         fresh = self.model.uses <= 1
         self.model = None  # the next correction builds its model from the current network
         if fresh:  # a new model did not help either: let the Jacobi release work a while
