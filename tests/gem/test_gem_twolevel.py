@@ -190,3 +190,16 @@ def test_frictionless_rotations_leave_the_model_regular(consolidated):
     assert np.isfinite(dX).all() and np.isfinite(dz).all()
     assert np.abs(dX[:, 2]).max() <= 1e-12 * np.abs(dX[:, :2]).max()
     assert np.abs(dz).max() > 0.0
+
+
+def test_twolevel_runs_are_reproducible(consolidated):
+    """Every decision of the accelerated release (keep, take back, wait) is made on counts
+    and residuals, never on wall time: the same step twice gives bit-identical states."""
+    stage = ('[[stages]]\nkind = "undrained_shear"\np = 5e4\n'
+             'cyclic = { increment = 1e3, amplitude = 3e3, cycles = 1 }\n')
+    scene = _scene(stage, "twolevel", kw=1e10, phi=25.0)
+    a, sa = continue_from(consolidated, scene)
+    b, sb = continue_from(consolidated, scene)
+    assert [s.iterations for s in sa] == [s.iterations for s in sb]
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.w, b.w)
+    assert np.array_equal(a.pairs.ft[:a.pairs.n], b.pairs.ft[:b.pairs.n])
