@@ -234,4 +234,3 @@ class GEMSolver:
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
                           p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,
                           state.period)
-

@@ -49,6 +49,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gem import kernels as K
+from granular.boundary.kernels import log_strain_moves
 from granular.contact.kernels import move_and_update
 from granular.stiffness import assemble, blocks
 
@@ -103,14 +104,11 @@ def wall_travel(wall_pos, Minv) -> np.ndarray:
 
 
 def wall_moves(wall_pos, Minv, dz) -> np.ndarray:
-    """Wall displacements of a mode move dz, as the boundary kernel applies them (log
-    strain: a constant-volume move keeps W H)."""
-    W = wall_pos[1] - wall_pos[0]
-    H = wall_pos[3] - wall_pos[2]
+    """Wall displacements of a mode move dz, as the boundary kernel applies them."""
     de = Minv @ dz
-    hx = 0.5 * W * (1.0 - np.exp(-de[0]))
-    hy = 0.5 * H * (1.0 - np.exp(-de[1]))
-    return np.array([hx, -hx, hy, -hy])
+    dwall = np.zeros(4)
+    log_strain_moves(wall_pos, de[0], de[1], dwall)
+    return dwall
 
 
 class CoarseModel:
@@ -137,6 +135,7 @@ class CoarseModel:
         self.N = N
         self.damping = damping
         self.sup = sup = (solver.nc >= 2) & ~state.kinematic
+        self.S_diagonal = solver.S[sup][:, (0, 3, 5)].ravel()  # S11, S22, S33
         self.n_sup = int(sup.sum())
         self.pos = np.full(N, -1)
         self.pos[sup] = np.arange(self.n_sup)
@@ -161,8 +160,9 @@ class CoarseModel:
         Dm[:, 1, 1] = np.where(sliding, 0.0, D[:, 1])
         Dm[:, 1, 0] = np.where(sliding, np.sign(ft) * self.tan_phi * self.kn, 0.0)
         Kf = assemble(N, i, j, Bi, Bj, Dm, keep=self.sup)
-        # Levenberg-Marquardt damping on the elastic diagonal (kt on every contact)
-        d = _elastic_diagonal(N, i, j, Bi, Bj, self.kn, self.kt)[np.repeat(self.sup, 3)]
+        # Levenberg-Marquardt damping on the elastic diagonal: that of each grain's own S
+        # (Eq. 7, kt on every touching contact), as `merit` left it in the solver's S
+        d = self.S_diagonal
         # a rotation that no contact resists (kt = 0 everywhere on the grain) has a zero
         # diagonal: it gets the damping of the stiffest entry times FLOOR
         d = np.maximum(d, FLOOR * float(d.max(initial=0.0)))
@@ -196,8 +196,8 @@ class CoarseModel:
         dX[sup] = (X0 + self.X_modes @ dz).reshape(-1, 3)
         return dX, dz
 
-    def correct_inplace(self, solver, state, step, law, Minv, boundary, half_skin) -> float:
-        """Move the state by one correction, in place; returns the largest move [cm]."""
+    def correct_inplace(self, solver, state, law, Minv, boundary, half_skin) -> None:
+        """Move the state by one correction, in place."""
         p = state.pairs
         dX, dz = self.solve(solver, state, Minv, boundary)
         lim = STEP_SHARE * half_skin
@@ -207,17 +207,13 @@ class CoarseModel:
             dX[over] *= (lim / move[over])[:, None]
         dwall = np.zeros(4)
         if self.modes.size:
-            W = state.wall_pos[1] - state.wall_pos[0]
-            H = state.wall_pos[3] - state.wall_pos[2]
-            de = Minv @ dz
-            lin = max(abs(0.5 * W * de[0]), abs(0.5 * H * de[1]))
+            lin = float(np.abs(wall_travel(state.wall_pos, Minv) @ dz).max())
             if lin > lim:  # scaled in mode space, so that the move keeps its direction
                 dz *= lim / lin
             dwall = wall_moves(state.wall_pos, Minv, dz)
         move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
                         p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du, state.period)
         self.uses += 1
-        return float(max(move.max(initial=0.0), np.abs(dwall).max()))
 
     def _mode_moves(self, s, state, Minv, boundary, X0):
         """dz of the stress-controlled modes: the linearised boundary stresses
@@ -268,26 +264,20 @@ class CoarseModel:
         return np.linalg.solve(A, s.err[modes] - base)
 
 
-def _elastic_diagonal(N, i, j, Bi, Bj, kn, kt) -> np.ndarray:
-    """(3N,) the diagonal of K with kt on every touching contact (GEM's S, Eq. 7)."""
-    d = np.zeros((N, 3))
-    wk = np.stack([kn, kt], axis=1)
-    np.add.at(d, i, np.einsum("cki,ck->ci", Bi * Bi, wk))
-    disc = j >= 0
-    np.add.at(d, j[disc], np.einsum("cki,ck->ci", (Bj * Bj)[disc], wk[disc]))
-    return d.ravel()
-
-
 def merit(solver, state, step, law, Minv, boundary, water) -> float:
     """sum over free grains (|F| / a)^2 + sum over stress-controlled modes
-    (err / stress_tol)^2 of the current state; leaves F, the counts and the wall arrays of
-    that state in the solver's work arrays."""
+    (err / stress_tol)^2 of the current state; leaves F, S, the counts and the wall arrays
+    of that state in the solver's work arrays."""
     s = solver
     p = state.pairs
     K.residuals(state.body, state.kinematic, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft,
                 law, s.F, s.S, s.nc, s.last_c, s.wall_force, s.wall_k)
     K.boundary_update(boundary, s.wall_force, s.wall_k, state.wall_pos, Minv,
                       step.stress_mode, step.target, s.wparams, water, s.sigma, s.err, s.dwall)
+    return _merit_of_work_arrays(s, state, step)
+
+
+def _merit_of_work_arrays(s, state, step) -> float:
     f = s.F[~state.kinematic]
     e = s.err[np.flatnonzero(step.stress_mode)] if state.has_walls else np.zeros(0)
     return (float(np.sum(f * f)) / s.a2
@@ -343,7 +333,7 @@ class TwoLevel:
             self.factorisations += 1
             self.cost += FACTOR_COST
         self.pending = (_Snapshot(state), m0)
-        self.model.correct_inplace(s, state, step, law, Minv, self.boundary, self.half_skin)
+        self.model.correct_inplace(s, state, law, Minv, self.boundary, self.half_skin)
         self.tried += 1
         return every
 
@@ -360,9 +350,10 @@ class TwoLevel:
             self.corrections += 1
             return False
         state, step, law, Minv = self.args
-        info = self.solver.info.copy()
-        m1 = merit(self.solver, state, step, law, Minv, self.boundary, self.water)
-        self.solver.info[:] = info
+        if status == K.BLOCK_DONE:  # the run's last evaluation is of the current state
+            m1 = _merit_of_work_arrays(self.solver, state, step)
+        else:                       # it moved after its last evaluation
+            m1 = merit(self.solver, state, step, law, Minv, self.boundary, self.water)
         if m1 < m0:
             self.corrections += 1
             self.backoff = max(1, self.backoff // 2)

@@ -165,22 +165,20 @@ def _run(args) -> int:
     from gemlab.api import run
     from granular.runfile import open_run
     scene = args.scene
-    if args.method is not None:
+    if args.method is not None or args.from_run is not None:
+        from dataclasses import replace
         from pathlib import Path
 
         from gemlab.paper import variant_text
         from granular.scene import load_scene, parse_scene
-        sc = load_scene(args.scene)
-        scene = parse_scene(variant_text(sc, method=args.method), src=str(args.scene),
-                            base=Path(sc.path).parent, path=Path(sc.path))
-    if args.from_run is not None:
-        from dataclasses import replace
-        from pathlib import Path
-
-        from granular.scene import load_scene
-        scene = load_scene(args.scene) if args.method is None else scene
-        scene = replace(scene, specimen=replace(scene.specimen, from_run=Path(args.from_run),
-                                                from_step=args.from_step))
+        scene = load_scene(args.scene)
+        if args.method is not None:
+            scene = parse_scene(variant_text(scene, method=args.method), src=str(args.scene),
+                                base=Path(scene.path).parent, path=Path(scene.path))
+        if args.from_run is not None:
+            scene = replace(scene, specimen=replace(scene.specimen,
+                                                    from_run=Path(args.from_run),
+                                                    from_step=args.from_step))
     out = run(scene, args.out, progress=not args.quiet, overwrite=args.overwrite,
               solver=args.solver)
     with open_run(out) as rf:

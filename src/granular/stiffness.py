@@ -1,13 +1,13 @@
 """The assembled contact stiffness of GEM's DOFs, shared by the accelerated GEM solver
-(gem.newton) and the cross-validation (comparisons.stiffness).
+(gem.twolevel) and the cross-validation (comparisons.stiffness).
 
 For every touching contact c the relative displacement in its (n, t) frame is
 (d delta, du_t) = B_i dX_i + B_j dX_j + g_c, with dX = (dx, dy, r dw) per grain (GEM's
 DOFs), B_i = [[n_x, n_y, 0], [t_x, t_y, 1]], B_j = [[-n_x, -n_y, 0], [-t_x, -t_y, 1]] and
 g_c the wall's own inward travel for a wall contact (walls do not rotate nor slide). The
 contact force changes by D_c = diag(kn, kt) times that, so the global stiffness is
-K = sum_c B_c^T D_c B_c (sparse, symmetric, 3N x 3N) and each grain's own S of Eq. 7 is
-its diagonal block.
+K = sum_c B_c^T D_c B_c (sparse, 3N x 3N; symmetric for diagonal D_c) and each grain's
+own S of Eq. 7 is its diagonal block.
 """
 from __future__ import annotations
 

@@ -95,15 +95,24 @@ def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wpara
     if big > wparams[1]:
         dex *= wparams[1] / big
         dey *= wparams[1] / big
-    # inward travel of each wall for logarithmic strain increments: a constant-volume mode
-    # (dex = -dey) keeps W H exactly
+    log_strain_moves(wall_pos, dex, dey, dwall)
+    return worst
+
+
+@njit(cache=True)
+def log_strain_moves(wall_pos, dex, dey, dwall):
+    """Wall displacements `dwall` (positive = along +x or +y) of the axis strain increments
+    (dex, dey), compression positive, as logarithmic strains: each wall of a pair travels
+    inwards by L_across (1 - exp(-de)) / 2, so a constant-volume move (dex = -dey) keeps
+    W H exactly."""
+    W = wall_pos[1] - wall_pos[0]
+    H = wall_pos[3] - wall_pos[2]
     hx = 0.5 * W * (1.0 - np.exp(-dex))
     hy = 0.5 * H * (1.0 - np.exp(-dey))
     dwall[0] = hx
     dwall[1] = -hx
     dwall[2] = hy
     dwall[3] = -hy
-    return worst
 
 
 # The boundary updates share one signature, (wall_force, wall_k, wall_pos, Minv,
