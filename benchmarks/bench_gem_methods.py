@@ -65,11 +65,14 @@ def main(argv=None):
     if missing:
         raise SystemExit(f"no stored state for {missing} discs: run python "
                          f"benchmarks/make_states.py --sizes {' '.join(map(str, missing))}")
+    # numba cache load and first calls, on the smallest stored state (not a size measured)
+    small = min(int(f.stem.split("_")[1]) for f in STATES.glob("iso_*.h5")
+                if f.stem.split("_")[1].isdigit())
     t0 = time.perf_counter()
-    for m in ("jacobi", "twolevel"):  # numba cache load, SuperLU import
-        one_step(STATES / f"iso_{min(a.sizes)}.h5", m)
+    for m in ("jacobi", "twolevel"):
+        one_step(STATES / f"iso_{small}.h5", m)
     cold = time.perf_counter() - t0
-    print(f"cold (numba cache load, first calls, both methods at {min(a.sizes)} discs): "
+    print(f"cold (numba cache load, first calls, both methods at {small} discs): "
           f"{cold:.2f} s")
     rows = []
     print(f"{'discs':>6} {'method':>9} {'iterations':>10} {'corr kept/made':>15} "
