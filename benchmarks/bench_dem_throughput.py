@@ -81,6 +81,7 @@ def main():
         c = float(np.mean(contacts))
         from dem_reference.pymunk_solver import PymunkSolver
         pm = PymunkSolver(scene.with_solver("pymunk"), st)
+        pm._build(st)
         pm.space.step(pm.settings.dt)
         t = time.perf_counter()
         for _ in range(a.pymunk_steps):

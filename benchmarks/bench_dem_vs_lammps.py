@@ -72,12 +72,12 @@ def ours(pts, box, v, steps, every):
     scene = parse_scene(SCENE)
     st = initial_state(scene, Packing(pts, np.full(len(pts), R), np.zeros(len(pts), bool), box))
     sol = DEMSolver(scene, st)
-    sol.v[:] = v
+    st.v[:] = v
     rows = []
 
     def row(k):
         p = st.pairs
-        ke = 0.5 * float(np.sum(sol.m[:, None] * sol.v ** 2))
+        ke = 0.5 * float(np.sum(sol.m[:, None] * st.v ** 2))
         s = analysis.contact_stress(st)
         rows.append((k, ke, 0.5 * (s[0] + s[1]), 2 * int(np.sum(p.delta[:p.n] > 0)) / st.n))
     row(0)

@@ -87,6 +87,28 @@ class PymunkSolver:
         if mat.disc_disc.cohesion or mat.disc_wall.cohesion:
             raise InputError(f"{src}: materials: pymunk has no cohesion; set cohesion = 0")
         self.settings = ps = scene.pymunk
+        self.m = scene.materials.density * math.pi * state.r ** 2
+        self.space = None
+        self._friction = None
+        self.wall_force = np.zeros(N_WALLS)
+        self.wall_k = np.zeros(N_WALLS)
+        self.dwall = np.zeros(N_WALLS)
+        self.sigma = np.zeros(2)
+        self.err = np.zeros(2)
+        self.wparams = np.array([ps.servo_gain, ps.servo_step_max, mat.disc_wall.kn])
+        self._no_water = np.zeros(4)
+
+    def _build(self, state: State) -> None:
+        """A new pymunk space from the state: discs at their positions, rotations and
+        velocities (state.v, state.om; at rest when None), kinematic walls at theirs.
+
+        NOTE: built afresh for every loading step, so that a step depends on the state
+        alone: pymunk's contact cache (its warm-start impulses) is not kept from one
+        loading step to the next, and a run resumed from its file goes on exactly as the
+        uninterrupted run (granular.state.restore_state)."""
+        pymunk = self._pm
+        ps, scene = self.settings, self.scene
+        rho = scene.materials.density
         sp = pymunk.Space()
         sp.iterations = ps.iterations
         sp.collision_slop = ps.slop
@@ -95,12 +117,14 @@ class PymunkSolver:
         if scene.body_force is not None:
             sp.gravity = (0.0, -scene.body_force.weight_per_area / rho)
         self.space = sp
-        self.m = rho * math.pi * state.r ** 2
         self.bodies, self.discs = [], []
         for a in range(state.n):
             b = pymunk.Body(float(self.m[a]), float(0.5 * self.m[a] * state.r[a] ** 2))
             b.position = (float(state.x[a, 0]), float(state.x[a, 1]))
             b.angle = float(state.w[a])
+            if state.v is not None:
+                b.velocity = (float(state.v[a, 0]), float(state.v[a, 1]))
+                b.angular_velocity = float(state.om[a])
             c = pymunk.Circle(b, float(state.r[a]))
             c.elasticity = 0.0
             c.grain = a
@@ -125,13 +149,6 @@ class PymunkSolver:
             self.walls.append(b)
             self.wall_shapes.append(seg)
         self._friction = None
-        self.wall_force = np.zeros(N_WALLS)
-        self.wall_k = np.zeros(N_WALLS)
-        self.dwall = np.zeros(N_WALLS)
-        self.sigma = np.zeros(2)
-        self.err = np.zeros(2)
-        self.wparams = np.array([ps.servo_gain, ps.servo_step_max, mat.disc_wall.kn])
-        self._no_water = np.zeros(4)
 
     def _set_friction(self, law):
         key = (law[0, 2], law[1, 2])
@@ -169,9 +186,14 @@ class PymunkSolver:
     def _sync_out(self, state: State, law, dt):
         """Positions, rotations and walls into the state; pymunk's contact forces into its
         pair list (matched by (i, j); a pair pymunk loads counts as touching)."""
+        if state.v is None:
+            state.v = np.zeros((state.n, 2))
+            state.om = np.zeros(state.n)
         for a, b in enumerate(self.bodies):
             state.x[a, 0], state.x[a, 1] = b.position.x, b.position.y
             state.w[a] = b.angle
+            state.v[a, 0], state.v[a, 1] = b.velocity.x, b.velocity.y
+            state.om[a] = b.angular_velocity
         for k, b in enumerate(self.walls):
             state.wall_pos[k] = b.position.x if k < 2 else b.position.y
         N = state.n
@@ -218,7 +240,9 @@ class PymunkSolver:
         t0 = time.perf_counter()
         ps = self.settings
         law = law_table(self.scene, step.friction)
+        self._build(state)
         self._set_friction(law)
+        state.friction = step.friction
         if state.water is not None:
             drainage_inplace(state, step.undrained)
         size0 = state.box_size()

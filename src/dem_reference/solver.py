@@ -100,14 +100,12 @@ class DEMSolver:
         self.local = d.local_damping if d.damping == "local" else 0.0
         self.visc = d.viscous_ratio if d.damping == "viscous" else 0.0
         N = state.n
-        self.v = np.zeros((N, 2))
-        self.om = np.zeros(N)
+        self._at_rest_inplace(state)
         self.F = np.zeros((N, 3))
         self.Fd = np.zeros((N, 3))
         self.wall_fd = np.zeros(N_WALLS)
         self.nc = np.zeros(N, np.int64)
         self.dX = np.zeros((N, 3))
-        self.wall_vel = np.zeros(N_WALLS)
         self.wall_force = np.zeros(N_WALLS)
         self.wall_k = np.zeros(N_WALLS)
         self.dwall = np.zeros(N_WALLS)
@@ -115,7 +113,15 @@ class DEMSolver:
         self.err = np.zeros(2)
         self.info = np.zeros(10)
         self.wparams = np.array([d.servo_gain, d.servo_step_max, scene.materials.disc_wall.kn])
-        self._law_key = None
+
+    @staticmethod
+    def _at_rest_inplace(state: State) -> None:
+        """Give a state without velocities (from GEM, a packing, --from) zero ones."""
+        if state.v is None:
+            state.v = np.zeros((state.n, 2))
+            state.om = np.zeros(state.n)
+        if state.wall_vel is None:
+            state.wall_vel = np.zeros(N_WALLS)
 
     def _prepare(self, state: State, friction: str):
         """The law of a run of time steps (forces made to obey it when it changes) and a
@@ -124,9 +130,10 @@ class DEMSolver:
         law = law_table(scene, friction)
         skin = scene.solver.skin or default_skin(state.r)
         p = state.pairs
-        if self._law_key != friction:
+        if state.friction != friction:
             reset_forces(p.delta, p.j, p.n, state.n, law, p.fn, p.ft)
-            self._law_key = friction
+            state.friction = friction
+        self._at_rest_inplace(state)
         state.pairs = rebuild(p, state.x, state.r, state.wall_pos,
                               N_WALLS if state.has_walls else 0, skin, law, state.period)
         return law, skin
@@ -137,9 +144,9 @@ class DEMSolver:
         rebuilt here and `refs` (x_ref, wall_ref) reset. Returns the kernel's status."""
         p = state.pairs
         status = K.run_steps(
-            boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic, self.v,
-            self.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
-            state.wall_pos, self.wall_vel, Minv, stress_mode, target, self.wparams, water,
+            boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic, state.v,
+            state.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
+            state.wall_pos, state.wall_vel, Minv, stress_mode, target, self.wparams, water,
             self.dt, self.local, self.visc, ramp_de, state.centre, ramp_left, steps,
             check_every, tols[0], tols[1], tols[2], refs[0], refs[1], 0.5 * skin, self.F,
             self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,

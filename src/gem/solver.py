@@ -24,6 +24,9 @@ from granular.contact.kernels import reset_forces
 from granular import record
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, SolverError
+# a contact overlapping by more than OVERLAP_MAX of its smaller radius: the release has
+# diverged (SolverError); the bound every run checks after each step (granular.guards)
+from granular.guards import OVERLAP_MAX
 from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.boundary import step_boundary
@@ -32,8 +35,6 @@ from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_in
 
 BLOCK = 4096  # iterations per numba call between progress reports
 CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle
-OVERLAP_MAX = 0.5  # a contact overlapping by more than this share of its smaller radius:
-#                    the release has diverged (SolverError)
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,6 @@ class GEMSolver:
                                 scene.materials.disc_disc.kn])
         self.wparams = np.array([s.wall_alpha, s.wall_step_max, scene.materials.disc_wall.kn])
         self.a2 = s.accuracy ** 2
-        self._law_key = None
 
     def _buffers(self, N):
         if getattr(self, "_N", None) != N:
@@ -108,9 +108,9 @@ class GEMSolver:
         skin = scene.solver.skin or default_skin(state.r)
         n_walls = N_WALLS if state.has_walls else 0
         p = state.pairs
-        if self._law_key != step.friction:  # a new law: forces obey it from now on
+        if state.friction != step.friction:  # a new law: forces obey it from now on
             reset_forces(p.delta, p.j, p.n, N, law, p.fn, p.ft)
-            self._law_key = step.friction
+            state.friction = step.friction
         p.reset_accumulators_inplace()
         if state.water is not None:
             drainage_inplace(state, step.undrained)

@@ -21,12 +21,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from granular import energy, record
+from granular import energy, guards, record
 from granular.errors import GemlabError, InputError
-from granular.protocols import count_steps, programme
+from granular.protocols import programme
 from granular.runfile import RunWriter, open_run
 from granular.scene import Scene, load_scene
-from granular.state import initial_state, law_table
+from granular.state import initial_state, law_table, restore_state
 
 __all__ = ["load_scene", "run", "open_run", "make_solver"]
 
@@ -50,22 +50,35 @@ def make_solver(scene: Scene, state=None):
 
 
 def _versions() -> dict:
-    import h5py
-    import numba
-    import numpy
-    import scipy
+    """The package's version and those of every dependency that can change a result."""
     from importlib.metadata import PackageNotFoundError, version
-    try:
-        own = version("gemlab")
-    except PackageNotFoundError:
-        own = "unknown"
-    return {"gemlab_version": own, "python": platform.python_version(),
-            "numpy": numpy.__version__, "numba": numba.__version__, "scipy": scipy.__version__,
-            "h5py": h5py.__version__}
+    out = {}
+    for key, dist in (("gemlab_version", "gemlab"), ("numpy", "numpy"), ("numba", "numba"),
+                      ("llvmlite", "llvmlite"), ("scipy", "scipy"), ("h5py", "h5py"),
+                      ("pymunk", "pymunk"), ("pandas", "pandas")):
+        try:
+            out[key] = version(dist)
+        except PackageNotFoundError:
+            out[key] = "unknown"
+    import h5py
+    out["hdf5"] = h5py.version.hdf5_version
+    out["python"] = platform.python_version()
+    return out
+
+
+def _host() -> dict:
+    """What differs between two runs of one scene: stored apart from the run's content."""
+    import datetime
+    import socket
+    return {"hostname": socket.gethostname(), "platform": platform.platform(),
+            "started_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(
+                timespec="seconds"),
+            "command": " ".join(sys.argv)[:1000]}
 
 
 def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: bool = True,
-        overwrite: bool = False, monitor=None, solver: str | None = None):
+        overwrite: bool = False, monitor=None, solver: str | None = None,
+        resume: bool = False):
     """Run a scene and write its run file; returns the path of the run file.
 
     Parameters
@@ -75,40 +88,55 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     progress : show a progress bar (loading steps, with iterations and residual)
     overwrite : replace an existing run file
     solver : run with this solver instead of the scene's (gem, dem, pymunk)
+    resume : go on with the run file `out` from its last complete step (a run that was
+        killed, interrupted or failed), or start it when there is none. The resumed run
+        file is, outside its host group, the one an uninterrupted run writes, bit for bit.
     monitor : optional callable(done, total, iterations, residual, stress_error), called
         about twice a second during a step and once after each step (done = completed
         loading steps); for progress shown by another process
 
-    Bad input raises InputError before any file is written. A solver failure raises after
-    marking the run file "failed" with its reason; completed steps stay readable.
+    Every step starts from its state as read back from the run file
+    (granular.state.restore_state), in an uninterrupted run too: that is what makes a
+    resumed run the same. Bad input raises InputError before any file is written. A
+    solver failure raises after marking the run file "failed" with its reason; completed
+    steps stay readable. A file that cannot be written (a full disk, a read-only file
+    system) raises RunFileError; the steps written before stay readable.
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     if solver is not None:
         scene = scene.with_solver(solver)
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise InputError(f"{out}: run file exists (pass --overwrite to replace it)")
     if not out.parent.exists():
         raise InputError(f"{out}: folder {out.parent} does not exist")
-    state = initial_state(scene)
-    solver = make_solver(scene, state)
-    total = count_steps(scene)
-    attrs = {"solver": solver.name, "solver_kind": scene.solver.name, "scene_name": scene.name,
-             **_versions()}
-    if scene.specimen.from_run is not None:
-        attrs["started_from"] = f"{scene.specimen.from_run} step {scene.specimen.from_step}"
-        # the recorded state's shear strain, from which this run's own stages count theirs
-        attrs["start_gamma"] = float(state.eps[1] - state.eps[0])
-    # the file says "running" until finish(): a crash never leaves it looking complete
-    try:
-        writer = RunWriter(out, scene_text=scene.text, attrs=attrs, **record.fields(scene, state))
-    except OSError as e:
-        raise InputError(f"{out}: cannot create the run file ({e.strerror or e})") from None
-    bar = tqdm(total=total, unit="step", disable=not progress, file=sys.stderr,
+    steps = list(programme(scene))
+    total = len(steps)
+    if resume and out.exists():
+        opened = _reopen(scene, out, steps)
+        if opened is None:  # complete already
+            return out
+        writer, state, done, static = opened
+        solver = make_solver(scene, state)
+    else:
+        if out.exists() and not overwrite and not resume:
+            raise InputError(f"{out}: run file exists (pass --overwrite to replace it, or "
+                             "--resume to go on with it)")
+        state = initial_state(scene)
+        solver = make_solver(scene, state)
+        attrs = _attrs(scene, solver, state, total)
+        decl = record.fields(scene, state)
+        static = decl["static"]
+        # the file says "running" until finish(): a crash never leaves it looking complete
+        try:
+            writer = RunWriter(out, scene_text=scene.text, attrs=attrs, host_attrs=_host(),
+                               **decl)
+        except OSError as e:
+            raise InputError(f"{out}: cannot create the run file ({e.strerror or e})") from None
+        done = 0
+    bar = tqdm(total=total, initial=done, unit="step", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, desc=scene.name)
     try:
-        for step in programme(scene):
+        for step in steps[done:]:
             bar.set_postfix_str(f"stage {step.stage + 1} {step.kind}")
 
             def report(it, res, serr, bar=bar, shown=[0.0], done=state.step):
@@ -124,22 +152,154 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
             start = energy.snapshot(state, law)
             stats = solver.solve_step_inplace(
                 state, step, progress=report if (progress or monitor) else None)
+            en = energy.step_energy(start, state, law)
+            # NOTE: pymunk's rigid contacts store no elastic energy (its forces are impulses
+            # over dt), so its energy balance is no guard; its velocities are checked
+            guards.check_state(state, state.step,
+                               en[1] if scene.solver.name != "pymunk" else None)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
-                en = energy.step_energy(start, state, law)
                 rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)
-                writer.append_step(**rec)
+                k = _append(writer, out, rec, state.step)
+                # the next step starts from the state as stored, as a resumed run does
+                state = restore_state(scene, static, writer.read_step(k), step.friction)
             bar.update(1)
             if monitor is not None:
                 monitor(state.step, total, stats.iterations, stats.residual, stats.stress_error)
         writer.finish("complete")
     except GemlabError as e:
-        writer.finish("failed", str(e))
+        _finish_quietly(writer, "failed", str(e))
         raise
     except KeyboardInterrupt:
-        writer.finish("interrupted", "interrupted by the user")
+        _finish_quietly(writer, "interrupted", "interrupted by the user")
         raise
     finally:
         bar.close()
-        writer.close()
+        try:
+            writer.close()
+        except OSError:  # the disk that refused the step refuses the close too
+            pass
     return out
+
+
+class RunFileError(GemlabError):
+    """The run file cannot be written (disk full, read-only): the steps before stay."""
+
+
+def _append(writer, out, rec, step_no) -> int:
+    try:
+        return writer.append_step(**rec)
+    except OSError as e:
+        n = writer.n_steps
+        raise RunFileError(f"{out}: cannot write loading step {step_no} "
+                           f"({_os_reason(e)}); the {n} step{'s' if n != 1 else ''} "
+                           "recorded before it stay readable") from None
+
+
+def _os_reason(e: OSError) -> str:
+    import errno
+    text = e.strerror or str(e)
+    if getattr(e, "errno", None) in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+        return f"the disk is full: {text}"
+    if getattr(e, "errno", None) in (errno.EROFS, errno.EACCES, errno.EPERM):
+        return f"the file became read-only: {text}"
+    return " ".join(text.split())
+
+
+def _finish_quietly(writer, status, reason) -> None:
+    """Record how the run ended when the file still takes it (not on a full disk)."""
+    try:
+        writer.finish(status, reason)
+    except (OSError, RuntimeError):
+        pass
+
+
+def _attrs(scene, solver, state, total) -> dict:
+    attrs = {"solver": solver.name, "solver_kind": scene.solver.name, "scene_name": scene.name,
+             "total_steps": total, **_versions()}
+    if scene.specimen.from_run is not None:
+        attrs["started_from"] = f"{scene.specimen.from_run} step {scene.specimen.from_step}"
+        # the recorded state's shear strain, from which this run's own stages count theirs
+        attrs["start_gamma"] = float(state.eps[1] - state.eps[0])
+    return attrs
+
+
+def _reopen(scene, out: Path, steps):
+    """The run file `out` made ready to go on: (writer, state, loading steps done, static),
+    or None when the run is complete. The complete steps are copied to a new file beside
+    it, which replaces it when the copy is whole; a kill during the copy leaves `out` as it
+    was."""
+    from granular.runfile import HOST
+    with open_run(out) as rf:
+        if rf.status == "complete":
+            sys.stderr.write(f"gemlab: {out}: the run is complete ({rf.n_steps} steps); "
+                             "nothing to resume\n")
+            return None
+        if rf.scene_text != scene.text:
+            raise InputError(f"{out}: --resume: the run file was made from another scene "
+                             "text than this one (start again with --overwrite)")
+        if rf.format_version < 2 or "loading_step" not in rf.fields["scalars"]:
+            raise InputError(f"{out}: --resume: the run file was written by an older gemlab "
+                             "that did not keep what a run goes on from")
+        if rf.n_steps == 0:
+            rf.close()
+            out.unlink()
+            return _fresh(scene, out, steps)
+        have = {key: rf.attrs.get(key) for key in ("solver", "solver_kind", "scene_name")}
+        want_solver = {"gem": f"gem-{scene.solver.method}", "dem": "dem-leapfrog",
+                       "pymunk": "pymunk"}[scene.solver.name]
+        if have["solver"] != want_solver:
+            raise InputError(f"{out}: --resume: the run file is a {have['solver']} run, this "
+                             f"one would be {want_solver}")
+        vers = _versions()
+        changed = [f"{k} {rf.attrs.get(k)} -> {v}" for k, v in vers.items()
+                   if rf.attrs.get(k) != v]
+        if changed:
+            raise InputError(f"{out}: --resume: versions changed since the run began "
+                             f"({', '.join(changed)}); the resumed run would not be the same "
+                             "run (start again with --overwrite)")
+        n = rf.n_steps
+        last = rf.step(n - 1)
+        done = int(last["scalars"]["loading_step"])
+        if not 1 <= done <= len(steps):
+            raise InputError(f"{out}: --resume: its last step says {done} loading steps "
+                             f"were done, the scene has {len(steps)}")
+        static = dict(rf.static)
+        state = restore_state(scene, static, last, steps[done - 1].friction)
+        decl = record.fields(scene, state)
+        for g, key in (("scalars", "scalar_fields"), ("grains", "grain_fields"),
+                       ("contacts", "contact_fields"), ("walls", "wall_fields")):
+            if sorted(rf.fields[g]) != sorted(decl[key]):
+                raise InputError(f"{out}: --resume: its {g} fields are not those this scene "
+                                 "records (start again with --overwrite)")
+        host = dict(rf.host)
+        host["resumes"] = int(host.get("resumes", 0)) + 1
+        host[f"resumed_{host['resumes']}"] = (f"{_host()['started_utc']} after step {n} "
+                                              f"(loading step {done})")
+        tmp = out.with_name(out.name + ".resume-tmp")
+        decl["static"] = static
+        writer = RunWriter(tmp, scene_text=rf.scene_text, attrs=dict(rf.attrs),
+                           host_attrs=host, **decl)
+        try:
+            host_ds = rf._ds.get(HOST, {})
+            for k in range(n):
+                data = rf.step(k)
+                writer.append_step(**data, host={name: ds[k] for name, ds in host_ds.items()})
+        except BaseException:
+            writer.close()
+            tmp.unlink(missing_ok=True)
+            raise
+    os.replace(tmp, out)  # the copy is whole: it becomes the run file
+    writer.path = out
+    return writer, state, done, static
+
+
+def _fresh(scene, out, steps):
+    """An empty run file (killed before its first step) is started again."""
+    state = initial_state(scene)
+    solver = make_solver(scene, state)
+    decl = record.fields(scene, state)
+    writer = RunWriter(out, scene_text=scene.text, attrs=_attrs(scene, solver, state,
+                                                                 len(steps)),
+                       host_attrs=_host(), **decl)
+    return writer, state, 0, decl["static"]

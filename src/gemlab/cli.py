@@ -14,7 +14,8 @@ EXAMPLES = {
     "run": "examples:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5\n"
            "  gemlab run scenes/isotropic_paper.toml --solver dem --out reports/iso_dem.h5\n"
            "  gemlab run shear.toml --solver dem --from reports/iso.h5 --out shear_dem.h5\n"
-           "  gemlab run scenes/undrained_cyclic_paper.toml --method twolevel --out cyc.h5",
+           "  gemlab run scenes/undrained_cyclic_paper.toml --method twolevel --out cyc.h5\n"
+           "  gemlab run scenes/undrained_cyclic_paper.toml --out cyc.h5 --resume  # after a crash",
     "check": "example:\n  gemlab check scenes/isotropic_paper.toml",
     "info": "example:\n  gemlab info reports/iso.h5",
     "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
@@ -52,6 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("--out", required=True, help="run file to write (HDF5)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run file")
+    p.add_argument("--resume", action="store_true",
+                   help="go on with --out from its last complete step (after a kill, crash "
+                        "or failure; with the same scene and options), or start it when it "
+                        "does not exist; the result is the uninterrupted run's, bit for bit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--solver", choices=("gem", "dem", "pymunk"), default=None,
                    help="run with this solver instead of the scene's solver.name")
@@ -72,7 +77,9 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("info", help="describe a run file", epilog=EXAMPLES["info"],
                        formatter_class=fmt,
-                       description="Print a run file's status, versions and its last steps.")
+                       description="Print a run file's status and progress, the versions "
+                       "it was made with, its host, its content digest (equal for runs that "
+                       "are bit-identical), its last steps and its scene.")
     p.add_argument("run", help="run file (HDF5)")
 
     p = sub.add_parser("pack", help="write a scene's packing as CSV", epilog=EXAMPLES["pack"],
@@ -152,6 +159,10 @@ def main(argv=None) -> int:
     except GemlabError as e:
         sys.stderr.write(f"gemlab: {e}\n")
         return 1
+    except BrokenPipeError:  # e.g. gemlab info RUN.h5 | head
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as e:  # the disk, not the input: a file that cannot be read or written
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         sys.stderr.write(f"gemlab: {where}{e.strerror or e}\n")
@@ -179,8 +190,10 @@ def _run(args) -> int:
             scene = replace(scene, specimen=replace(scene.specimen,
                                                     from_run=Path(args.from_run),
                                                     from_step=args.from_step))
+    if args.resume and args.overwrite:
+        raise InputError("--resume and --overwrite: choose one")
     out = run(scene, args.out, progress=not args.quiet, overwrite=args.overwrite,
-              solver=args.solver)
+              solver=args.solver, resume=args.resume)
     with open_run(out) as rf:
         last = rf.steps.iloc[-1]
         print(f"{out}: {rf.n_steps} steps, status {rf.status}; last step: p = {last['p']:.5g} "
@@ -209,23 +222,40 @@ def _check(args) -> int:
 def _info(args) -> int:
     from granular.runfile import open_run
     with open_run(args.run) as rf:
-        status = rf.status
-        if status == "running":
-            status = f"interrupted after step {rf.n_steps} (the writer never finished)"
-        elif status == "failed":
-            status = f"failed after step {rf.n_steps}: {rf.reason}"
+        steps = rf.steps
+        done = int(steps["loading_step"].iloc[-1]) if rf.n_steps and "loading_step" in steps \
+            else rf.n_steps
+        total = rf.attrs.get("total_steps")
+        where = f"loading step {done}" + (f" of {total}" if total else "")
+        status = {"complete": "complete",
+                  "running": f"interrupted at {where} (the writer never finished: killed, "
+                             "crashed, or still running); go on with gemlab run SCENE --out "
+                             f"{args.run} --resume",
+                  "interrupted": f"interrupted at {where}: {rf.reason}",
+                  "failed": f"failed after {where}: {rf.reason}"}[rf.status]
         print(f"{args.run}: {rf.attrs.get('solver', '?')} run of scene "
               f"\"{rf.attrs.get('scene_name', '?')}\", {rf.n_grains} discs")
-        print(f"status: {status}; {rf.n_steps} steps recorded")
+        print(f"status: {status}")
+        print(f"progress: {rf.n_steps} steps recorded, {done} loading steps done"
+              + (f" of {total} ({100.0 * done / total:.0f}%)" if total else ""))
         if "started_from" in rf.attrs:
             print(f"started from: {rf.attrs['started_from']}")
-        vers = ", ".join(f"{k} {v}" for k, v in rf.attrs.items() if k.endswith("version")
-                         or k in ("python", "numpy", "numba", "scipy", "h5py"))
+        skip = {"solver", "solver_kind", "scene_name", "total_steps", "started_from",
+                "start_gamma"}
+        vers = ", ".join(f"{k.removesuffix('_version')} {v}" for k, v in rf.attrs.items()
+                         if k not in skip)
         print(f"versions: {vers}")
+        if rf.host:
+            print("host (not part of the content): " + ", ".join(
+                f"{k} {v}" for k, v in rf.host.items()))
+        print(f"content digest: {rf.digest()}")
         if rf.n_steps:
-            cols = [c for c in ("stage", "iterations", "residual", "unbalanced_ratio", "p", "q",
-                                "u", "void_ratio", "coordination", "seconds") if c in rf.steps]
-            print(rf.steps[cols].tail(10).to_string())
+            cols = [c for c in ("loading_step", "stage", "iterations", "residual",
+                                "unbalanced_ratio", "p", "q", "u", "void_ratio",
+                                "coordination", "seconds") if c in steps]
+            print(steps[cols].tail(10).to_string())
+        print("scene:")
+        print("    " + rf.scene_text.rstrip("\n").replace("\n", "\n    "))
     return 0
 
 

@@ -28,7 +28,7 @@ SCALARS = {
     "worst_grain": ("-", "grain with the largest residual"),
     "stress_error": ("dyn/cm", "largest abs(target - s) over stress-controlled modes"),
     "rebuilds": ("-", "pair-list rebuilds in the step"),
-    "seconds": ("s", "wall time of the step"),
+    "loading_step": ("-", "loading steps completed (1-based number of this step in the programme)"),
     "sigma_xx": ("dyn/cm", "boundary stress, Eq. 19, compression positive"),
     "sigma_yy": ("dyn/cm", "boundary stress, Eq. 19"),
     "sigma_xy": ("dyn/cm", "boundary stress, Eq. 19"),
@@ -54,6 +54,12 @@ SCALARS = {
     "fabric_xx": ("-", "fabric tensor of disc-disc contact normals"),
     "fabric_yy": ("-", "fabric tensor"),
     "fabric_xy": ("-", "fabric tensor"),
+}
+
+# what differs from run to run of the same scene: stored apart (run file group "host"),
+# outside the run's content digest
+HOST_SCALARS = {
+    "seconds": ("s", "wall time of the step"),
 }
 
 # what the time-stepping solvers (DEM, pymunk) both report
@@ -111,6 +117,7 @@ ENERGY_WATER_SCALARS = {
 WATER_SCALARS = {
     "u": ("dyn/cm", "pore pressure (per unit depth); 0 in drained steps"),
     "p_total": ("dyn/cm", "total mean stress p + u (p, q, sigma_* are effective stresses)"),
+    "v_ref": ("cm^2", "void area at which u = 0 (NaN while drained): what an undrained run goes on from"),
 }
 
 
@@ -145,7 +152,8 @@ def solver_kind(scene: Scene) -> str:
 def fields(scene: Scene, state: State) -> dict:
     """Keyword arguments for `RunWriter` declaring this scene's datasets."""
     scalars = {k: np.int64 if k in ("stage", "stage_step", "iterations", "worst_grain",
-                                    "rebuilds", "rattlers", "contacts", "sliding")
+                                    "rebuilds", "rattlers", "contacts", "sliding",
+                                    "loading_step")
                else np.float64 for k in SCALARS}
     scalars.update({k: v[2] for k, v in SOLVER_SCALARS[solver_kind(scene)].items()})
     scalars.update({k: np.float64 for k in ENERGY_SCALARS})
@@ -154,16 +162,32 @@ def fields(scene: Scene, state: State) -> dict:
     grains = {"x": ((2,), np.float64), "rattler": ((), np.bool_)}
     if scene.needs_rotation:
         grains["w"] = ((), np.float64)
+    if _dynamic(scene):
+        grains["v"] = ((2,), np.float64)
+        grains["om"] = ((), np.float64)
     contacts = {}
     if scene.output.contacts:
         contacts = {"i": ((), np.int64), "j": ((), np.int64), "kind": ((), np.int8)}
         contacts.update({k: ((), np.float64) for k in CONTACT_FLOATS})
+    elif scene.needs_rotation:
+        # NOTE: without [output] contacts the tangential forces are still kept: they are
+        # the contact history a run goes on from (granular.state.restore_state)
+        contacts = {"i": ((), np.int64), "j": ((), np.int64), "ft": ((), np.float64)}
     walls = {}
     if state.has_walls:
         walls = {"position": ((4,), np.float64), "force": ((4,), np.float64)}
-    static = {"r": state.r, "boundary": state.kinematic.astype(np.int8)}
+        if solver_kind(scene) == "dem":
+            walls["velocity"] = ((4,), np.float64)
+    static = {"r": state.r, "boundary": state.kinematic.astype(np.int8),
+              "centre": state.centre, "box": state.wall_pos.copy(), "period": state.period}
     return dict(n_grains=state.n, scalar_fields=scalars, grain_fields=grains,
-                contact_fields=contacts, wall_fields=walls, static=static)
+                contact_fields=contacts, wall_fields=walls, static=static,
+                host_fields={k: np.float64 for k in HOST_SCALARS})
+
+
+def _dynamic(scene: Scene) -> bool:
+    """Whether the scene's solver steps in time (and its state has velocities)."""
+    return solver_kind(scene) in ("dem", "pymunk")
 
 
 def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> dict:
@@ -190,7 +214,7 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         "stage": step.stage, "stage_step": step.index, "iterations": stats.iterations,
         "residual": stats.residual, "worst_grain": stats.worst_grain,
         "stress_error": stats.stress_error, "rebuilds": stats.rebuilds,
-        "seconds": stats.seconds, **stats.scalars(),
+        "loading_step": state.step, **stats.scalars(),
         "sigma_xx": sb[0], "sigma_yy": sb[1], "sigma_xy": sb[2],
         "sigma_c_xx": sc[0], "sigma_c_yy": sc[1], "sigma_c_xy": sc[2],
         "sigma_b_xx": sbf[0], "sigma_b_yy": sbf[1], "sigma_b_xy": sbf[2],
@@ -207,23 +231,39 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         u = float(state.water[3])
         s["u"] = u
         s["p_total"] = s["p"] + u
+        s["v_ref"] = float(state.water[2])
     grains = {"x": state.x.copy(), "rattler": rat}
     if scene.needs_rotation:
         grains["w"] = state.w.copy()
+    if _dynamic(scene):
+        grains["v"] = state.v.copy() if state.v is not None else np.zeros((state.n, 2))
+        grains["om"] = state.om.copy() if state.om is not None else np.zeros(state.n)
     contacts = {}
     if scene.output.contacts:
         contacts = {k: rows[k] for k in ("i", "j", *CONTACT_FLOATS)}
         contacts["kind"] = rows["kind"].astype(np.int8)
+    elif scene.needs_rotation:
+        contacts = {k: rows[k] for k in ("i", "j", "ft")}
     walls = {}
     if state.has_walls:
         walls = {"position": state.wall_pos.copy(), "force": analysis.boundary_forces(state)}
-    return dict(scalars=s, grains=grains, contacts=contacts, walls=walls)
+        if solver_kind(scene) == "dem":
+            walls["velocity"] = (state.wall_vel.copy() if state.wall_vel is not None
+                                 else np.zeros(4))
+    return dict(scalars=s, grains=grains, contacts=contacts, walls=walls,
+                host={"seconds": stats.seconds})
+
+
+#: fields whose NaN is a value: v_ref is NaN while the water is drained (no reference yet)
+NAN_MEANS = {"v_ref"}
 
 
 def check_finite(rec: dict, step: int) -> None:
     """Refuse to record a non-finite value: a solver never writes NaN as a result."""
     for group, values in rec.items():
         for name, v in values.items():
+            if name in NAN_MEANS:
+                continue
             a = np.asarray(v)
             if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
                 where = "" if a.ndim == 0 else f" (first at index {int(np.flatnonzero(~np.isfinite(a.ravel()))[0])})"

@@ -47,6 +47,7 @@ from granular.errors import InputError
 
 __all__ = [
     "FORMAT",
+    "HOST",
     "FORMAT_VERSION",
     "STATUSES",
     "RunWriter",
@@ -56,7 +57,13 @@ __all__ = [
 ]
 
 FORMAT = "gemlab-run"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions this reader opens: 1 had no ``host`` group (its wall times were scalars).
+READ_VERSIONS = (1, 2)
+#: The group of what differs between two runs of the same scene on the same machine: wall
+#: times per step (``host/<name>``) and host attributes (machine, start time, resumes).
+#: It is kept apart so that `RunFile.digest` of repeated runs is the same.
+HOST = "host"
 
 #: Values of ``status``: ``running`` is written at creation and means, once the writer is
 #: gone, that the run was killed or crashed before it could record an end.
@@ -235,6 +242,8 @@ class RunWriter:
         contact_fields: dict,
         wall_fields: dict,
         static: dict,
+        host_fields: dict | None = None,
+        host_attrs: dict | None = None,
     ):
         self.path = Path(path)
         n_grains = operator.index(n_grains)
@@ -256,6 +265,11 @@ class RunWriter:
         self._grains = _check_fields(grain_fields, "grain field")
         self._contacts = _check_fields(contact_fields, "contact field")
         self._walls = _check_fields(wall_fields, "wall field")
+        self._host = _check_fields(
+            {name: ((), dt) for name, dt in dict(host_fields or {}).items()}, "host field"
+        )
+        host_attrs = {_check_name(k, "host attribute"): _attr_value(v)
+                      for k, v in dict(host_attrs or {}).items()}
         static_arrays = {}
         for name, value in dict(static).items():
             arr = np.asarray(value)
@@ -267,7 +281,10 @@ class RunWriter:
         self._n_complete = 0
         self._n_rows = 0  # contact rows of the complete steps
         self._finished = False
-        f = h5py.File(self.path, "w", libver=_LIBVER, rdcc_nbytes=_CHUNK_CACHE_BYTES)
+        # NOTE: made under a temporary name and renamed once it is a valid SWMR file with
+        # no steps, so that `path` is never a file that a kill left unreadable
+        part = self.path.with_name(self.path.name + ".part")
+        f = h5py.File(part, "w", libver=_LIBVER, rdcc_nbytes=_CHUNK_CACHE_BYTES)
         self._file = f
         try:
             f.attrs["format"] = FORMAT
@@ -289,13 +306,17 @@ class RunWriter:
             group = f.create_group("static")
             for name, arr in static_arrays.items():
                 group.create_dataset(name, data=arr)
-            self._ds = {g: {} for g in _GROUPS}
+            self._ds = {g: {} for g in (*_GROUPS, HOST)}
             for g, fields, lead in (
                 ("scalars", self._scalars, ()),
                 ("grains", self._grains, (n_grains,)),
                 ("walls", self._walls, ()),
+                (HOST, self._host, ()),
             ):
                 group = f.create_group(g)
+                if g == HOST:
+                    for key, value in host_attrs.items():
+                        group.attrs[key] = value
                 for name, (tail, dtype) in fields.items():
                     row = lead + tail
                     rows = _step_chunk_rows(math.prod(row) * dtype.itemsize)
@@ -312,9 +333,11 @@ class RunWriter:
                 )
             f.flush()
             f.swmr_mode = True
+            os.replace(part, self.path)
         except BaseException:
             f.close()
             self._file = None
+            part.unlink(missing_ok=True)
             raise
 
     # -- properties
@@ -337,7 +360,8 @@ class RunWriter:
         if self._finished:
             raise RuntimeError(f"{self.path}: run already finished")
 
-    def append_step(self, *, scalars: dict, grains: dict, contacts: dict, walls: dict) -> int:
+    def append_step(self, *, scalars: dict, grains: dict, contacts: dict, walls: dict,
+                    host: dict | None = None) -> int:
         """Write one step and make it complete.
 
         Parameters
@@ -346,6 +370,8 @@ class RunWriter:
             One entry per declared field of the group, with the declared shape (contact
             fields: ``(n_contacts, *tail)``, the same ``n_contacts`` for all of them).
             Values are cast to the declared dtype (same-kind casts only).
+        host : dict of str to float, optional
+            One value per declared host field (wall times), stored apart from the data.
 
         Returns
         -------
@@ -361,7 +387,11 @@ class RunWriter:
             When the writer is closed or the run already finished.
         """
         self._require_open()
-        data = {g: {} for g in _GROUPS}
+        data = {g: {} for g in (*_GROUPS, HOST)}
+        host = {} if host is None else host
+        _check_keys(host, self._host, "host")
+        for name, (_, dtype) in self._host.items():
+            data[HOST][name] = _as_field(host[name], (), dtype, f"host field {name!r}")
         _check_keys(scalars, self._scalars, "scalars")
         _check_keys(grains, self._grains, "grains")
         _check_keys(contacts, self._contacts, "contacts")
@@ -388,7 +418,7 @@ class RunWriter:
         # 1. The data, at positions derived from the complete steps only (a write cut
         #    short by an error is overwritten by the next step).  Datasets only grow:
         #    rows past the complete steps are ignored by readers.
-        for g in ("scalars", "grains", "walls"):
+        for g in ("scalars", "grains", "walls", HOST):
             for name, arr in data[g].items():
                 ds = self._ds[g][name]
                 if ds.shape[0] < k + 1:
@@ -412,6 +442,22 @@ class RunWriter:
         self._counter.flush()
         self._n_complete, self._n_rows = k + 1, stop
         return k
+
+    def read_step(self, k: int) -> dict:
+        """Complete step `k` as read back from the file (`RunFile.step`'s layout, without
+        the host fields): what a run continues from, so that a run and its resumption
+        start each step from the same stored values."""
+        if self._file is None:
+            raise RuntimeError(f"{self.path}: run writer is closed")
+        if not 0 <= k < self._n_complete:
+            raise IndexError(f"step {k} is not complete ({self._n_complete} steps)")
+        lo, hi = int(self._offsets[k]), int(self._offsets[k + 1])
+        return {
+            "grains": {name: ds[k] for name, ds in self._ds["grains"].items()},
+            "contacts": {name: ds[lo:hi] for name, ds in self._ds["contacts"].items()},
+            "walls": {name: ds[k] for name, ds in self._ds["walls"].items()},
+            "scalars": {name: ds[k] for name, ds in self._ds["scalars"].items()},
+        }
 
     def finish(self, status: str, reason: str = "") -> None:
         """Record how the run ended, durably (the file stays open until `close`).
@@ -579,11 +625,12 @@ class RunFile:
             raise InputError(
                 f"{self.path}: missing or invalid 'format_version' attribute"
             ) from None
-        if version != FORMAT_VERSION:
+        if version not in READ_VERSIONS:
             raise InputError(
                 f"{self.path}: unsupported run-file format_version {version} "
-                f"(this gemlab reads version {FORMAT_VERSION})"
+                f"(this gemlab reads versions {', '.join(map(str, READ_VERSIONS))})"
             )
+        self.format_version = version
 
     def _read(self, clean: bool) -> None:
         f = self._file
@@ -593,7 +640,8 @@ class RunFile:
         if n < 0:
             raise InputError(f"{self.path}: corrupted run file (n_complete = {n})")
         self._ds = {}
-        for g in _GROUPS:
+        groups = (*_GROUPS, HOST) if HOST in f else _GROUPS
+        for g in groups:
             self._ds[g] = {}
             for name, obj in f[g].items():
                 if isinstance(obj, h5py.Dataset):
@@ -603,8 +651,8 @@ class RunFile:
         offsets_ds = f["index/contact_offsets"]
         if not clean:
             offsets_ds.refresh()
-        for g in ("scalars", "grains", "walls"):
-            for ds in self._ds[g].values():
+        for g in ("scalars", "grains", "walls", HOST):
+            for ds in self._ds.get(g, {}).values():
                 n = min(n, ds.shape[0])
         offsets = np.asarray(offsets_ds[: n + 1], dtype=np.int64)
         n = min(n, offsets.shape[0] - 1)
@@ -638,9 +686,13 @@ class RunFile:
         }
         self.scene_text = f["scene"].asstr()[()]
         self.static = {name: ds[()] for name, ds in f["static"].items()}
-        self.fields = {g: list(self._ds[g]) for g in _GROUPS}
+        self.host = ({key: (v.item() if isinstance(v, np.generic) else v)
+                      for key, v in f[HOST].attrs.items()} if HOST in f else {})
+        self.fields = {g: list(self._ds[g]) for g in self._ds}
         columns = {"step": np.arange(n, dtype=np.int64)}
         for name, ds in self._ds["scalars"].items():
+            columns[name] = ds[:n]
+        for name, ds in self._ds.get(HOST, {}).items():
             columns[name] = ds[:n]
         self.steps = pd.DataFrame(columns, index=pd.RangeIndex(n))
 
@@ -758,6 +810,38 @@ class RunFile:
             )
         stop = int(self.contact_offsets[-1]) if group == "contacts" else self.n_steps
         return self._ds[group][name][:stop]
+
+    def digest(self) -> str:
+        """SHA-256 of everything the run file holds outside the ``host`` group, as
+        ``"sha256:<hex>"``: the attributes, scene, status and reason, and every dataset over
+        the complete steps (each with its name, dtype and shape). Two runs of one scene,
+        seed and solver on one machine have the same digest; a resumed run has the digest
+        of the run that was never interrupted."""
+        import hashlib
+        self._require_open()
+        f = self._file
+        h = hashlib.sha256()
+
+        def add(name: str, value) -> None:
+            arr = np.ascontiguousarray(np.asarray(value))
+            h.update(f"{name}|{arr.dtype.str}|{arr.shape}|".encode())
+            h.update(arr.tobytes() if arr.dtype.kind != "O" else repr(arr.tolist()).encode())
+
+        for key in sorted(f.attrs):
+            add(f"attr/{key}", f.attrs[key])
+        add("scene", self.scene_text.encode("utf-8"))
+        add("status", self.status.encode())
+        add("reason", self.reason.encode())
+        add("index/n_complete", np.int64(self.n_steps))
+        add("index/contact_offsets", self.contact_offsets)
+        for name in sorted(f["static"]):
+            add(f"static/{name}", f["static"][name][()])
+        rows = int(self.contact_offsets[-1])
+        for g in _GROUPS:
+            stop = rows if g == "contacts" else self.n_steps
+            for name in sorted(self._ds[g]):
+                add(f"{g}/{name}", self._ds[g][name][:stop])
+        return "sha256:" + h.hexdigest()
 
     def close(self) -> None:
         """Close the file; idempotent."""

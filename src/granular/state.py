@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from granular import packing as packing_mod
+from granular.contact.kernels import reset_forces
 from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
 from granular.scene import Scene
@@ -32,7 +33,11 @@ class State:
     (logarithmic, compression positive) [-]; step: loading steps completed; centre: (2,)
     centre of the boundary at the start, the origin of Eq. 16 and 19 [cm]; water: None for a
     dry scene, else (Kw [dyn/cm^2], A_solid [cm^2], V_ref [cm^2] the void area where u = 0,
-    NaN while drained, u [dyn/cm^2] the pore pressure).
+    NaN while drained, u [dyn/cm^2] the pore pressure); friction: the law the contact forces
+    obey ("test" or "preparation", None before the first step), so that a solver resets
+    them only when the law changes; v: (N, 2) velocities [cm/s], om: (N,) angular
+    velocities [rad/s] and wall_vel: (4,) wall velocities [cm/s] of the time-stepping
+    solvers (None: at rest, and for GEM, which has none).
     """
     x: np.ndarray
     w: np.ndarray
@@ -47,6 +52,10 @@ class State:
     centre: np.ndarray
     water: np.ndarray | None = None
     period: np.ndarray = None  # (Lx, Ly) of a periodic box [cm], zeros when there is none
+    friction: str | None = None
+    v: np.ndarray | None = None
+    om: np.ndarray | None = None
+    wall_vel: np.ndarray | None = None
 
     def __post_init__(self):
         if self.period is None:
@@ -273,6 +282,67 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
     hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == mine)
     p.ft[:p.n][hit] = ft[pos[hit]]
     return st
+
+
+def restore_state(scene: Scene, static: dict, data: dict, friction: str) -> State:
+    """The state a run goes on from after a recorded step, exactly: what `--resume` starts
+    from, and what every run starts its next step from (gemlab.api.run), so that a resumed
+    run is the uninterrupted one bit for bit.
+
+    static: the run file's static data (r, boundary, centre, box, period); data: one
+    complete step as `RunFile.step` or `RunWriter.read_step` returns it, written by
+    `granular.record.measure`; friction: the law of that step ("test" or "preparation").
+
+    NOTE: the pair list is rebuilt from the recorded positions and the recorded tangential
+    forces are matched to it by (i, j); geometry and normal forces are computed again from
+    the positions (they are functions of them), and the law's limits are applied to the
+    tangential forces. A recorded state therefore goes on as the in-memory one would, up to
+    rounding, and the run and its resumption go on identically.
+    """
+    g, walls, sc, contacts = data["grains"], data["walls"], data["scalars"], data["contacts"]
+    r = np.asarray(static["r"], float)
+    kin = np.asarray(static["boundary"], bool)
+    N = len(r)
+    x = np.array(g["x"], dtype=float)
+    w = np.array(g["w"], dtype=float) if "w" in g else np.zeros(N)
+    box = np.array(static["box"], dtype=float)
+    period = np.array(static["period"], dtype=float)
+    has_walls = scene.boundary.kind == "walls"
+    wall_pos = np.array(walls["position"], dtype=float) if has_walls else box.copy()
+    body = np.zeros_like(x)
+    if scene.body_force is not None:
+        body[:, 1] = -scene.body_force.weight_per_area * math.pi * r * r
+        body[kin] = 0.0
+    water = None
+    if scene.pore_water is not None:
+        solid = math.pi * float(np.sum(r[~kin] ** 2))
+        water = np.array([scene.pore_water.bulk_modulus, solid, float(sc["v_ref"]),
+                          float(sc["u"])])
+    law = law_table(scene, friction)
+    skin = scene.solver.skin or default_skin(r)
+    pairs = rebuild(None, x, r, wall_pos, N_WALLS if has_walls else 0, skin, law,
+                    period if period[0] > 0 else None)
+    if contacts and "ft" in contacts:
+        keys = np.asarray(contacts["i"], np.int64) * (N + 4) + np.asarray(contacts["j"],
+                                                                            np.int64)
+        ft = np.asarray(contacts["ft"], float)
+        order = np.argsort(keys, kind="stable")
+        keys, ft = keys[order], ft[order]
+        mine = pairs.keys(N)
+        pos = np.searchsorted(keys, mine)
+        hit = (pos < len(keys)) & (keys[np.minimum(pos, max(len(keys) - 1, 0))] == mine) \
+            if len(keys) else np.zeros(len(mine), bool)
+        pairs.ft[:pairs.n][hit] = ft[pos[hit]]
+        reset_forces(pairs.delta, pairs.j, pairs.n, N, law, pairs.fn, pairs.ft)
+    state = State(x, w, r, kin, body, wall_pos, has_walls, pairs,
+                  np.array([float(sc["eps_x"]), float(sc["eps_y"])]), int(sc["loading_step"]),
+                  np.array(static["centre"], dtype=float), water, period, friction)
+    if "v" in g:
+        state.v = np.array(g["v"], dtype=float)
+        state.om = np.array(g["om"], dtype=float)
+        state.wall_vel = (np.array(walls["velocity"], dtype=float) if "velocity" in walls
+                          else np.zeros(N_WALLS))
+    return state
 
 
 def _without_from_run(scene: Scene) -> Scene:

@@ -20,8 +20,8 @@ def test_two_disc_collision_lasts_the_analytic_contact_time_and_rebounds_elastic
     s, st, sol = _dem("damping = \"none\"\nsafety = 0.01\n", [[1.99, 2.0], [3.01, 2.0]],
                       [0.5, 0.5])
     v0 = 10.0                                       # [cm/s], head on
-    sol.v[0] = (v0, 0.0)
-    sol.v[1] = (-v0, 0.0)
+    st.v[0] = (v0, 0.0)
+    st.v[1] = (-v0, 0.0)
     inside, seen = 0, False
     for _ in range(20_000):
         sol.advance_inplace(st, 1)
@@ -34,8 +34,8 @@ def test_two_disc_collision_lasts_the_analytic_contact_time_and_rebounds_elastic
     tc = math.pi * math.sqrt(m_eff / 1e8)            # half period of the linear spring
     assert abs(inside * sol.dt - tc) <= 2 * sol.dt   # within the time resolution
     assert abs(inside * sol.dt / tc - 1) < 0.01
-    np.testing.assert_allclose(sol.v[:, 0], [-v0, v0], rtol=1e-4)
-    np.testing.assert_allclose(sol.v[:, 1], 0.0, atol=1e-9)
+    np.testing.assert_allclose(st.v[:, 0], [-v0, v0], rtol=1e-4)
+    np.testing.assert_allclose(st.v[:, 1], 0.0, atol=1e-9)
 
 
 def test_damped_disc_settles_on_the_bottom_wall_to_weight_over_kn():
@@ -74,12 +74,12 @@ def test_energy_is_conserved_without_damping():
     xs = np.array([[1.0 + 1.1 * i, 1.0 + 1.1 * j] for i in range(4) for j in range(4)])
     s, st, sol = _dem("damping = \"none\"\nsafety = 0.02\n", xs, np.full(16, 0.5),
                       box=(0.4, 4.9, 0.4, 4.9), phi=0.0, phi_w=0.0)
-    sol.v[:] = rng.normal(0.0, 20.0, (16, 2))
+    st.v[:] = rng.normal(0.0, 20.0, (16, 2))
 
     def energy():
         p = st.pairs
-        kin = 0.5 * np.sum(sol.m[:, None] * sol.v ** 2) + \
-            0.5 * np.sum(0.5 * sol.m * st.r ** 2 * sol.om ** 2)
+        kin = 0.5 * np.sum(sol.m[:, None] * st.v ** 2) + \
+            0.5 * np.sum(0.5 * sol.m * st.r ** 2 * st.om ** 2)
         el = np.sum(np.where(p.delta[:p.n] > 0, 0.5 * p.fn[:p.n] ** 2 / 1e8, 0.0))
         return kin + el
     sol.advance_inplace(st, 1)
@@ -220,8 +220,8 @@ def test_two_discs_collide_through_the_periodic_boundary():
                  extra="density = 2.53\n[dem]\ndamping = \"none\"\nsafety = 0.01\n")
     assert st.periodic and st.pairs.n == 1
     sol = DEMSolver(s, st)
-    sol.v[0] = (-10.0, 0.0)          # towards each other through x = 0
-    sol.v[1] = (10.0, 0.0)
+    st.v[0] = (-10.0, 0.0)          # towards each other through x = 0
+    st.v[1] = (10.0, 0.0)
     inside, seen = 0, False
     for _ in range(20_000):
         sol.advance_inplace(st, 1)
@@ -232,7 +232,7 @@ def test_two_discs_collide_through_the_periodic_boundary():
             break
     tc = math.pi * math.sqrt(sol.m[0] / 2 / 1e8)
     assert abs(inside * sol.dt / tc - 1) < 0.01
-    np.testing.assert_allclose(sol.v[:, 0], [10.0, -10.0], rtol=1e-4)
+    np.testing.assert_allclose(st.v[:, 0], [10.0, -10.0], rtol=1e-4)
 
 
 def test_a_perturbed_periodic_crystal_relaxes_to_the_exact_stress_and_gem_agrees():

@@ -113,7 +113,7 @@ def _four_cycle_state(guard, max_iter):
     step = LoadStep(1, 68, "undrained_shear", d["M"], d["stress_mode"], d["target"],
                     np.zeros(2), "test", False, True)
     solver = GEMSolver(scene)
-    solver._law_key = "test"  # the forces already obey the test law
+    st.friction = "test"  # the forces already obey the test law
     return solver, st, step
 
 

@@ -176,7 +176,7 @@ def test_empty_field_sets_and_zero_steps(tmp_path):
         np.testing.assert_array_equal(run.contact_offsets, [0, 0, 0, 0])
     with h5py.File(path, "r") as f:
         assert set(f) == {"scene", "status", "reason", "index", "static",
-                          "scalars", "grains", "contacts", "walls"}
+                          "scalars", "grains", "contacts", "walls", "host"}
 
 
 def test_append_validation(tmp_path):
@@ -316,7 +316,7 @@ def test_unknown_format_version(tmp_path):
     write_run(path, 1)
     with h5py.File(path, "a") as f:
         f.attrs["format_version"] = FORMAT_VERSION + 1
-    with pytest.raises(InputError, match="format_version 2"):
+    with pytest.raises(InputError, match=f"format_version {FORMAT_VERSION + 1}"):
         open_run(path)
 
 
