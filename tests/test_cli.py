@@ -60,8 +60,40 @@ def test_info_and_check(small):
     scene, out, _ = small
     res = gemlab("info", out)
     assert res.returncode == 0 and "status: complete" in res.stdout
+    out_text = res.stdout
+    assert "progress: 5 steps recorded, 5 loading steps done of 5 (100%)" in out_text
+    for dep in ("gemlab 0.1.0", "numpy ", "numba ", "h5py ", "scipy ", "python "):
+        assert dep in out_text
+    assert "content digest: sha256:" in out_text and "hostname" in out_text
+    assert 'name = "isotropic_paper"' in out_text          # the scene text itself
     res = gemlab("check", scene)
     assert res.returncode == 0 and "40 discs" in res.stdout
+
+
+def test_info_says_interrupted_at_step_k_and_failed_with_the_reason(small, tmp_path):
+    """A run file cut short (its writer never finished) and a failed one, made with the
+    writer directly: info names the step reached and the reason."""
+    import numpy as np
+    from granular.runfile import RunWriter
+    for status in ("running", "failed"):
+        f = tmp_path / f"{status}.h5"
+        w = RunWriter(f, scene_text="x = 1", attrs={"solver": "gem-jacobi", "total_steps": 9},
+                      n_grains=1, scalar_fields={"loading_step": np.int64}, grain_fields={},
+                      contact_fields={}, wall_fields={}, static={})
+        for k in range(3):
+            w.append_step(scalars={"loading_step": k + 1}, grains={}, contacts={}, walls={})
+        if status == "failed":
+            w.finish("failed", "loading step 4: not converged after 12 iterations")
+        w.close()
+        res = gemlab("info", f)
+        assert res.returncode == 0, res.stderr
+        if status == "running":
+            assert "status: interrupted at loading step 3 of 9" in res.stdout
+            assert "--resume" in res.stdout
+        else:
+            assert ("status: failed after loading step 3 of 9: loading step 4: not converged"
+                    in res.stdout)
+        assert "progress: 3 steps recorded, 3 loading steps done of 9 (33%)" in res.stdout
 
 
 def test_pack_round_trip(small, tmp_path):

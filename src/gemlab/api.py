@@ -22,7 +22,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from granular import energy, guards, record
-from granular.errors import GemlabError, InputError
+from granular.errors import GemlabError, InputError, RunFileError
 from granular.protocols import programme
 from granular.runfile import RunWriter, open_run
 from granular.scene import Scene, load_scene
@@ -182,10 +182,6 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     return out
 
 
-class RunFileError(GemlabError):
-    """The run file cannot be written (disk full, read-only): the steps before stay."""
-
-
 def _append(writer, out, rec, step_no) -> int:
     try:
         return writer.append_step(**rec)
@@ -193,17 +189,19 @@ def _append(writer, out, rec, step_no) -> int:
         n = writer.n_steps
         raise RunFileError(f"{out}: cannot write loading step {step_no} "
                            f"({_os_reason(e)}); the {n} step{'s' if n != 1 else ''} "
-                           "recorded before it stay readable") from None
+                           "recorded before it stay readable", broken=writer.broken) from None
 
 
 def _os_reason(e: OSError) -> str:
     import errno
-    text = e.strerror or str(e)
+    text = " ".join((e.strerror or str(e)).split())
+    if len(text) > 200:
+        text = text[:197] + "..."
     if getattr(e, "errno", None) in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
-        return f"the disk is full: {text}"
+        return f"the disk is full: {os.strerror(e.errno)}"
     if getattr(e, "errno", None) in (errno.EROFS, errno.EACCES, errno.EPERM):
-        return f"the file became read-only: {text}"
-    return " ".join(text.split())
+        return f"the file became read-only: {os.strerror(e.errno)}"
+    return text
 
 
 def _finish_quietly(writer, status, reason) -> None:

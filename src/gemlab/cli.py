@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from granular.errors import GemlabError, InputError
+from granular.errors import GemlabError, InputError, RunFileError
 
 EXAMPLES = {
     "run": "examples:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5\n"
@@ -156,6 +156,14 @@ def main(argv=None) -> int:
     except InputError as e:
         sys.stderr.write(f"gemlab: {e}\n")
         return 2
+    except RunFileError as e:
+        sys.stderr.write(f"gemlab: {e}\n")
+        if e.broken:  # HDF5 would crash in its exit clean-up of the file it failed to write
+            import os
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(1)
+        return 1
     except GemlabError as e:
         sys.stderr.write(f"gemlab: {e}\n")
         return 1

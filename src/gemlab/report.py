@@ -202,16 +202,35 @@ def cyclic_report(run_path, out_dir, seeds: list[dict] | None = None) -> dict:
     """Write the figures, Table 2 and summary.md of a cyclic run; returns the key numbers.
 
     seeds: rows of `gemlab.paper.seed_outcome` for every seed of the preparation (this
-    run's included); summary.md then gives the onset of each."""
+    run's included); summary.md then gives the onset of each.
+
+    The report is made in a hidden folder beside `out_dir` and moved into it once whole:
+    a report that fails half way leaves nothing behind."""
+    import os
+    import shutil
+    import tempfile
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    plt = _plt()
+    if not out.parent.exists():
+        raise InputError(f"{out}: folder {out.parent} does not exist")
+    stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+    try:
+        numbers = _cyclic_report(run_path, stage, seeds)
+        out.mkdir(parents=True, exist_ok=True)
+        for f in sorted(stage.iterdir()):
+            os.replace(f, out / f.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return numbers
+
+
+def _cyclic_report(run_path, out: Path, seeds) -> dict:
     with open_run(run_path) as rf:
         if rf.n_steps < 3:
             raise InputError(f"{run_path}: {rf.n_steps} complete steps; a report needs a cyclic stage")
         d = cyclic_table(rf)
         sigma0 = d.attrs["sigma0"]
         ev = events(d)
+        plt = _plt()
         d.to_csv(out / "steps.csv", index=False)
         # Fig. 6 and 7
         fig, ax = plt.subplots(figsize=(6, 4.5))
@@ -307,7 +326,7 @@ def cyclic_report(run_path, out_dir, seeds: list[dict] | None = None) -> dict:
         if seeds:
             from gemlab.paper import seed_section
             text += "\n" + seed_section(seeds)
-        (out / "summary.md").write_text(text)
+        (out / "summary.md").write_text(text, encoding="utf-8", errors="backslashreplace")
     return numbers
 
 

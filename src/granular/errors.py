@@ -21,3 +21,13 @@ class SolverError(GemlabError):
 
 class ConvergenceError(SolverError):
     """A loading step did not reach F^t F <= a^2 (and the stress tolerance) within its cap."""
+
+
+class RunFileError(GemlabError):
+    """A run file that cannot be written (disk full, read-only file system): the steps
+    written before stay readable. `broken`: the failure was inside HDF5, which cannot then
+    close the file safely (granular.runfile.RunWriter.broken)."""
+
+    def __init__(self, message: str, broken: bool = False):
+        super().__init__(message)
+        self.broken = broken

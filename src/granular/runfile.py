@@ -85,6 +85,8 @@ _CHUNK_CACHE_BYTES = 8 * 1024 * 1024
 # The file format of HDF5 1.10, the oldest that supports SWMR (its "latest" format at
 # the time), pinned so that files stay readable by any HDF5 >= 1.10.
 _LIBVER = ("v110", "v110")
+# Room a step needs beyond twice its data before it is written (chunk allocation, metadata)
+_SPACE_MARGIN = 4 * 1024 * 1024
 
 
 class RunIndexError(InputError, IndexError):
@@ -115,6 +117,16 @@ def _decode(value) -> str:
     if isinstance(value, bytes | np.bytes_):
         return bytes(value).rstrip(b"\0").decode("utf-8", errors="replace")
     return str(value)
+
+
+def _errno_of(exc: BaseException) -> int:
+    """The errno of a failed write, from an OSError or HDF5's text ("errno = 28")."""
+    import errno
+    import re
+    if isinstance(exc, OSError) and exc.errno:
+        return exc.errno
+    m = re.search(r"errno = (\d+)", str(exc))
+    return int(m.group(1)) if m else errno.EIO
 
 
 def _check_name(name, what: str) -> str:
@@ -278,6 +290,7 @@ class RunWriter:
             static_arrays[_check_name(name, "static")] = arr
 
         self._file = None
+        self._broken = False
         self._n_complete = 0
         self._n_rows = 0  # contact rows of the complete steps
         self._finished = False
@@ -348,6 +361,14 @@ class RunWriter:
         return self._n_complete
 
     @property
+    def broken(self) -> bool:
+        """A write failed inside HDF5 (full disk, read-only file system): the steps before
+        it are on disk and readable, but the HDF5 library cannot close this file safely,
+        so `close` leaves it, and the process should end without HDF5's exit clean-up
+        (gemlab's command does, with os._exit)."""
+        return self._broken
+
+    @property
     def status(self) -> str:
         """Status recorded in the file (``running`` until `finish`)."""
         return _decode(self._status[0]) if self._file is not None else "closed"
@@ -355,6 +376,8 @@ class RunWriter:
     # -- writing
 
     def _require_open(self) -> None:
+        if self._broken:
+            raise RuntimeError(f"{self.path}: run writer is broken by a failed write")
         if self._file is None:
             raise RuntimeError(f"{self.path}: run writer is closed")
         if self._finished:
@@ -412,9 +435,34 @@ class RunWriter:
             data["contacts"][name] = _as_field(
                 arr, (n_contacts, *tail), dtype, f"contact field {name!r}"
             )
-        n_contacts = n_contacts or 0
-
+        self._check_space(data)
         k = self._n_complete
+        try:
+            return self._write_inplace(k, data)
+        except (OSError, RuntimeError) as exc:
+            # HDF5 reports a failed write() (full disk, quota, read-only file system) as
+            # RuntimeError or OSError; after it the library cannot be trusted with this
+            # file any more, so nothing else is written or flushed to it
+            self._broken = True
+            raise OSError(_errno_of(exc), _one_line(exc)) from None
+
+    def _check_space(self, data: dict) -> None:
+        """Refuse a step the disk has no room for, before writing any of it (the file then
+        stays whole and closable): OSError(ENOSPC)."""
+        import errno
+        need = sum(np.asarray(a).nbytes for g in data.values() for a in g.values())
+        need = 2 * need + _SPACE_MARGIN
+        try:
+            st = os.statvfs(self.path.parent)
+        except OSError:
+            return
+        free = st.f_bavail * st.f_frsize
+        if free < need:
+            raise OSError(errno.ENOSPC, f"No space left on device ({free} bytes free, a step "
+                                        f"needs about {need})")
+
+    def _write_inplace(self, k: int, data: dict) -> int:
+        n_contacts = next((a.shape[0] for a in data["contacts"].values()), 0)
         # 1. The data, at positions derived from the complete steps only (a write cut
         #    short by an error is overwritten by the next step).  Datasets only grow:
         #    rows past the complete steps are ignored by readers.
@@ -480,6 +528,9 @@ class RunWriter:
     def close(self) -> None:
         """Flush and close the file; idempotent.  Without `finish` the status stays
         ``running``, which readers take for a run that was cut short."""
+        if self._file is not None and self._broken:
+            self._file = None  # see `broken`: the library is not asked to write again
+            return
         if self._file is not None:
             try:
                 self._file.flush()
@@ -550,14 +601,84 @@ def _open_h5(path: Path) -> tuple[h5py.File, bool]:
         return h5py.File(path, "r"), True
     except Exception as exc:
         first_error = _one_line(exc)
-    if "truncated file" in first_error:
-        raise InputError(f"{path}: truncated HDF5 file ({first_error})")
+    truncated = "truncated file" in first_error
+    if not _open_for_writing(path):
+        # closed by its writer, yet unreadable: damaged after the fact (a cut copy, ...)
+        if truncated:
+            raise InputError(f"{path}: truncated HDF5 file ({first_error})")
+        raise InputError(f"{path}: corrupted HDF5 file ({first_error})")
+    if os.environ.get(_PROBE_ENV) != "1":
+        _probe(path, "truncated HDF5 file" if truncated else "corrupted or incomplete HDF5 file")
     try:
         # A file whose SWMR writer still runs or was killed: only SWMR read opens it.
-        return h5py.File(path, "r", swmr=True), False
+        f = h5py.File(path, "r", swmr=True)
     except Exception:
+        if truncated:
+            raise InputError(f"{path}: truncated HDF5 file ({first_error})") from None
         # E.g. a writer killed before its first step could be made crash-safe.
         raise InputError(f"{path}: corrupted or incomplete HDF5 file ({first_error})") from None
+    if truncated:
+        # NOTE: a writer that a full disk stopped leaves a file shorter than its superblock
+        # says; its complete steps are on disk (checked by _check_data_on_disk). Any other
+        # truncated file is refused.
+        try:
+            running = _decode(f["status"][0]) == "running"
+        except Exception:
+            running = False
+        if not running:
+            f.close()
+            raise InputError(f"{path}: truncated HDF5 file ({first_error})")
+    return f, False
+
+
+def _open_for_writing(path: Path) -> bool:
+    """Whether the superblock (version 2 or later, at the start of the file) has its file
+    consistency flags set: a writer opened the file and never closed it (killed, crashed,
+    still running, or stopped by a full disk)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(12)
+    except OSError:
+        return False
+    return len(head) == 12 and head[:8] == b"\x89HDF\r\n\x1a\n" and head[8] >= 2 \
+        and head[11] != 0
+
+
+_PROBE_ENV = "GEMLAB_RUNFILE_PROBE"
+#: Longest a probe of a file that was not closed cleanly may take [s].
+PROBE_SECONDS = 10.0
+
+
+def _probe(path: Path, what: str) -> None:
+    """Open a file that was not closed cleanly in a child process first, with a time limit.
+
+    NOTE: HDF5's SWMR reader takes data missing past the end of a file for data a live
+    writer has not written yet, and waits for it without end (a file cut to 97 bytes
+    did). A file killed while written is whole up to its last flush and opens at once; a
+    truncated or corrupted one may not, and only a separate process can be stopped.
+    """
+    import subprocess
+    import sys
+    code = ("import sys\n"
+            "from granular.errors import InputError\n"
+            "from granular.runfile import open_run\n"
+            "try:\n"
+            "    open_run(sys.argv[1]).close()\n"
+            "except InputError as e:\n"
+            "    sys.stderr.write(str(e))\n"
+            "    sys.exit(2)\n")
+    env = {**os.environ, _PROBE_ENV: "1"}
+    try:
+        res = subprocess.run([sys.executable, "-c", code, str(path)], env=env,
+                             capture_output=True, text=True, timeout=PROBE_SECONDS)
+    except subprocess.TimeoutExpired:
+        raise InputError(f"{path}: {what} (reading it does not end: HDF5 waits for data past "
+                         "the end of the file)") from None
+    if res.returncode == 2:
+        raise InputError(_one_line(res.stderr))
+    if res.returncode != 0:
+        last = res.stderr.strip().splitlines()[-1:] or ["no message"]
+        raise InputError(f"{path}: {what} ({_one_line(last[0])})")
 
 
 class RunFile:

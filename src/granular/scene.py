@@ -53,7 +53,8 @@ class _Table:
             if not math.isfinite(v):
                 self.fail(key, f"must be finite, got {v}")
         elif kind is int:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or int(v) != v:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                    (isinstance(v, float) and not math.isfinite(v)) or int(v) != v:
                 self.fail(key, f"expected a whole number, got {_show(v)}")
             v = int(v)
         elif kind is str:
