@@ -26,7 +26,7 @@ from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, SolverError
 # a contact overlapping by more than OVERLAP_MAX of its smaller radius: the release has
 # diverged (SolverError); the bound every run checks after each step (granular.guards)
-from granular.guards import OVERLAP_MAX
+from granular.guards import OVERLAP_MAX, largest_overlap
 from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.boundary import step_boundary
@@ -195,18 +195,13 @@ class GEMSolver:
             bad = int(np.argmax(~np.isfinite(state.x).all(axis=1)))
             raise SolverError(f"loading step {state.step + 1}: the release diverged after "
                               f"{total} iterations: grain {bad}'s position is not finite")
-        a = p.active()
-        if not a.size:
-            return
-        i, j = p.i[a], p.j[a]
-        rj = np.where(j < state.n, state.r[np.minimum(j, state.n - 1)], np.inf)
-        share = p.delta[a] / np.minimum(state.r[i], rj)
-        c = int(np.argmax(share))
-        if share[c] > OVERLAP_MAX:
-            other = f"grain {int(j[c])}" if j[c] < state.n else f"wall {int(j[c]) - state.n}"
+        c, share = largest_overlap(state)
+        if share > OVERLAP_MAX:
+            i, j = int(p.i[c]), int(p.j[c])
+            other = f"grain {j}" if j < state.n else f"wall {j - state.n}"
             raise SolverError(
                 f"loading step {state.step + 1}: the release diverged after {total} "
-                f"iterations: grain {int(i[c])} overlaps {other} by {share[c]:.3g} of the "
+                f"iterations: grain {i} overlaps {other} by {share:.3g} of the "
                 f"smaller radius (alpha = {self.scene.solver.alpha:g}; lower solver.alpha)")
 
     def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,

@@ -115,24 +115,12 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
         opened = _reopen(scene, out, steps)
         if opened is None:  # complete already
             return out
-        writer, state, done, static = opened
-        solver = make_solver(scene, state)
     else:
         if out.exists() and not overwrite and not resume:
             raise InputError(f"{out}: run file exists (pass --overwrite to replace it, or "
                              "--resume to go on with it)")
-        state = initial_state(scene)
-        solver = make_solver(scene, state)
-        attrs = _attrs(scene, solver, state, total)
-        decl = record.fields(scene, state)
-        static = decl["static"]
-        # the file says "running" until finish(): a crash never leaves it looking complete
-        try:
-            writer = RunWriter(out, scene_text=scene.text, attrs=attrs, host_attrs=_host(),
-                               **decl)
-        except OSError as e:
-            raise InputError(f"{out}: cannot create the run file ({e.strerror or e})") from None
-        done = 0
+        opened = _create(scene, out, total)
+    writer, state, done, static, solver = opened
     bar = tqdm(total=total, initial=done, unit="step", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, desc=scene.name)
     try:
@@ -223,8 +211,8 @@ def _attrs(scene, solver, state, total) -> dict:
 
 
 def _reopen(scene, out: Path, steps):
-    """The run file `out` made ready to go on: (writer, state, loading steps done, static),
-    or None when the run is complete. The complete steps are copied to a new file beside
+    """The run file `out` made ready to go on: (writer, state, loading steps done, static,
+    solver), or None when the run is complete. The complete steps are copied to a new file beside
     it, which replaces it when the copy is whole; a kill during the copy leaves `out` as it
     was."""
     from granular.runfile import HOST
@@ -239,16 +227,10 @@ def _reopen(scene, out: Path, steps):
         if rf.format_version < 2 or "loading_step" not in rf.fields["scalars"]:
             raise InputError(f"{out}: --resume: the run file was written by an older gemlab "
                              "that did not keep what a run goes on from")
-        if rf.n_steps == 0:
+        if rf.n_steps == 0:  # killed before its first step: started again
             rf.close()
             out.unlink()
-            return _fresh(scene, out, steps)
-        have = {key: rf.attrs.get(key) for key in ("solver", "solver_kind", "scene_name")}
-        want_solver = {"gem": f"gem-{scene.solver.method}", "dem": "dem-leapfrog",
-                       "pymunk": "pymunk"}[scene.solver.name]
-        if have["solver"] != want_solver:
-            raise InputError(f"{out}: --resume: the run file is a {have['solver']} run, this "
-                             f"one would be {want_solver}")
+            return _create(scene, out, len(steps))
         vers = _versions()
         changed = [f"{k} {rf.attrs.get(k)} -> {v}" for k, v in vers.items()
                    if rf.attrs.get(k) != v]
@@ -264,6 +246,10 @@ def _reopen(scene, out: Path, steps):
                              f"were done, the scene has {len(steps)}")
         static = dict(rf.static)
         state = restore_state(scene, static, last, steps[done - 1].friction)
+        solver = make_solver(scene, state)
+        if rf.attrs.get("solver") != solver.name:
+            raise InputError(f"{out}: --resume: the run file is a {rf.attrs.get('solver')} "
+                             f"run, this one would be {solver.name}")
         decl = record.fields(scene, state)
         for g, key in (("scalars", "scalar_fields"), ("grains", "grain_fields"),
                        ("contacts", "contact_fields"), ("walls", "wall_fields")):
@@ -279,25 +265,30 @@ def _reopen(scene, out: Path, steps):
         writer = RunWriter(tmp, scene_text=rf.scene_text, attrs=dict(rf.attrs),
                            host_attrs=host, **decl)
         try:
-            host_ds = rf._ds.get(HOST, {})
+            host_fields = {name: rf.field(HOST, name) for name in rf.fields.get(HOST, [])}
             for k in range(n):
-                data = rf.step(k)
-                writer.append_step(**data, host={name: ds[k] for name, ds in host_ds.items()})
+                writer.append_step(**rf.step(k),
+                                   host={name: v[k] for name, v in host_fields.items()})
         except BaseException:
             writer.close()
             tmp.unlink(missing_ok=True)
             raise
     os.replace(tmp, out)  # the copy is whole: it becomes the run file
     writer.path = out
-    return writer, state, done, static
+    return writer, state, done, static, solver
 
 
-def _fresh(scene, out, steps):
-    """An empty run file (killed before its first step) is started again."""
+def _create(scene, out: Path, total: int):
+    """A new run file for the scene, from its initial state: (writer, state, 0 loading
+    steps done, static, solver). The file says "running" until finish(): a crash never
+    leaves it looking complete."""
     state = initial_state(scene)
     solver = make_solver(scene, state)
     decl = record.fields(scene, state)
-    writer = RunWriter(out, scene_text=scene.text, attrs=_attrs(scene, solver, state,
-                                                                 len(steps)),
-                       host_attrs=_host(), **decl)
-    return writer, state, 0, decl["static"]
+    try:
+        writer = RunWriter(out, scene_text=scene.text,
+                           attrs=_attrs(scene, solver, state, total), host_attrs=_host(),
+                           **decl)
+    except OSError as e:
+        raise InputError(f"{out}: cannot create the run file ({e.strerror or e})") from None
+    return writer, state, 0, decl["static"], solver

@@ -64,16 +64,10 @@ def check_state(state, step: int, energy_scalars: dict | None = None) -> None:
         k = _first_bad(arr)
         if k is not None:
             raise GuardError(f"{where}: contact {_pair(p, k, N)}'s {name} is not finite")
-    act = p.active()
-    if act.size:
-        i, j = p.i[act], p.j[act]
-        rj = np.where(j < N, state.r[np.minimum(j, N - 1)], np.inf)
-        share = p.delta[act] / np.minimum(state.r[i], rj)
-        c = int(np.argmax(share))
-        if share[c] > OVERLAP_MAX:
-            raise GuardError(f"{where}: contact {_pair(p, int(act[c]), N)} overlaps by "
-                             f"{share[c]:.3g} of the smaller radius (at most {OVERLAP_MAX:g}): "
-                             "the solver has diverged")
+    c, share = largest_overlap(state)
+    if share > OVERLAP_MAX:
+        raise GuardError(f"{where}: contact {_pair(p, c, N)} overlaps by {share:.3g} of the "
+                         f"smaller radius (at most {OVERLAP_MAX:g}): the solver has diverged")
     if energy_scalars is not None:
         e = energy_scalars
         work = abs(e["dW"]) + abs(e["dW_body"]) + abs(e.get("dW_water", 0.0))
@@ -88,6 +82,21 @@ def check_state(state, step: int, energy_scalars: dict | None = None) -> None:
                              f"nothing, {made / max(work + start, 1e-300):.3g} times its work "
                              f"in plus its stored energy (at most {ENERGY_GROWTH:g}): the "
                              "solver has diverged")
+
+
+def largest_overlap(state) -> tuple[int, float]:
+    """(pair index, share): the contact overlapping most, as a share of its smaller radius
+    (walls count as infinitely large); (-1, 0.0) when nothing touches."""
+    p = state.pairs
+    act = p.active()
+    if not act.size:
+        return -1, 0.0
+    N = state.n
+    i, j = p.i[act], p.j[act]
+    rj = np.where(j < N, state.r[np.minimum(j, N - 1)], np.inf)
+    share = p.delta[act] / np.minimum(state.r[i], rj)
+    c = int(np.argmax(share))
+    return int(act[c]), float(share[c])
 
 
 def _pair(p, c: int, N: int) -> str:

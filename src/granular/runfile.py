@@ -129,6 +129,17 @@ def _errno_of(exc: BaseException) -> int:
     return int(m.group(1)) if m else errno.EIO
 
 
+def _step_data(ds: dict, k: int, lo: int, hi: int) -> dict:
+    """Step `k` of the datasets `ds` ({group: {name: dataset}}), its contact rows lo:hi, as
+    `RunFile.step` returns it (the host group left out)."""
+    return {
+        "grains": {name: d[k] for name, d in ds["grains"].items()},
+        "contacts": {name: d[lo:hi] for name, d in ds["contacts"].items()},
+        "walls": {name: d[k] for name, d in ds["walls"].items()},
+        "scalars": {name: d[k] for name, d in ds["scalars"].items()},
+    }
+
+
 def _check_name(name, what: str) -> str:
     if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
         raise ValueError(f"{what} name {name!r} is not a valid dataset name")
@@ -500,12 +511,7 @@ class RunWriter:
         if not 0 <= k < self._n_complete:
             raise IndexError(f"step {k} is not complete ({self._n_complete} steps)")
         lo, hi = int(self._offsets[k]), int(self._offsets[k + 1])
-        return {
-            "grains": {name: ds[k] for name, ds in self._ds["grains"].items()},
-            "contacts": {name: ds[lo:hi] for name, ds in self._ds["contacts"].items()},
-            "walls": {name: ds[k] for name, ds in self._ds["walls"].items()},
-            "scalars": {name: ds[k] for name, ds in self._ds["scalars"].items()},
-        }
+        return _step_data(self._ds, k, lo, hi)
 
     def finish(self, status: str, reason: str = "") -> None:
         """Record how the run ended, durably (the file stays open until `close`).
@@ -894,12 +900,7 @@ class RunFile:
                 f"{self.path}: step {k_in} out of range (the run has {self.n_steps} complete steps)"
             )
         lo, hi = int(self.contact_offsets[k]), int(self.contact_offsets[k + 1])
-        return {
-            "grains": {name: ds[k] for name, ds in self._ds["grains"].items()},
-            "contacts": {name: ds[lo:hi] for name, ds in self._ds["contacts"].items()},
-            "walls": {name: ds[k] for name, ds in self._ds["walls"].items()},
-            "scalars": {name: ds[k] for name, ds in self._ds["scalars"].items()},
-        }
+        return _step_data(self._ds, k, lo, hi)
 
     def field(self, group: str, name: str) -> np.ndarray:
         """One field over all complete steps.

@@ -182,19 +182,43 @@ def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
         wall = np.zeros(N_WALLS)
         has_walls = False
         centre = x[kin].mean(axis=0)
-    body = np.zeros_like(x)
-    if scene.body_force is not None:
-        body[:, 1] = -scene.body_force.weight_per_area * math.pi * r * r
-        body[kin] = 0.0
     skin = scene.solver.skin or default_skin(r)
     law = law_table(scene, scene.stages[0].friction)
     pairs = rebuild(None, x, r, wall, N_WALLS if has_walls else 0, skin, law)
-    water = None
-    if scene.pore_water is not None:
-        solid = math.pi * float(np.sum(r[~kin] ** 2))
-        water = np.array([scene.pore_water.bulk_modulus, solid, np.nan, 0.0])
-    return State(x, np.zeros(len(r)), r, kin, body, wall, has_walls, pairs, np.zeros(2), 0,
-                 centre, water)
+    return State(x, np.zeros(len(r)), r, kin, _body_forces(scene, r, kin), wall, has_walls,
+                 pairs, np.zeros(2), 0, centre, _water(scene, r, kin, np.nan, 0.0))
+
+
+def _body_forces(scene: Scene, r: np.ndarray, kin: np.ndarray) -> np.ndarray:
+    """(N, 2) body forces [dyn]: the scene's weight per area on each free disc's area."""
+    body = np.zeros((len(r), 2))
+    if scene.body_force is not None:
+        body[:, 1] = -scene.body_force.weight_per_area * math.pi * r * r
+        body[kin] = 0.0
+    return body
+
+
+def _water(scene: Scene, r: np.ndarray, kin: np.ndarray, v_ref: float, u: float):
+    """State.water of a scene with pore water (None without): Kw, the free discs' solid
+    area, the reference void area v_ref [cm^2] (NaN while drained) and u [dyn/cm^2]."""
+    if scene.pore_water is None:
+        return None
+    solid = math.pi * float(np.sum(r[~kin] ** 2))
+    return np.array([scene.pore_water.bulk_modulus, solid, v_ref, u])
+
+
+def _match_ft_inplace(pairs: Pairs, N: int, i, j, ft) -> None:
+    """Give each pair of `pairs` the recorded tangential force of the same (i, j), if any."""
+    keys = np.asarray(i, np.int64) * (N + 4) + np.asarray(j, np.int64)
+    ft = np.asarray(ft, float)
+    if not len(keys):
+        return
+    order = np.argsort(keys, kind="stable")
+    keys, ft = keys[order], ft[order]
+    mine = pairs.keys(N)
+    pos = np.searchsorted(keys, mine)
+    hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == mine)
+    pairs.ft[:pairs.n][hit] = ft[pos[hit]]
 
 
 def drainage_inplace(state: State, undrained: bool) -> None:
@@ -269,18 +293,7 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
         if "w" in g:
             st.w[:] = g["w"]
         st.eps[:] = (float(sc["eps_x"]), float(sc["eps_y"]))
-        ci = np.asarray(contacts["i"], np.int64)
-        cj = np.asarray(contacts["j"], np.int64)
-        ft = np.asarray(contacts["ft"], float)
-    N = st.n
-    keys = ci * (N + 4) + cj
-    order = np.argsort(keys)
-    keys, ft = keys[order], ft[order]
-    p = st.pairs
-    mine = p.keys(N)
-    pos = np.searchsorted(keys, mine)
-    hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == mine)
-    p.ft[:p.n][hit] = ft[pos[hit]]
+        _match_ft_inplace(st.pairs, st.n, contacts["i"], contacts["j"], contacts["ft"])
     return st
 
 
@@ -309,32 +322,16 @@ def restore_state(scene: Scene, static: dict, data: dict, friction: str) -> Stat
     period = np.array(static["period"], dtype=float)
     has_walls = scene.boundary.kind == "walls"
     wall_pos = np.array(walls["position"], dtype=float) if has_walls else box.copy()
-    body = np.zeros_like(x)
-    if scene.body_force is not None:
-        body[:, 1] = -scene.body_force.weight_per_area * math.pi * r * r
-        body[kin] = 0.0
-    water = None
-    if scene.pore_water is not None:
-        solid = math.pi * float(np.sum(r[~kin] ** 2))
-        water = np.array([scene.pore_water.bulk_modulus, solid, float(sc["v_ref"]),
-                          float(sc["u"])])
+    water = None if scene.pore_water is None else \
+        _water(scene, r, kin, float(sc["v_ref"]), float(sc["u"]))
     law = law_table(scene, friction)
     skin = scene.solver.skin or default_skin(r)
     pairs = rebuild(None, x, r, wall_pos, N_WALLS if has_walls else 0, skin, law,
                     period if period[0] > 0 else None)
     if contacts and "ft" in contacts:
-        keys = np.asarray(contacts["i"], np.int64) * (N + 4) + np.asarray(contacts["j"],
-                                                                            np.int64)
-        ft = np.asarray(contacts["ft"], float)
-        order = np.argsort(keys, kind="stable")
-        keys, ft = keys[order], ft[order]
-        mine = pairs.keys(N)
-        pos = np.searchsorted(keys, mine)
-        hit = (pos < len(keys)) & (keys[np.minimum(pos, max(len(keys) - 1, 0))] == mine) \
-            if len(keys) else np.zeros(len(mine), bool)
-        pairs.ft[:pairs.n][hit] = ft[pos[hit]]
+        _match_ft_inplace(pairs, N, contacts["i"], contacts["j"], contacts["ft"])
         reset_forces(pairs.delta, pairs.j, pairs.n, N, law, pairs.fn, pairs.ft)
-    state = State(x, w, r, kin, body, wall_pos, has_walls, pairs,
+    state = State(x, w, r, kin, _body_forces(scene, r, kin), wall_pos, has_walls, pairs,
                   np.array([float(sc["eps_x"]), float(sc["eps_y"])]), int(sc["loading_step"]),
                   np.array(static["centre"], dtype=float), water, period, friction)
     if "v" in g:
