@@ -21,12 +21,21 @@ ROOT = Path(__file__).resolve().parents[2]
 DRIVER = Path(__file__).with_name("slow_writes.py")
 
 
-def small_cyclic(tmp_path) -> Path:
-    """The paper's undrained cyclic scene at 50 discs and one cycle (45 loading steps)."""
+def small_cyclic(tmp_path, solver="gem", discs=50, cycles=1) -> Path:
+    """The paper's undrained cyclic scene at `discs` discs and `cycles` cycles (5 + 40 a
+    cycle loading steps). For pymunk, whose rigid contacts cannot carry the undrained
+    test, its Kw -> infinity limit (constant volume) at an amplitude of 5e3 dyn/cm
+    (5 + 8 a cycle loading steps), so that the series stays within the suite's budget."""
     text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 50 ").replace("cycles = 4 }", "cycles = 1 }")
-    assert "n_discs = 50 " in text and "cycles = 1 }" in text
-    f = tmp_path / "cyclic50.toml"
+    edits = [("n_discs = 400 ", f"n_discs = {discs} "), ("cycles = 4 }", f"cycles = {cycles} }}")]
+    if solver == "pymunk":
+        edits += [('kind = "undrained_shear"\np = 1.5e5', 'kind = "constant_volume_shear"'),
+                  ("[pore_water]\nbulk_modulus = 1e10", ""),
+                  ("amplitude = 2.5e4", "amplitude = 5e3")]
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new)
+    f = tmp_path / f"cyclic{discs}.toml"
     f.write_text(text)
     return f
 
@@ -48,27 +57,51 @@ def same_steps(a, b, n):
                 np.testing.assert_array_equal(sa[g][name], sb[g][name], err_msg=f"{g}/{name}")
 
 
-def kill_and_resume(scene, out, solver, kills, rng, reference, span):
-    """Kill `kills` times at random moments of the run (half of them with slowed writes),
-    resuming each time; returns (kills that landed inside a write, kills that found a
-    file). span: the run's duration after its file is made [s]."""
-    in_write = checked = 0
-    for n in range(kills):
-        delay = 0.002 if n % 2 else None
+def finished_as_the_reference(out, reference):
+    """The run file out is complete and holds the reference run; returns its resumes."""
+    with open_run(out) as rf, open_run(reference) as ref:
+        assert rf.status == "complete" and rf.n_steps == ref.n_steps == rf.attrs["total_steps"]
+        assert rf.digest() == ref.digest()
+        return rf.host.get("resumes", 0)
+
+
+def kill_and_resume(scene, out, solver, kills, rng, reference, span, delay):
+    """Kill the run `kills` times at random moments of what is left of it (a step drawn
+    evenly from those left, then a moment in it; half of the kills with slowed writes),
+    resuming each time; a run that gets to its end is checked and
+    started again. Returns (kills that landed inside a write, kills that found a file,
+    runs resumed to their end). span: the run's duration after its file is made [s];
+    delay: the slowing of each write, before and after it [s]."""
+    with open_run(reference) as ref:  # each step's start and length in the run proper [s]
+        seconds = ref.steps["seconds"].to_numpy() * span / ref.steps["seconds"].sum()
+    start = np.r_[0.0, np.cumsum(seconds)]
+    in_write = checked = sent = ended = 0
+    while sent < kills:
+        n_done, ino = 0, None
+        if out.exists():
+            with open_run(out) as rf:
+                n_done = rf.n_steps
+            ino = out.stat().st_ino
         pr = gemlab("run", str(scene), "--solver", solver, "--out", str(out), "--quiet",
-                    "--resume", delay=delay)
-        # the kill at a random moment of the run proper (after start-up: imports, the
-        # numba cache, the packing), timed from when the run file is there
-        while not out.exists() and pr.poll() is None:
+                    "--resume", delay=delay if sent % 2 else None)
+        # the kill at a random moment of what is left of the run proper (after start-up:
+        # imports, the numba cache, the packing), timed from when the run file is made,
+        # or remade by --resume (which renames a copy of the complete steps over it)
+        while pr.poll() is None and not (out.exists() and out.stat().st_ino != ino):
             time.sleep(0.01)
         try:
-            pr.wait(timeout=rng.uniform(0.0, span))
+            if n_done < len(seconds):  # (else complete: killed before its process ended)
+                k = rng.integers(n_done, len(seconds))
+                pr.wait(timeout=start[k] - start[n_done] + rng.uniform(0.0, seconds[k]))
         except subprocess.TimeoutExpired:
             pr.send_signal(signal.SIGKILL)
         marks, err = pr.communicate()
-        if pr.returncode == 0:  # it finished before the kill: nothing to check here
+        if pr.returncode == 0:  # it got to its end before the kill: check, start again
+            ended += finished_as_the_reference(out, reference) >= 1
+            out.unlink()
             continue
         assert pr.returncode == -signal.SIGKILL, err.decode()
+        sent += 1
         in_write += marks.rstrip(b"w").endswith(b"W") and marks.count(b"W") > marks.count(b"w")
         if not out.exists():  # killed before the file was made (it appears whole, renamed)
             continue
@@ -79,13 +112,11 @@ def kill_and_resume(scene, out, solver, kills, rng, reference, span):
                                               and rf.digest() == ref.digest())
             assert rf.n_steps <= ref.n_steps
             same_steps(rf, ref, rf.n_steps)
-    return in_write, checked
+    return in_write, checked, ended
 
 
-@pytest.mark.parametrize("solver, kills, seed", [("gem", 10, 1), ("dem", 10, 2)])
-def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_run(tmp_path, solver,
-                                                                          kills, seed):
-    scene = small_cyclic(tmp_path)
+def check_kill_series(tmp_path, solver, kills, seed, delay, **scene_kw):
+    scene = small_cyclic(tmp_path, solver, **scene_kw)
     ref = tmp_path / "ref.h5"
     pr = gemlab("run", str(scene), "--solver", solver, "--out", str(ref), "--quiet")
     while not ref.exists() and pr.poll() is None:
@@ -95,14 +126,35 @@ def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_run(tmp_pa
     span = 1.2 * (time.perf_counter() - t0)  # the run proper, from its file's creation
     out = tmp_path / "killed.h5"
     rng = np.random.default_rng(seed)
-    in_write, checked = kill_and_resume(scene, out, solver, kills, rng, ref, span)
+    in_write, checked, ended = kill_and_resume(scene, out, solver, kills, rng, ref, span,
+                                               delay)
     pr = gemlab("run", str(scene), "--solver", solver, "--out", str(out), "--quiet",
                 "--resume")
     assert pr.wait() == 0, pr.stderr.read().decode()
-    with open_run(out) as rf, open_run(ref) as r0:
-        assert rf.status == "complete" and rf.n_steps == r0.n_steps == 45
-        assert rf.digest() == r0.digest()
-        assert rf.host.get("resumes", 0) >= 1
-    print(f"{solver}: {kills} kills, {checked} with a file checked, {in_write} inside a write")
+    ended += finished_as_the_reference(out, ref) >= 1
+    print(f"{solver}: {kills} kills, {checked} with a file checked, {in_write} inside a "
+          f"write, {ended} runs resumed to their end")
     assert checked >= kills // 2
-    assert in_write >= 1
+    assert in_write >= 1 and ended >= 1
+
+
+# (solver, kills, seed, write delay [s], discs). The delay makes writes more than half of a
+# slowed run's time: a step writes about 130 datasets, and pymunk's steps take about 15
+# times GEM's (0.6 s at 30 discs against 0.04 s at 50); pymunk runs 30 discs so that its
+# series stays within the suite's budget.
+SERIES = [("gem", 10, 1, 0.001, 50), ("dem", 10, 2, 0.001, 50), ("pymunk", 8, 3, 0.004, 30)]
+
+
+@pytest.mark.parametrize("solver, kills, seed, delay, discs", SERIES)
+def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_run(
+        tmp_path, solver, kills, seed, delay, discs):
+    check_kill_series(tmp_path, solver, kills, seed, delay, discs=discs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver, kills, seed, delay",
+                         [(s, 6 * k, 10 + i, d) for i, (s, k, _, d, _) in enumerate(SERIES)])
+def test_long_sigkill_series_on_a_larger_packing(tmp_path, solver, kills, seed, delay):
+    """The long version (python -m pytest -m slow): 100 discs, two cycles, six times the
+    kills."""
+    check_kill_series(tmp_path, solver, kills, seed, delay, discs=100, cycles=2)
