@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from granular import energy, guards, record
 from granular.errors import GemlabError, InputError, RunFileError
-from granular.protocols import programme
+from granular.protocols import programme, until_met
 from granular.runfile import RunWriter, open_run
 from granular.scene import Scene, load_scene
 from granular.state import initial_state, law_table, restore_state
@@ -123,8 +123,17 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
     writer, state, done, static, solver = opened
     bar = tqdm(total=total, initial=done, unit="step", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, desc=scene.name)
+    triggers = {k: s.values["until"] for k, s in enumerate(scene.stages) if "until" in s.values}
+    history = _stage_history(writer, triggers)  # of the recorded steps, a resume's too
+    # stage -> the loading step after which its trigger ended it
+    ended = {k: int(history[k]["loading_step"][-1]) for k in triggers
+             if _until_met(scene, k, triggers, history)}
     try:
         for step in steps[done:]:
+            if step.stage in ended:  # its until trigger has ended the stage
+                state.step += 1
+                bar.update(1)
+                continue
             bar.set_postfix_str(f"stage {step.stage + 1} {step.kind}")
 
             def report(it, res, serr, bar=bar, shown=[0.0], done=state.step):
@@ -150,11 +159,18 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
                 record.check_finite(rec, state.step)
                 k = _append(writer, out, rec, state.step)
                 # the next step starts from the state as stored, as a resumed run does
-                state = restore_state(scene, static, writer.read_step(k), step.friction)
+                data = writer.read_step(k)
+                state = restore_state(scene, static, data, step.friction)
+                if step.stage in triggers:
+                    _add_history(history, data["scalars"])
+                    if _until_met(scene, step.stage, triggers, history):
+                        ended[step.stage] = state.step
             bar.update(1)
             if monitor is not None:
                 monitor(state.step, total, stats.iterations, stats.residual, stats.stress_error)
-        writer.finish("complete")
+        writer.finish("complete", "; ".join(
+            f"stage {k + 1} ({scene.stages[k].kind}) ended by its until trigger after "
+            f"loading step {at} of {total}" for k, at in ended.items()))
     except GemlabError as e:
         _finish_quietly(writer, "failed", str(e))
         raise
@@ -168,6 +184,34 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
         except OSError:  # the disk that refused the step refuses the close too
             pass
     return out
+
+
+def _stage_history(writer, triggers) -> dict:
+    """The recorded values that stages' until triggers look at (q, gamma, u), per stage,
+    from the steps already in the run file (a resumed run's)."""
+    history: dict = {}
+    if triggers:
+        for k in range(writer.n_steps):
+            _add_history(history, writer.read_step(k)["scalars"])
+    return history
+
+
+def _add_history(history: dict, sc: dict) -> None:
+    h = history.setdefault(int(sc["stage"]), {"q": [], "gamma": [], "u": [], "loading_step": []})
+    for name in h:
+        if name in sc:
+            h[name].append(float(sc[name]))
+
+
+def _until_met(scene, k: int, triggers: dict, history: dict) -> bool:
+    """Whether stage k's until trigger is met by its recorded steps. NOTE: it sees recorded
+    steps only (output.every), so that a resumed run decides as the uninterrupted one."""
+    h = history.get(k)
+    if k not in triggers or not h or not h["q"]:
+        return False
+    stage = scene.stages[k]
+    sigma0 = stage.values.get("p", 1.0)
+    return until_met(triggers[k], sigma0, h["q"], h["gamma"], h["u"] or None)
 
 
 def _append(writer, out, rec, step_no) -> int:

@@ -25,6 +25,11 @@ EXAMPLES = {
              "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15\n"
              "  gemlab paper --preparation-friction 17.5,15 --out reports/preps\n"
              "  gemlab paper --seeds 1 --method twolevel --out reports/paper_tl  # accelerated",
+    "sweep": "examples:\n  gemlab sweep sweeps/liquefaction_curve.toml      # reports/sweeps/liquefaction_curve\n"
+             "  gemlab sweep sweeps/liquefaction_curve.toml --scheduler tcp://head:8786\n"
+             "  gemlab report reports/sweeps/liquefaction_curve   # the curve of a finished sweep",
+    "export": "example:\n  gemlab export reports/paper/undrained_cyclic_paper.h5 --vtk reports/vtk\n"
+              "  paraview reports/vtk/undrained_cyclic_paper.pvd",
     "compare": "examples:\n  gemlab compare                         # reports/comparison\n"
                "  gemlab compare --quick --out /tmp/cmp  # a small instance, about 5 min\n"
                "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400\n"
@@ -92,7 +97,8 @@ def _parser() -> argparse.ArgumentParser:
                        epilog=EXAMPLES["report"], formatter_class=fmt,
                        description="Rebuild the paper's figures (5-10), Table 2 and summary.md "
                        "from a run file, without rerunning it.")
-    p.add_argument("run", help="run file (HDF5) of a scene ending in a cyclic stage")
+    p.add_argument("run", help="run file (HDF5) of a scene ending in a cyclic stage, or the "
+                                "folder of a finished sweep (the liquefaction resistance curve)")
     p.add_argument("--out", help="folder for the report (default: beside the run file)")
     p.add_argument("--seeds", nargs="+", metavar="RUN.h5", default=None,
                    help="run files of the other seeds of the same preparation, for the seed "
@@ -119,6 +125,33 @@ def _parser() -> argparse.ArgumentParser:
                    help="GEM's release instead of the scene's solver.method: the paper's "
                         "Jacobi release or the accelerated twolevel (docs/performance.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("sweep", help="many runs of one base scene on Dask: a parameter study",
+                       epilog=EXAMPLES["sweep"], formatter_class=fmt,
+                       description="Run every combination ([grid]) or every entry ([[runs]]) "
+                       "of a sweep file's parameters on a Dask cluster (local worker processes "
+                       "by default), one run file each; runs finished before are skipped, runs "
+                       "cut short go on from their last step. Writes results.csv and "
+                       "results.parquet, one row per run (docs/sweeps.md).")
+    p.add_argument("sweep", help="sweep file (TOML)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default reports/sweeps/NAME)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="an existing Dask scheduler instead of a local cluster")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local cluster (default: the number of cores)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="run again the runs that failed (by default they are kept, with "
+                        "their reason)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("export", help="a run as VTK files for ParaView",
+                       epilog=EXAMPLES["export"], formatter_class=fmt,
+                       description="Write every recorded step of a run file as VTK PolyData "
+                       "files (grains as points, contacts as lines between centres, the walls) "
+                       "and a .pvd time series that ParaView opens (docs/export.md).")
+    p.add_argument("run", help="run file (HDF5)")
+    p.add_argument("--vtk", required=True, metavar="DIR", help="folder to write the files to")
 
     p = sub.add_parser("compare", help="GEM against the DEM and pymunk: the comparison report",
                        epilog=EXAMPLES["compare"], formatter_class=fmt,
@@ -235,7 +268,7 @@ def _info(args) -> int:
             else rf.n_steps
         total = rf.attrs.get("total_steps")
         where = f"loading step {done}" + (f" of {total}" if total else "")
-        status = {"complete": "complete",
+        status = {"complete": "complete" + (f" ({rf.reason})" if rf.reason else ""),
                   "running": f"interrupted at {where} (the writer never finished: killed, "
                              "crashed, or still running); go on with gemlab run SCENE --out "
                              f"{args.run} --resume",
@@ -281,6 +314,14 @@ def _report(args) -> int:
     from pathlib import Path
     from gemlab.report import cyclic_report
     from granular.runfile import open_run
+    from gemlab.sweep_report import curve_report, is_sweep_dir
+    if is_sweep_dir(args.run):
+        if args.seeds:
+            raise InputError("--seeds: a sweep's curve takes its seeds from the sweep")
+        files = curve_report(args.run, args.out)
+        print(f"{files['figure']}: liquefaction resistance curve written (tables "
+              f"{files['table']}, {files['summary']})")
+        return 0
     out = Path(args.out) if args.out else Path(args.run).with_suffix("")
     rows = None
     if args.seeds:
@@ -380,5 +421,33 @@ def _compare(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    import os
+    from pathlib import Path
+    from gemlab.sweep import load_sweep, run_sweep
+    sweep = load_sweep(args.sweep)
+    if args.workers is not None and not 1 <= args.workers <= 512:
+        raise InputError(f"--workers: between 1 and 512, got {args.workers}")
+    if args.scheduler is not None and args.workers is not None:
+        raise InputError("--workers: the workers of an existing --scheduler are its own")
+    out = Path(args.out) if args.out else Path("reports") / "sweeps" / sweep.name
+    table = run_sweep(sweep, out, scheduler=args.scheduler,
+                      workers=args.workers or min(os.cpu_count() or 1, len(sweep.runs)),
+                      retry_failed=args.retry_failed, progress=not args.quiet)
+    counts = table["status"].value_counts().to_dict()
+    print(f"{out}: {len(table)} runs ("
+          + ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+          + f"); results.csv, results.parquet; the curve: gemlab report {out}")
+    return 0 if counts.get("complete", 0) == len(table) else 1
+
+
+def _export(args) -> int:
+    from gemlab.export import export_vtk
+    pvd, n = export_vtk(args.run, args.vtk)
+    print(f"{pvd}: {n} steps written as VTK PolyData (grains, contacts, walls); open it in "
+          "ParaView")
+    return 0
+
+
 _COMMANDS = {"run": _run, "check": _check, "info": _info, "pack": _pack, "report": _report,
-             "paper": _paper, "compare": _compare}
+             "paper": _paper, "compare": _compare, "sweep": _sweep, "export": _export}

@@ -118,7 +118,7 @@ def seed_outcome(path) -> dict:
             row["iterations"] = int(st["iterations"].sum())
             row["solver_seconds"] = float(st["seconds"].sum())
         prep = st[st["stage"] == 0]
-        if len(prep) and len(sc.stages) > 1 and int(st["stage"].max()) > 0:
+        if len(prep) and len(sc.stages) > 1 and st["stage"].max() > 0:
             last = prep.iloc[-1]
             row.update(void_ratio=float(last["void_ratio"]),
                        coordination=float(last["coordination"]),

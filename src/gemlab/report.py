@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from granular.errors import InputError
+from granular.protocols import cycle_of_steps, double_amplitude
 from granular.runfile import open_run
 
 
@@ -47,6 +48,8 @@ def cyclic_table(rf) -> pd.DataFrame:
         raise InputError(f"{rf.path}: the run's last stage is \"{kinds[-1]}\"; a cyclic "
                          f"report needs one of {', '.join(SHEAR_KINDS)}")
     st = rf.steps
+    if not len(st):
+        raise InputError(f"{rf.path}: the run recorded no step (status {rf.status})")
     last = int(st["stage"].max())
     if last != len(kinds) - 1:
         raise InputError(f"{rf.path}: the run stopped before its cyclic stage "
@@ -66,18 +69,10 @@ def cyclic_table(rf) -> pd.DataFrame:
     d["ru"] = d["u"] / sigma0 if "u" in d else 0.0
     # cycles: q returns to 0 after a full programme cycle; the cycle of a step from the
     # count of q's upward zero crossings
-    q = d["q"].to_numpy()
-    qs = np.concatenate([[0.0], q])
-    up = np.cumsum((qs[:-1] <= 0) & (qs[1:] > 0))
-    d["cycle"] = np.maximum(up, 1)
+    d["cycle"] = cycle_of_steps(d["q"].to_numpy())
     dg = np.abs(np.diff(np.concatenate([[0.0], d["gamma_c"].to_numpy()])))
     d["dgamma"] = dg
-    da = np.zeros(len(d))
-    for c in np.unique(d["cycle"]):
-        m = (d["cycle"] == c).to_numpy()
-        g = d["gamma_c"].to_numpy()[m]
-        da[m] = np.maximum.accumulate(g) - np.minimum.accumulate(g)
-    d["double_amplitude"] = da
+    d["double_amplitude"] = double_amplitude(d["gamma_c"].to_numpy(), d["cycle"].to_numpy())
     fab = np.sqrt((d["fabric_xx"] - d["fabric_yy"]) ** 2 + 4 * d["fabric_xy"] ** 2)
     d["fabric_anisotropy"] = fab
     return d

@@ -116,3 +116,35 @@ def programme(scene: Scene) -> Iterator[LoadStep]:
 def count_steps(scene: Scene) -> int:
     """Number of loading steps in the scene's programme."""
     return sum(1 for _ in programme(scene))
+
+
+def cycle_of_steps(q: np.ndarray) -> np.ndarray:
+    """The (1-based) cycle of each step of a shear stage from its q targets or values: a
+    cycle starts where q crosses 0 upwards (the programme goes 0 -> +amp -> -amp -> 0)."""
+    qs = np.concatenate([[0.0], np.asarray(q, float)])
+    return np.maximum(np.cumsum((qs[:-1] <= 0) & (qs[1:] > 0)), 1)
+
+
+def double_amplitude(gamma: np.ndarray, cycle: np.ndarray) -> np.ndarray:
+    """Double-amplitude shear strain reached so far within each step's cycle: max - min of
+    gamma over the cycle's steps up to this one [-]."""
+    gamma, cycle = np.asarray(gamma, float), np.asarray(cycle)
+    da = np.zeros(len(gamma))
+    for c in np.unique(cycle):
+        m = cycle == c
+        g = gamma[m]
+        da[m] = np.maximum.accumulate(g) - np.minimum.accumulate(g)
+    return da
+
+
+def until_met(until: dict, sigma0: float, q, gamma, u=None) -> bool:
+    """True when every criterion of a stage's `until` trigger has been met by some recorded
+    step of the stage: ru (u / sigma0 >= ru) and double_amplitude (within one cycle).
+    q, gamma, u: the stage's recorded values so far [dyn/cm, -, dyn/cm]."""
+    met = True
+    if "ru" in until:
+        met &= u is not None and len(u) > 0 and float(np.max(u)) / sigma0 >= until["ru"]
+    if "double_amplitude" in until:
+        da = double_amplitude(gamma, cycle_of_steps(q))
+        met &= len(da) > 0 and float(da.max()) >= until["double_amplitude"]
+    return bool(met)

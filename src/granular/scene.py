@@ -553,6 +553,8 @@ def _stage(t: _Table) -> Stage:
                 c.fail("cycles", f"must be between 1 and 10,000, got {cyc}")
             c.done()
             v["cyclic"] = {"increment": inc, "amplitude": amp, "cycles": cyc}
+        if t.has("until"):
+            v["until"] = _until(t.get("until", "table"), kind)
     elif kind == "mixed_shear":
         v["d_gamma"] = t.get("d_gamma", float)
         v["p"] = t.positive("p")
@@ -561,6 +563,29 @@ def _stage(t: _Table) -> Stage:
             t.fail("d_gamma", f"a loading step's strain increment must be at most 0.01, got {v['d_gamma']:g}")
     t.done()
     return Stage(kind, v, friction)
+
+
+UNTIL = {"ru": "pore pressure ratio u / sigma_0 (undrained_shear only) [-]",
+         "double_amplitude": "double-amplitude shear strain within one cycle [-]"}
+
+
+def _until(u: _Table, kind: str) -> dict:
+    """A shear stage's stop trigger: the stage ends after the first recorded step by which
+    every listed criterion has been met (each at some step of the stage, not necessarily
+    the same one), e.g. until = { ru = 0.9, double_amplitude = 0.05 }."""
+    out = {}
+    for key in UNTIL:
+        if u.has(key):
+            v = u.positive(key)
+            if key == "ru" and kind != "undrained_shear":
+                u.fail(key, "a pore pressure ratio needs an undrained_shear stage")
+            if v > 1:
+                u.fail(key, f"must be at most 1, got {v:g}")
+            out[key] = v
+    u.done()
+    if not out:
+        u.fail("ru", f"give at least one of {', '.join(UNTIL)}")
+    return out
 
 
 def _steps(t: _Table) -> int:

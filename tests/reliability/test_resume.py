@@ -5,7 +5,6 @@ Every kill must leave a run file whose complete steps are exactly the uninterrup
 must have the uninterrupted run's content digest (granular.runfile.RunFile.digest: every
 value outside the host group).
 """
-import os
 import signal
 import subprocess
 import sys

@@ -1,0 +1,439 @@
+"""`gemlab sweep SWEEP.toml`: many independent runs of one base scene, on Dask distributed.
+
+A sweep file names a base scene, the settings every run shares (`[set]`) and the
+parameters that vary, as a grid (`[grid]`: every combination) or a list (`[[runs]]`):
+
+    [sweep]
+    name = "liquefaction_curve"
+    scene = "../scenes/undrained_cyclic_paper.toml"   # relative to the sweep file
+    [set]
+    method = "twolevel"
+    [grid]
+    csr = [0.2, 0.25, 0.3]
+    seed = [1, 2, 3]
+
+Each run's scene is the base scene's TOML with the parameters set, written out in full
+(`runs/ID.toml`) and kept in its run file (`runs/ID.h5`). Runs go to a Dask cluster: a
+local one of worker processes by default, or an existing scheduler (`--scheduler
+tcp://HOST:PORT`; its workers must have gemlab installed and see the output folder). A
+run that is complete, or failed, is not run again when the sweep is started again; a run
+that was cut short (a worker killed, the sweep stopped) goes on from its last complete
+step (gemlab run --resume), also when Dask gives a killed worker's run to another worker.
+One row per run gathers into `results.csv` and `results.parquet`.
+
+    >>> from gemlab.sweep import load_sweep, run_sweep               # doctest: +SKIP
+    >>> table = run_sweep(load_sweep("sweeps/liquefaction_curve.toml"), "reports/sweep")
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import re
+import sys
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from granular.errors import GemlabError, InputError
+from granular.runfile import open_run
+from granular.scene import SOLVERS, parse_scene
+
+__all__ = ["PARAMETERS", "Sweep", "load_sweep", "run_outcome", "run_sweep", "scene_text"]
+
+# name: (dotted path in the scene, or None where the name is worked out below; meaning)
+PARAMETERS = {
+    "csr": (None, "cyclic stress ratio: amplitude of q over p of the last shear stage "
+                  "(its steps per quarter cycle are kept) [-]"),
+    "cycles": (None, "cycles of the last shear stage's cyclic programme"),
+    "seed": ("specimen.seed", "packing seed"),
+    "n_discs": ("specimen.n_discs", "number of discs"),
+    "solid_fraction": ("specimen.solid_fraction",
+                       "solid fraction of the artificial packing [-] (with "
+                       "preparation_friction_deg, what sets the void ratio)"),
+    "preparation_friction_deg": ("materials.preparation_friction_deg",
+                                 "friction during consolidation [deg]: decides the "
+                                 "consolidated void ratio"),
+    "friction_deg": ("materials.disc_disc.friction_deg", "disc-disc friction angle [deg]"),
+    "Kw": ("pore_water.bulk_modulus", "bulk modulus of the pore water [dyn/cm^2]"),
+    "solver": (None, "gem, dem or pymunk"),
+    "method": ("solver.method", "GEM's release: jacobi or twolevel"),
+    "alpha": ("solver.alpha", "GEM's modification factor alpha [-]"),
+    "accuracy": ("solver.accuracy", "GEM's accuracy a [dyn]"),
+    "stress_tol": ("solver.stress_tol", "allowed boundary stress error [dyn/cm]"),
+}
+MAX_RUNS = 10_000
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep read from its file: name, the base scene (path and text), the runs' ids and
+    parameters (shared settings included), and the sweep file's own text."""
+    name: str
+    path: Path
+    scene_path: Path
+    scene_text: str
+    runs: tuple[tuple[str, dict], ...]
+    text: str
+
+
+def _fail(src, why):
+    raise InputError(f"{src}: {why}")
+
+
+def load_sweep(path) -> Sweep:
+    """Read and check a sweep file: every parameter name known, every run's scene valid."""
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{p}: sweep file not found") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"{p}: not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise InputError(f"{p}: cannot read sweep file ({e.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{p}: not valid TOML ({str(e).splitlines()[0]})") from None
+    unknown = sorted(set(data) - {"sweep", "set", "grid", "runs"})
+    if unknown:
+        _fail(p, f"[{unknown[0]}]: unknown table (known: sweep, set, grid, runs)")
+    head = data.get("sweep")
+    if not isinstance(head, dict) or not isinstance(head.get("scene"), str):
+        _fail(p, "[sweep] needs scene = \"BASE.toml\" (the base scene, relative to this file)")
+    extra = sorted(set(head) - {"name", "scene", "description"})
+    if extra:
+        _fail(p, f"sweep.{extra[0]}: unknown key (known: name, scene, description)")
+    name = head.get("name", p.stem)
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]{1,80}", name):
+        _fail(p, f"sweep.name: letters, digits, '_', '.', '-' only, got {name!r}")
+    scene_path = (p.parent / head["scene"]).resolve()
+    try:
+        base_text = scene_path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        _fail(p, f"sweep.scene: cannot read {scene_path} ({getattr(e, 'strerror', e)})")
+    shared = data.get("set", {})
+    if not isinstance(shared, dict):
+        _fail(p, "[set] must be a table of parameter = value")
+    if ("grid" in data) == ("runs" in data):
+        _fail(p, "give the varied parameters as [grid] (every combination) or as [[runs]] "
+                 "(a list), one of the two")
+    if "grid" in data:
+        grid = data["grid"]
+        if not isinstance(grid, dict) or not grid:
+            _fail(p, "[grid] is empty: give each varied parameter a list of values")
+        for k, v in grid.items():
+            if not isinstance(v, list) or not v:
+                _fail(p, f"grid.{k}: expected a non-empty list of values, got {v!r}")
+        n = math.prod(len(v) for v in grid.values())
+        if n > MAX_RUNS:
+            _fail(p, f"[grid] makes {n:,} runs; at most {MAX_RUNS:,} in one sweep")
+        combos = [dict(zip(grid, vals)) for vals in itertools.product(*grid.values())]
+    else:
+        combos = data["runs"]
+        if not isinstance(combos, list) or not combos or \
+                not all(isinstance(c, dict) and c for c in combos):
+            _fail(p, "[[runs]]: expected a list of tables of parameter = value")
+        if len(combos) > MAX_RUNS:
+            _fail(p, f"[[runs]] lists {len(combos):,} runs; at most {MAX_RUNS:,}")
+    runs, seen = [], {}
+    for combo in combos:
+        params = {**shared, **combo}
+        rid = run_id(combo)
+        if rid in seen:
+            _fail(p, f"two runs have the same parameters ({rid})")
+        seen[rid] = True
+        scene_text(base_text, params, src=f"{p}: run {rid}", base=scene_path.parent)
+        runs.append((rid, params))
+    return Sweep(name, p, scene_path, base_text, tuple(runs), text)
+
+
+def run_id(params: dict) -> str:
+    """A file name from a run's varied parameters, e.g. csr0.2_seed1."""
+    parts = []
+    for k, v in params.items():
+        s = re.sub(r"[^A-Za-z0-9.+-]", "", f"{v:g}" if isinstance(v, float) else str(v))
+        parts.append(re.sub(r"[^A-Za-z0-9]", "", k.split(".")[-1]) + s)
+    return "_".join(parts)[:150] or "run"
+
+
+def _walk(data, path: str, src):
+    """The container and key that a dotted path (numbers index lists) names in data."""
+    keys = path.split(".")
+    node = data
+    for n, key in enumerate(keys[:-1]):
+        where = ".".join(keys[:n + 1])
+        if isinstance(node, list):
+            if not key.isdigit() or int(key) >= len(node):
+                _fail(src, f"{path}: {where}: no such entry (the list has {len(node)})")
+            node = node[int(key)]
+        elif isinstance(node, dict):
+            if key not in node:
+                _fail(src, f"{path}: the base scene has no {where}")
+            node = node[key]
+        else:
+            _fail(src, f"{path}: {where} is a value, not a table")
+    if isinstance(node, list):
+        if not keys[-1].isdigit() or int(keys[-1]) >= len(node):
+            _fail(src, f"{path}: no such list entry")
+        return node, int(keys[-1])
+    if not isinstance(node, dict):
+        _fail(src, f"{path}: {'.'.join(keys[:-1])} is a value, not a table")
+    return node, keys[-1]
+
+
+def _shear_stage(data, src) -> dict:
+    stages = [s for s in data.get("stages", [])
+              if s.get("kind") in ("undrained_shear", "constant_volume_shear")]
+    if not stages or "cyclic" not in stages[-1]:
+        _fail(src, "csr and cycles need a shear stage with a cyclic = {...} programme")
+    return stages[-1]
+
+
+def scene_text(base_text: str, params: dict, src="<sweep>", base: Path | None = None):
+    """(scene TOML text, solver name or None) of one run: the base scene with the
+    parameters set; the text is parsed back as a scene, so a bad value fails here."""
+    data = tomllib.loads(base_text)
+    solver = None
+    for name, value in params.items():
+        if name == "solver":
+            if value not in SOLVERS:
+                _fail(src, f"solver: unknown solver {value!r} (known: {', '.join(SOLVERS)})")
+            solver = value
+        elif name in ("csr", "cycles"):
+            stage = _shear_stage(data, src)
+            c = dict(stage["cyclic"])
+            if name == "cycles":
+                c["cycles"] = value
+            else:
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                        not 0 < value < 10:
+                    _fail(src, f"csr: expected a number between 0 and 10, got {value!r}")
+                if "p" not in stage:
+                    _fail(src, "csr needs an undrained_shear stage (its p is sigma_0)")
+                m = round(c["amplitude"] / c["increment"])  # steps per quarter cycle
+                c["amplitude"] = float(value) * float(stage["p"])
+                c["increment"] = c["amplitude"] / m
+            stage["cyclic"] = c
+        elif name in PARAMETERS or "." in name:
+            path = PARAMETERS[name][0] if name in PARAMETERS else name
+            node, key = _walk(data, path, src)
+            node[key] = value
+        else:
+            _fail(src, f"unknown parameter {name!r} (known: {', '.join(PARAMETERS)}, or a "
+                       "dotted scene path such as materials.disc_disc.kt)")
+    text = "# made by gemlab sweep from the base scene and the run's parameters:\n# " + \
+        ", ".join(f"{k} = {v!r}" for k, v in params.items()) + "\n" + dump_toml(data)
+    parse_scene(text, src=src, base=base)
+    return text, solver
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        if math.isfinite(v):
+            return repr(v)
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_value(e) for e in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_value(e)}" for k, e in v.items()) + " }"
+    raise InputError(f"cannot write {type(v).__name__} values in a scene")
+
+
+def _key(k: str) -> str:
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _value(k)
+
+
+def dump_toml(data: dict, prefix: str = "") -> str:
+    """TOML text of a table read by tomllib (scalars first, then sub-tables, then arrays
+    of tables), in the order given: the same data give the same text."""
+    lines, tables = [], []
+    for k, v in data.items():
+        if isinstance(v, dict):
+            tables.append(("table", k, v))
+        elif isinstance(v, list) and v and all(isinstance(e, dict) for e in v):
+            tables.append(("array", k, v))
+        else:
+            lines.append(f"{_key(k)} = {_value(v)}")
+    out = "\n".join(lines) + ("\n" if lines else "")
+    for kind, k, v in tables:
+        name = f"{prefix}{_key(k)}"
+        for e in (v if kind == "array" else [v]):
+            head = f"[[{name}]]" if kind == "array" else f"[{name}]"
+            out += f"\n{head}\n" + dump_toml(e, prefix=f"{name}.")
+    return out
+
+
+def run_outcome(path) -> dict:
+    """One row of the results table from a run file: status, onsets, cost (see
+    gemlab.paper.seed_outcome), and the cycles to each onset criterion (fractional: the
+    onset's step in the shear stage over its steps per cycle)."""
+    from gemlab.paper import seed_outcome
+    row = seed_outcome(path)
+    with open_run(path) as rf:
+        data = tomllib.loads(rf.scene_text)
+    try:
+        c = _shear_stage(data, path)["cyclic"]
+    except InputError:
+        return row
+    per_cycle = 4 * round(c["amplitude"] / c["increment"])
+    row.update(steps_per_cycle=per_cycle, programme_cycles=int(c["cycles"]),
+               csr_programme=c["amplitude"] / _shear_stage(data, path).get("p", math.nan))
+    for key in ("ru_0.9", "da_5pct"):
+        k = row.get(key)
+        row[f"N_{key}"] = k / per_cycle if k else math.nan
+    both = [row[f"N_{key}"] for key in ("ru_0.9", "da_5pct") if not math.isnan(row[f"N_{key}"])]
+    row["N_onset"] = min(both) if both else math.nan
+    return row
+
+
+def _task(text: str, src: str, base: str, out: str, solver) -> dict:
+    """On a worker: one run, resumed from its file when there is one."""
+    from gemlab.api import run
+    try:
+        run(parse_scene(text, src=src, base=Path(base)), out, progress=False, solver=solver,
+            resume=True)
+        return {"worker_status": "complete", "worker_reason": ""}
+    except GemlabError as e:
+        return {"worker_status": "failed", "worker_reason": str(e)}
+
+
+def _finished(path: Path, text: str) -> bool:
+    """A run file that holds this run, complete or failed: not run again."""
+    if not path.exists():
+        return False
+    try:
+        with open_run(path) as rf:
+            return rf.scene_text == text and rf.status in ("complete", "failed")
+    except InputError:
+        return False
+
+
+def _client(scheduler: str | None, workers: int):
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+        return Client(cluster), cluster
+    if not re.fullmatch(r"(tcp|tls|inproc|ws|wss)://[^\s/]+(:\d+)?", scheduler):
+        raise InputError(f"--scheduler: expected an address such as tcp://HOST:8786, got "
+                         f"{scheduler!r}")
+    try:
+        return Client(scheduler, timeout="5s"), None
+    except (OSError, TimeoutError) as e:
+        raise InputError(f"--scheduler {scheduler}: no Dask scheduler answers there "
+                         f"({' '.join(str(e).split())[:120]})") from None
+
+
+def run_sweep(sweep: Sweep, out_dir, *, scheduler: str | None = None, workers: int = 2,
+              retry_failed: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Run every run of the sweep not yet finished; returns the results table (also
+    written as results.csv and results.parquet in out_dir)."""
+    from dask.distributed import as_completed
+    from tqdm import tqdm
+    out = Path(out_dir)
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    _write(out / "sweep.toml", sweep.text)
+    todo, skipped = [], []
+    for rid, params in sweep.runs:
+        text, solver = scene_text(sweep.scene_text, params, src=f"{sweep.path}: run {rid}",
+                                  base=sweep.scene_path.parent)
+        h5 = runs_dir / f"{rid}.h5"
+        scene_file = runs_dir / f"{rid}.toml"
+        if not scene_file.exists() or scene_file.read_text(encoding="utf-8") != text:
+            _write(scene_file, text)
+        if _finished(h5, text) and not (retry_failed and _status(h5) == "failed"):
+            skipped.append(rid)
+        else:
+            if retry_failed and h5.exists() and _status(h5) == "failed":
+                h5.unlink()
+            todo.append((rid, text, solver, h5))
+    worker_rows: dict[str, dict] = {}
+    if todo:
+        client, cluster = _client(scheduler, workers)
+        bar = tqdm(total=len(sweep.runs), initial=len(skipped), unit="run", file=sys.stderr,
+                   disable=not progress, dynamic_ncols=True, desc=sweep.name)
+        try:
+            futures = {client.submit(_task, text, f"{sweep.path}: run {rid}",
+                                     str(sweep.scene_path.parent), str(h5), solver,
+                                     key=f"gemlab-{sweep.name}-{rid}", pure=False): rid
+                       for rid, text, solver, h5 in todo}
+            failed = 0
+
+            def show():  # tasks on workers, at most one a worker thread (others wait there)
+                running = min(sum(len(v) for v in client.processing().values()),
+                              sum(client.nthreads().values()))
+                bar.set_postfix_str(f"done {bar.n - failed}, running {running}, failed "
+                                    f"{failed}, skipped {len(skipped)}")
+            show()
+            for fut in as_completed(futures):
+                rid = futures[fut]
+                try:
+                    worker_rows[rid] = fut.result()
+                except Exception as e:  # KilledWorker and the like: the run, not the sweep
+                    worker_rows[rid] = {"worker_status": "failed",
+                                        "worker_reason": f"{type(e).__name__}: "
+                                                         f"{' '.join(str(e).split())[:300]}"}
+                failed += worker_rows[rid]["worker_status"] == "failed"
+                bar.update(1)
+                show()
+        finally:
+            bar.close()
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    table = results_table(sweep, out, worker_rows)
+    return table
+
+
+def _status(h5: Path) -> str:
+    with open_run(h5) as rf:
+        return rf.status
+
+
+def results_table(sweep: Sweep, out: Path, worker_rows: dict | None = None) -> pd.DataFrame:
+    """One row per run of the sweep, from the run files (and what the workers said of runs
+    whose file could not be read); written as results.csv and results.parquet."""
+    rows = []
+    for rid, params in sweep.runs:
+        h5 = out / "runs" / f"{rid}.h5"
+        row = {"run_id": rid, **{f"param_{k}": v for k, v in params.items()}}
+        w = (worker_rows or {}).get(rid, {})
+        try:
+            row.update(run_outcome(h5))
+        except InputError as e:
+            row.update(status=w.get("worker_status", "not run"),
+                       reason=w.get("worker_reason") or str(e))
+        else:
+            with open_run(h5) as rf:
+                row["solver"] = rf.attrs.get("solver", "")
+            if w.get("worker_status") == "failed" and row.get("status") != "failed":
+                row.update(status="failed", reason=w["worker_reason"])
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    for col in table.columns:  # one type a column, for Parquet
+        if table[col].dtype == object:
+            table[col] = table[col].map(
+                lambda v: "" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v))
+    _write(out / "results.csv", table.to_csv(index=False))
+    tmp = out / "results.parquet.part"
+    table.to_parquet(tmp, index=False)
+    os.replace(tmp, out / "results.parquet")
+    return table
+
+
+def _write(path: Path, text: str) -> None:
+    """Write a text file whole or not at all (a temporary file renamed over it)."""
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)

@@ -1,0 +1,245 @@
+"""gemlab sweep: run scenes from a base scene and parameters, on a local Dask cluster; a
+worker killed mid-run, a sweep killed and started again, a failed run among good ones;
+the curve of the finished sweep; bad input."""
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import gemlab
+
+from gemlab.api import run
+from gemlab.sweep import dump_toml, load_sweep, scene_text
+from granular.protocols import count_steps
+from granular.runfile import open_run
+from granular.scene import parse_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+CYCLIC = ROOT / "scenes" / "undrained_cyclic_paper.toml"
+
+
+def write_sweep(tmp_path, body, name="tiny") -> Path:
+    f = tmp_path / f"{name}.toml"
+    f.write_text(f'[sweep]\nname = "{name}"\nscene = "{CYCLIC}"\n' + body)
+    return f
+
+
+@pytest.mark.parametrize("scene", ["isotropic_paper.toml", "undrained_cyclic_paper.toml"])
+def test_scene_tables_written_out_read_back_the_same(scene):
+    data = tomllib.loads((ROOT / "scenes" / scene).read_text())
+    assert tomllib.loads(dump_toml(data)) == data
+
+
+def test_parameters_set_what_they_name(tmp_path):
+    base = CYCLIC.read_text()
+    text, solver = scene_text(base, {"csr": 0.2, "seed": 7, "n_discs": 60, "Kw": 1e12,
+                                     "materials.disc_disc.kt": 3e7, "solver": "dem",
+                                     "stages.1.until": {"ru": 0.9}}, base=ROOT / "scenes")
+    sc = parse_scene(text, base=ROOT / "scenes")
+    assert solver == "dem"
+    c = sc.stages[1].values["cyclic"]
+    # CSR 0.2 of sigma_0 = 1.5e5 dyn/cm; 10 steps a quarter cycle, as the base scene's
+    assert c["amplitude"] == pytest.approx(0.2 * 1.5e5) and c["increment"] == pytest.approx(3e3)
+    assert (sc.specimen.seed, sc.specimen.n_discs) == (7, 60)
+    assert sc.pore_water.bulk_modulus == 1e12 and sc.materials.disc_disc.kt == 3e7
+    assert sc.stages[1].values["until"] == {"ru": 0.9}
+    # what is not named stays the base scene's
+    b = parse_scene(base, base=ROOT / "scenes")
+    assert sc.materials.disc_wall == b.materials.disc_wall and sc.solver == b.solver
+    assert count_steps(sc) == count_steps(b)
+
+
+@pytest.mark.parametrize("body, message", [
+    ('[grid]\nvoid_ratio_target = [0.2]\n', "unknown parameter 'void_ratio_target'"),
+    ('[grid]\n', "[grid] is empty"),
+    ('[grid]\nseed = []\n', "grid.seed: expected a non-empty list"),
+    ('[grid]\nseed = [1]\n[[runs]]\nseed = 2\n', "one of the two"),
+    ('[grid]\n"materials.nothing.kn" = [1.0]\n', "the base scene has no materials.nothing"),
+    ('[grid]\ncsr = [-0.1]\n', "csr: expected a number between 0 and 10"),
+    ('[grid]\nsolver = ["lammps"]\n', "unknown solver 'lammps'"),
+    ('[grid]\nseed = [1, 1]\n', "two runs have the same parameters"),
+])
+def test_bad_sweeps_get_one_line_and_status_2(tmp_path, body, message):
+    f = write_sweep(tmp_path, body)
+    res = gemlab("sweep", f, "--out", tmp_path / "out", timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in res.stderr and not (tmp_path / "out").exists()
+
+
+def test_a_scheduler_that_does_not_answer_is_named_within_seconds(tmp_path):
+    f = write_sweep(tmp_path, '[set]\nn_discs = 30\n[grid]\nseed = [1]\n')
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    res = gemlab("sweep", f, "--out", tmp_path / "out", "--scheduler",
+                 f"tcp://127.0.0.1:{port}", timeout=60)
+    took = time.perf_counter() - t0
+    assert res.returncode == 2 and "no Dask scheduler answers there" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and took < 30, took
+
+
+TINY = """
+[set]
+n_discs = 40
+method = "twolevel"
+cycles = 2
+"stages.1.until" = { ru = 0.9, double_amplitude = 0.05 }
+[[runs]]
+csr = 0.2
+seed = 1
+[[runs]]
+csr = 0.35
+seed = 1
+[[runs]]
+csr = 0.2
+seed = 2
+[[runs]]
+csr = 0.35
+seed = 2
+[[runs]]
+csr = 0.35
+seed = 3
+"solver.max_iter" = 300
+"""
+
+
+def _workers_with_a_run_open(pid, runs):
+    """Child processes of the sweep (its Dask workers) that have a run file open."""
+    import psutil
+    found = []
+    for child in psutil.Process(pid).children(recursive=True):
+        try:
+            if any(Path(f.path).parent == runs and f.path.endswith(".h5")
+                   for f in child.open_files()):
+                found.append(child)
+        except psutil.Error:
+            pass
+    return found
+
+
+def test_sweep_on_a_local_cluster_survives_a_killed_worker_and_a_killed_sweep(tmp_path):
+    f = write_sweep(tmp_path, TINY)
+    out = tmp_path / "out"
+    runs = out / "runs"
+    cmd = [sys.executable, "-m", "gemlab", "sweep", str(f), "--out", str(out), "--workers",
+           "2"]
+    pr = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          start_new_session=True)
+    # 1. a worker killed in the middle of a run: Dask gives the run to another worker,
+    #    which goes on from its run file
+    victim, deadline = None, time.monotonic() + 300
+    while victim is None and pr.poll() is None and time.monotonic() < deadline:
+        for w in _workers_with_a_run_open(pr.pid, runs):
+            h5 = [Path(x.path) for x in w.open_files() if x.path.endswith(".h5")][0]
+            with open_run(h5) as rf:
+                if rf.n_steps >= 8:
+                    victim, killed_run = w, h5
+                    break
+        time.sleep(0.2)
+    assert victim is not None, "no worker was seen in the middle of a run"
+    victim.send_signal(signal.SIGKILL)
+    # 2. the whole sweep killed while runs are left
+    while pr.poll() is None:
+        done = [h for h in runs.glob("*.h5") if _status(h) in ("complete", "failed")]
+        if len(done) >= 2:
+            os.killpg(pr.pid, signal.SIGKILL)
+            break
+        time.sleep(0.2)
+    pr.communicate()
+    assert not (out / "results.csv").exists() or pr.returncode != -signal.SIGKILL
+    finished = {h.name: (h.stat().st_ino, h.stat().st_mtime_ns) for h in runs.glob("*.h5")
+                if _status(h) in ("complete", "failed")}
+    # 3. started again: runs finished before are not touched, the others go on
+    res = subprocess.run(cmd + ["--quiet"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 1, res.stderr  # one run fails (max_iter), by design
+    assert "5 runs (4 complete, 1 failed)" in res.stdout, res.stdout
+    for name, stamp in finished.items():
+        h = runs / name
+        assert (h.stat().st_ino, h.stat().st_mtime_ns) == stamp, name
+    table = pd.read_parquet(out / "results.parquet")
+    assert len(table) == 5
+    csv = pd.read_csv(out / "results.csv")
+    assert list(csv["run_id"]) == list(table["run_id"])
+    bad = table[table["status"] == "failed"]
+    assert list(bad["run_id"]) == ["csr0.35_seed3_maxiter300"]
+    assert "not converged after" in bad["reason"].iloc[0]
+    # every complete run, the killed ones too, is the run made in one go
+    sweep = load_sweep(f)
+    for rid, params in sweep.runs:
+        if rid == "csr0.35_seed3_maxiter300":
+            continue
+        text, solver = scene_text(sweep.scene_text, params, base=CYCLIC.parent)
+        ref = tmp_path / f"ref_{rid}.h5"
+        run(parse_scene(text, base=CYCLIC.parent), ref, progress=False, solver=solver)
+        with open_run(runs / f"{rid}.h5") as a, open_run(ref) as b:
+            assert a.status == "complete" and a.digest() == b.digest(), rid
+    with open_run(killed_run) as rf:
+        assert rf.host.get("resumes", 0) >= 1
+    # 4. a third start has nothing left to do
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd + ["--quiet"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 1 and "5 runs (4 complete, 1 failed)" in res.stdout
+    assert pd.read_parquet(out / "results.parquet").equals(table)
+    print(f"a sweep with nothing to run took {time.perf_counter() - t0:.1f} s")
+    # 5. the curve from the finished sweep
+    res = gemlab("report", out, "--out", tmp_path / "curve", timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "curve" / "liquefaction_curve.png").stat().st_size > 10_000
+    curve = pd.read_csv(tmp_path / "curve" / "curve.csv")
+    onset = curve[curve["criterion"] == "N_onset"]
+    assert set(onset["csr"].round(6)) == {0.2, 0.35} and (onset["runs"] == 2).all()
+    ok = table[table["status"] == "complete"]
+    for _, r in onset.iterrows():  # the curve's numbers are the runs' numbers
+        g = ok[np.isclose(ok["csr_programme"], r["csr"])]
+        n = np.where(g["N_onset"].isna(), g["programme_cycles"], g["N_onset"])
+        assert r["N_median"] == pytest.approx(np.median(n))
+        assert r["runouts"] == int(g["N_onset"].isna().sum())
+    assert "csr0.35_seed3_maxiter300: failed" in (tmp_path / "curve" / "curve.md").read_text()
+
+
+def _status(h5):
+    try:
+        with open_run(h5) as rf:
+            return rf.status
+    except Exception:  # being written, or not yet whole
+        return "?"
+
+
+def test_the_same_sweep_runs_on_an_existing_cluster(tmp_path):
+    """A scheduler and a worker started as a user starts them on a cluster (the dask
+    command), and the sweep pointed at it with --scheduler: no change to the sweep."""
+    import json
+    f = write_sweep(tmp_path, '[set]\nn_discs = 30\ncycles = 1\n[grid]\nseed = [1, 2]\n')
+    info = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    procs = [subprocess.Popen(dask + ["--scheduler-file", str(info), "--port", "0",
+                                      "--dashboard-address", ":0"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not info.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(info.read_text())["address"]
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
+             str(info), "--nthreads", "1", "--nworkers", "2"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        res = gemlab("sweep", f, "--out", tmp_path / "out", "--scheduler", address,
+                     "--quiet", timeout=600)
+        assert res.returncode == 0, res.stderr
+        assert "2 runs (2 complete)" in res.stdout
+        table = pd.read_csv(tmp_path / "out" / "results.csv")
+        assert list(table["param_seed"]) == [1, 2] and (table["status"] == "complete").all()
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+            p.wait(timeout=30)
