@@ -41,7 +41,7 @@ from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
 from granular.scene import SOLVERS, parse_scene
 
-__all__ = ["PARAMETERS", "Sweep", "load_sweep", "run_outcome", "run_sweep", "scene_text"]
+__all__ = ["PARAMETERS", "Run", "Sweep", "load_sweep", "run_outcome", "run_sweep", "scene_text"]
 
 # name: (dotted path in the scene, or None where the name is worked out below; meaning)
 PARAMETERS = {
@@ -68,14 +68,24 @@ MAX_RUNS = 10_000
 
 
 @dataclass(frozen=True)
+class Run:
+    """One run of a sweep: its id, parameters (shared settings included), scene text and
+    solver (None: the scene's)."""
+    id: str
+    params: dict
+    text: str
+    solver: str | None
+
+
+@dataclass(frozen=True)
 class Sweep:
-    """A sweep read from its file: name, the base scene (path and text), the runs' ids and
-    parameters (shared settings included), and the sweep file's own text."""
+    """A sweep read from its file: name, the base scene (path and text), its runs, and the
+    sweep file's own text."""
     name: str
     path: Path
     scene_path: Path
     scene_text: str
-    runs: tuple[tuple[str, dict], ...]
+    runs: tuple[Run, ...]
     text: str
 
 
@@ -146,8 +156,9 @@ def load_sweep(path) -> Sweep:
         if rid in seen:
             _fail(p, f"two runs have the same parameters ({rid})")
         seen[rid] = True
-        scene_text(base_text, params, src=f"{p}: run {rid}", base=scene_path.parent)
-        runs.append((rid, params))
+        text_k, solver = scene_text(base_text, params, src=f"{p}: run {rid}",
+                                    base=scene_path.parent)
+        runs.append(Run(rid, params, text_k, solver))
     return Sweep(name, p, scene_path, base_text, tuple(runs), text)
 
 
@@ -279,13 +290,15 @@ def run_outcome(path) -> dict:
     row = seed_outcome(path)
     with open_run(path) as rf:
         data = tomllib.loads(rf.scene_text)
+        row["solver"] = rf.attrs.get("solver", "")
     try:
-        c = _shear_stage(data, path)["cyclic"]
+        stage = _shear_stage(data, path)
     except InputError:
         return row
+    c = stage["cyclic"]
     per_cycle = 4 * round(c["amplitude"] / c["increment"])
     row.update(steps_per_cycle=per_cycle, programme_cycles=int(c["cycles"]),
-               csr_programme=c["amplitude"] / _shear_stage(data, path).get("p", math.nan))
+               csr_programme=c["amplitude"] / stage.get("p", math.nan))
     for key in ("ru_0.9", "da_5pct"):
         k = row.get(key)
         row[f"N_{key}"] = k / per_cycle if k else math.nan
@@ -345,9 +358,8 @@ def run_sweep(sweep: Sweep, out_dir, *, scheduler: str | None = None, workers: i
     runs_dir.mkdir(parents=True, exist_ok=True)
     _write(out / "sweep.toml", sweep.text)
     todo, skipped = [], []
-    for rid, params in sweep.runs:
-        text, solver = scene_text(sweep.scene_text, params, src=f"{sweep.path}: run {rid}",
-                                  base=sweep.scene_path.parent)
+    for r in sweep.runs:
+        rid, text, solver = r.id, r.text, r.solver
         h5 = runs_dir / f"{rid}.h5"
         scene_file = runs_dir / f"{rid}.toml"
         if not scene_file.exists() or scene_file.read_text(encoding="utf-8") != text:
@@ -405,18 +417,16 @@ def results_table(sweep: Sweep, out: Path, worker_rows: dict | None = None) -> p
     """One row per run of the sweep, from the run files (and what the workers said of runs
     whose file could not be read); written as results.csv and results.parquet."""
     rows = []
-    for rid, params in sweep.runs:
-        h5 = out / "runs" / f"{rid}.h5"
-        row = {"run_id": rid, **{f"param_{k}": v for k, v in params.items()}}
-        w = (worker_rows or {}).get(rid, {})
+    for r in sweep.runs:
+        h5 = out / "runs" / f"{r.id}.h5"
+        row = {"run_id": r.id, **{f"param_{k}": v for k, v in r.params.items()}}
+        w = (worker_rows or {}).get(r.id, {})
         try:
             row.update(run_outcome(h5))
         except InputError as e:
             row.update(status=w.get("worker_status", "not run"),
                        reason=w.get("worker_reason") or str(e))
         else:
-            with open_run(h5) as rf:
-                row["solver"] = rf.attrs.get("solver", "")
             if w.get("worker_status") == "failed" and row.get("status") != "failed":
                 row.update(status="failed", reason=w["worker_reason"])
         rows.append(row)

@@ -174,12 +174,12 @@ def test_sweep_on_a_local_cluster_survives_a_killed_worker_and_a_killed_sweep(tm
     assert "not converged after" in bad["reason"].iloc[0]
     # every complete run, the killed ones too, is the run made in one go
     sweep = load_sweep(f)
-    for rid, params in sweep.runs:
+    for r in sweep.runs:
+        rid = r.id
         if rid == "csr0.35_seed3_maxiter300":
             continue
-        text, solver = scene_text(sweep.scene_text, params, base=CYCLIC.parent)
         ref = tmp_path / f"ref_{rid}.h5"
-        run(parse_scene(text, base=CYCLIC.parent), ref, progress=False, solver=solver)
+        run(parse_scene(r.text, base=CYCLIC.parent), ref, progress=False, solver=r.solver)
         with open_run(runs / f"{rid}.h5") as a, open_run(ref) as b:
             assert a.status == "complete" and a.digest() == b.digest(), rid
     with open_run(killed_run) as rf:
