@@ -15,7 +15,8 @@ Definitions:
 - a run that reaches neither within its programme is a run-out, drawn at its number of
   cycles with an arrow; a seed's run-out enters the median as that number (a lower bound),
   and a median that is a run-out is drawn hollow;
-- failed runs (the solver stopped) are left out of the curve and listed in curve.md.
+- a failed run (the solver stopped) counts for the criteria it had met before it stopped,
+  and is left out for the others (it might have liquefied later); curve.md lists it.
 """
 from __future__ import annotations
 
@@ -53,10 +54,12 @@ def curve_table(res: pd.DataFrame) -> pd.DataFrame:
     if missing:
         raise InputError(f"the sweep's results have no {missing[0]} column: the curve needs "
                          "runs of a scene ending in a cyclic shear stage")
-    ok = res[res["status"] == "complete"]
     rows = []
-    for (solver, csr), g in ok.groupby(["solver", ok["csr_programme"].round(6)]):
-        for crit in CRITERIA:
+    columns = ["solver", "criterion", "csr", "runs", "liquefied", "runouts", "N_median",
+               "N_min", "N_max", "median_is_runout"]
+    for crit in CRITERIA:
+        ok = usable(res, crit)
+        for (solver, csr), g in ok.groupby(["solver", ok["csr_programme"].round(6)]):
             n = g[crit].to_numpy(float)
             cap = g["programme_cycles"].to_numpy(float)
             out = np.isnan(n)
@@ -69,7 +72,15 @@ def curve_table(res: pd.DataFrame) -> pd.DataFrame:
                          # run-outs are the largest values: the median is one when
                          # they are at least half of the runs
                          "median_is_runout": bool(out.sum() >= max(1, -(-len(val) // 2)))})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=columns).sort_values(["criterion", "solver", "csr"],
+                                                            kind="stable")
+
+
+def usable(res: pd.DataFrame, crit: str) -> pd.DataFrame:
+    """The runs that say something about criterion crit: complete runs (liquefied or run
+    out), and failed runs that met it before they stopped (their N stands; a failed run
+    without it says nothing: it might have liquefied later)."""
+    return res[(res["status"] == "complete") | ((res["status"] == "failed") & res[crit].notna())]
 
 
 def curve_report(sweep_dir, out_dir=None) -> dict:
@@ -78,18 +89,19 @@ def curve_report(sweep_dir, out_dir=None) -> dict:
     res = read_results(sweep_dir)
     tab = curve_table(res)
     if tab.empty:
-        raise InputError(f"{sweep_dir}: no complete run in the sweep to draw a curve from")
+        raise InputError(f"{sweep_dir}: no run in the sweep to draw a curve from (none "
+                         "complete, none failed after an onset)")
     out = Path(out_dir) if out_dir else Path(sweep_dir)
     out.mkdir(parents=True, exist_ok=True)
     plt = _plt()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), sharey=True)
-    ok = res[res["status"] == "complete"]
     solvers = sorted(tab["solver"].unique())
     colours = dict(zip(solvers, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
     for ax, (crit, label) in zip(axes, CRITERIA.items()):
         for s in solvers:
             c = colours[s]
-            runs = ok[ok["solver"] == s]
+            runs = usable(res, crit)
+            runs = runs[runs["solver"] == s]
             n = runs[crit].to_numpy(float)
             out_ = np.isnan(n)
             ax.scatter(n[~out_], runs["csr_programme"][~out_], s=14, color=c, alpha=0.5)
@@ -137,7 +149,8 @@ def _markdown(res: pd.DataFrame, tab: pd.DataFrame) -> str:
         lines.append("")
     bad = res[res["status"] != "complete"]
     if len(bad):
-        lines += ["## Runs left out (not complete)", ""]
+        lines += ["## Runs not complete", "", "A failed run's onsets reached before it "
+                  "stopped stand in the curve; the criteria it had not met leave it out.", ""]
         for _, r in bad.iterrows():
             lines.append(f"- {r['run_id']}: {r['status']}: {r.get('reason', '')}")
         lines.append("")

@@ -243,3 +243,22 @@ def test_the_same_sweep_runs_on_an_existing_cluster(tmp_path):
         for p in procs[::-1]:
             p.terminate()
             p.wait(timeout=30)
+
+
+def test_the_curve_counts_run_outs_and_failed_runs_as_it_says():
+    """curve_table on a made-up results table: a run-out counts at its programme's cycles,
+    a run that failed after its onset keeps it, one that failed before says nothing."""
+    from gemlab.sweep_report import curve_table
+    nan = float("nan")
+    rows = [("complete", 0.5, 0.25, 0.25), ("complete", nan, nan, nan),
+            ("failed", 2.0, nan, 2.0), ("failed", nan, nan, nan), ("complete", 1.5, 1.0, 1.0)]
+    res = pd.DataFrame([{"solver": "gem", "status": s, "csr_programme": 0.2,
+                         "programme_cycles": 15, "N_ru_0.9": ru, "N_da_5pct": da,
+                         "N_onset": onset} for s, ru, da, onset in rows])
+    t = curve_table(res).set_index("criterion")
+    ru = t.loc["N_ru_0.9"]  # 0.5, 15 (run-out), 2.0 (failed after), 1.5
+    assert (ru["runs"], ru["liquefied"], ru["runouts"]) == (4, 3, 1)
+    assert ru["N_median"] == pytest.approx(1.75) and ru["N_max"] == 15
+    assert not ru["median_is_runout"]
+    da = t.loc["N_da_5pct"]  # 0.25, 15 (run-out), 1.0: the failed runs had not met it
+    assert (da["runs"], da["runouts"], da["N_median"]) == (3, 1, 1.0)
