@@ -50,6 +50,8 @@ PARAMETERS = {
     "cycles": (None, "cycles of the last shear stage's cyclic programme"),
     "seed": ("specimen.seed", "packing seed"),
     "n_discs": ("specimen.n_discs", "number of discs"),
+    "initial_void_ratio": (None, "void ratio of the artificial packing before consolidation, "
+                                 "e0 = 1 / solid_fraction - 1 [-]"),
     "solid_fraction": ("specimen.solid_fraction",
                        "solid fraction of the artificial packing [-] (with "
                        "preparation_friction_deg, what sets the void ratio)"),
@@ -229,6 +231,10 @@ def scene_text(base_text: str, params: dict, src="<sweep>", base: Path | None = 
                 c["amplitude"] = float(value) * float(stage["p"])
                 c["increment"] = c["amplitude"] / m
             stage["cyclic"] = c
+        elif name == "initial_void_ratio":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+                _fail(src, f"initial_void_ratio: expected a positive number, got {value!r}")
+            _walk(data, "specimen.solid_fraction", src)[0]["solid_fraction"] = 1.0 / (1.0 + value)
         elif name in PARAMETERS or "." in name:
             path = PARAMETERS[name][0] if name in PARAMETERS else name
             node, key = _walk(data, path, src)

@@ -54,6 +54,8 @@ def test_parameters_set_what_they_name(tmp_path):
     b = parse_scene(base, base=ROOT / "scenes")
     assert sc.materials.disc_wall == b.materials.disc_wall and sc.solver == b.solver
     assert count_steps(sc) == count_steps(b)
+    text, _ = scene_text(base, {"initial_void_ratio": 0.8}, base=ROOT / "scenes")
+    assert parse_scene(text, base=ROOT / "scenes").specimen.solid_fraction == 1 / 1.8
 
 
 @pytest.mark.parametrize("body, message", [
