@@ -357,61 +357,73 @@ def run_sweep(sweep: Sweep, out_dir, *, scheduler: str | None = None, workers: i
               retry_failed: bool = False, progress: bool = True) -> pd.DataFrame:
     """Run every run of the sweep not yet finished; returns the results table (also
     written as results.csv and results.parquet in out_dir)."""
-    from dask.distributed import as_completed
-    from tqdm import tqdm
     out = Path(out_dir)
     runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    _write(out / "sweep.toml", sweep.text)
     todo, skipped = [], []
     for r in sweep.runs:
-        rid, text, solver = r.id, r.text, r.solver
-        h5 = runs_dir / f"{rid}.h5"
-        scene_file = runs_dir / f"{rid}.toml"
-        if not scene_file.exists() or scene_file.read_text(encoding="utf-8") != text:
-            _write(scene_file, text)
-        if _finished(h5, text) and not (retry_failed and _status(h5) == "failed"):
-            skipped.append(rid)
+        h5 = runs_dir / f"{r.id}.h5"
+        if _finished(h5, r.text) and not (retry_failed and _status(h5) == "failed"):
+            skipped.append(r.id)
         else:
-            if retry_failed and h5.exists() and _status(h5) == "failed":
-                h5.unlink()
-            todo.append((rid, text, solver, h5))
-    worker_rows: dict[str, dict] = {}
-    if todo:
-        client, cluster = _client(scheduler, workers)
-        bar = tqdm(total=len(sweep.runs), initial=len(skipped), unit="run", file=sys.stderr,
-                   disable=not progress, dynamic_ncols=True, desc=sweep.name)
-        try:
-            futures = {client.submit(_task, text, f"{sweep.path}: run {rid}",
-                                     str(sweep.scene_path.parent), str(h5), solver,
-                                     key=f"gemlab-{sweep.name}-{rid}", pure=False): rid
-                       for rid, text, solver, h5 in todo}
-            failed = 0
-
-            def show():  # tasks on workers, at most one a worker thread (others wait there)
-                running = min(sum(len(v) for v in client.processing().values()),
-                              sum(client.nthreads().values()))
-                bar.set_postfix_str(f"done {bar.n - failed}, running {running}, failed "
-                                    f"{failed}, skipped {len(skipped)}")
-            show()
-            for fut in as_completed(futures):
-                rid = futures[fut]
-                try:
-                    worker_rows[rid] = fut.result()
-                except Exception as e:  # KilledWorker and the like: the run, not the sweep
-                    worker_rows[rid] = {"worker_status": "failed",
-                                        "worker_reason": f"{type(e).__name__}: "
-                                                         f"{' '.join(str(e).split())[:300]}"}
-                failed += worker_rows[rid]["worker_status"] == "failed"
-                bar.update(1)
-                show()
-        finally:
-            bar.close()
+            todo.append((r.id, r.text, r.solver, h5))
+    # the cluster first: a scheduler that does not answer leaves nothing written
+    client, cluster = _client(scheduler, workers) if todo else (None, None)
+    try:
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        _write(out / "sweep.toml", sweep.text)
+        for r in sweep.runs:
+            scene_file = runs_dir / f"{r.id}.toml"
+            if not scene_file.exists() or scene_file.read_text(encoding="utf-8") != r.text:
+                _write(scene_file, r.text)
+        worker_rows = _run_all(client, sweep, todo, len(skipped), retry_failed, progress)
+    finally:
+        if client is not None:
             client.close()
-            if cluster is not None:
-                cluster.close()
-    table = results_table(sweep, out, worker_rows)
-    return table
+        if cluster is not None:
+            cluster.close()
+    return results_table(sweep, out, worker_rows)
+
+
+def _run_all(client, sweep, todo, skipped: int, retry_failed: bool, progress: bool) -> dict:
+    """Submit the runs left to the cluster and wait for them, with progress; returns
+    {run id: what its task said} (a task that died: failed, with the reason)."""
+    from dask.distributed import as_completed
+    from tqdm import tqdm
+    worker_rows: dict[str, dict] = {}
+    if not todo:
+        return worker_rows
+    for _, _, _, h5 in todo:
+        if retry_failed and h5.exists() and _status(h5) == "failed":
+            h5.unlink()
+    bar = tqdm(total=len(sweep.runs), initial=skipped, unit="run", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True, desc=sweep.name)
+    try:
+        futures = {client.submit(_task, text, f"{sweep.path}: run {rid}",
+                                 str(sweep.scene_path.parent), str(h5), solver,
+                                 key=f"gemlab-{sweep.name}-{rid}", pure=False): rid
+                   for rid, text, solver, h5 in todo}
+        failed = 0
+
+        def show():  # tasks on workers, at most one a worker thread (others wait there)
+            running = min(sum(len(v) for v in client.processing().values()),
+                          sum(client.nthreads().values()))
+            bar.set_postfix_str(f"done {bar.n - skipped - failed}, running {running}, "
+                                f"failed {failed}, skipped {skipped}")
+        show()
+        for fut in as_completed(futures):
+            rid = futures[fut]
+            try:
+                worker_rows[rid] = fut.result()
+            except Exception as e:  # KilledWorker and the like: the run, not the sweep
+                worker_rows[rid] = {"worker_status": "failed",
+                                    "worker_reason": f"{type(e).__name__}: "
+                                                     f"{' '.join(str(e).split())[:300]}"}
+            failed += worker_rows[rid]["worker_status"] == "failed"
+            bar.update(1)
+            show()
+    finally:
+        bar.close()
+    return worker_rows
 
 
 def _status(h5: Path) -> str:

@@ -87,6 +87,7 @@ def test_a_scheduler_that_does_not_answer_is_named_within_seconds(tmp_path):
     took = time.perf_counter() - t0
     assert res.returncode == 2 and "no Dask scheduler answers there" in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and took < 30, took
+    assert not (tmp_path / "out").exists()  # nothing written for a sweep that did not run
 
 
 TINY = """
@@ -115,14 +116,14 @@ seed = 3
 
 
 def _workers_with_a_run_open(pid, runs):
-    """Child processes of the sweep (its Dask workers) that have a run file open."""
+    """(process, run file) for the child processes of the sweep (its Dask workers) that
+    have a run file open."""
     import psutil
     found = []
     for child in psutil.Process(pid).children(recursive=True):
         try:
-            if any(Path(f.path).parent == runs and f.path.endswith(".h5")
-                   for f in child.open_files()):
-                found.append(child)
+            found += [(child, Path(f.path)) for f in child.open_files()
+                      if Path(f.path).parent == runs and f.path.endswith(".h5")][:1]
         except psutil.Error:
             pass
     return found
@@ -137,18 +138,19 @@ def test_sweep_on_a_local_cluster_survives_a_killed_worker_and_a_killed_sweep(tm
     pr = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                           start_new_session=True)
     # 1. a worker killed in the middle of a run: Dask gives the run to another worker,
-    #    which goes on from its run file
-    victim, deadline = None, time.monotonic() + 300
-    while victim is None and pr.poll() is None and time.monotonic() < deadline:
-        for w in _workers_with_a_run_open(pr.pid, runs):
-            h5 = [Path(x.path) for x in w.open_files() if x.path.endswith(".h5")][0]
-            with open_run(h5) as rf:
-                if rf.n_steps >= 8:
-                    victim, killed_run = w, h5
-                    break
+    #    which goes on from its run file (a kill that comes after the run's end, which a
+    #    short run can reach between the look and the kill, is not counted: try again)
+    killed_run, deadline = None, time.monotonic() + 300
+    while killed_run is None and pr.poll() is None and time.monotonic() < deadline:
+        for w, h5 in _workers_with_a_run_open(pr.pid, runs):
+            if _steps(h5) >= 8:
+                w.send_signal(signal.SIGKILL)
+                w.wait(timeout=30)
+                if _status(h5) == "running":
+                    killed_run = h5
+                break
         time.sleep(0.2)
-    assert victim is not None, "no worker was seen in the middle of a run"
-    victim.send_signal(signal.SIGKILL)
+    assert killed_run is not None, "no worker was killed in the middle of a run"
     # 2. the whole sweep killed while runs are left
     while pr.poll() is None:
         done = [h for h in runs.glob("*.h5") if _status(h) in ("complete", "failed")]
@@ -206,6 +208,14 @@ def test_sweep_on_a_local_cluster_survives_a_killed_worker_and_a_killed_sweep(tm
         assert r["N_median"] == pytest.approx(np.median(n))
         assert r["runouts"] == int(g["N_onset"].isna().sum())
     assert "csr0.35_seed3_maxiter300: failed" in (tmp_path / "curve" / "curve.md").read_text()
+
+
+def _steps(h5):
+    try:
+        with open_run(h5) as rf:
+            return rf.n_steps
+    except Exception:  # being written, or not yet whole
+        return 0
 
 
 def _status(h5):
