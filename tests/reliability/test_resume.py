@@ -5,6 +5,8 @@ Every kill must leave a run file whose complete steps are exactly the uninterrup
 must have the uninterrupted run's content digest (granular.runfile.RunFile.digest: every
 value outside the host group).
 """
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -64,11 +66,28 @@ def finished_as_the_reference(out, reference):
         return rf.host.get("resumes", 0)
 
 
+WRITES_A_STEP = 130  # HDF5 dataset writes of one recorded step (1,732 for 13 steps)
+
+
+def _read_marks(pipe, wait=0.0) -> bytes:
+    """What the slowed process has printed so far (its write marks), waiting up to
+    `wait` seconds for something."""
+    out = b""
+    while select.select([pipe], [], [], wait)[0]:
+        chunk = os.read(pipe.fileno(), 65536)
+        if not chunk:
+            break
+        out += chunk
+        wait = 0.0
+    return out
+
+
 def kill_and_resume(scene, out, solver, kills, rng, reference, span, delay):
-    """Kill the run `kills` times at random moments of what is left of it (a step drawn
-    evenly from those left, then a moment in it; half of the kills with slowed writes),
-    resuming each time; a run that gets to its end is checked and
-    started again. Returns (kills that landed inside a write, kills that found a file,
+    """Kill the run `kills` times at random moments of what is left of it, resuming each
+    time: half of the kills at a moment drawn as a step (evenly from those left) and a
+    moment in it, the other half with slowed and marked writes, at a write drawn evenly
+    from those left and a moment inside it (so that they land inside writes whatever the
+    machine's load). A run that gets to its end is checked and started again. Returns (kills that landed inside a write, kills that found a file,
     runs resumed to their end). span: the run's duration after its file is made [s];
     delay: the slowing of each write, before and after it [s]."""
     with open_run(reference) as ref:  # each step's start and length in the run proper [s]
@@ -88,13 +107,28 @@ def kill_and_resume(scene, out, solver, kills, rng, reference, span, delay):
         # or remade by --resume (which renames a copy of the complete steps over it)
         while pr.poll() is None and not (out.exists() and out.stat().st_ino != ino):
             time.sleep(0.01)
-        try:
-            if n_done < len(seconds):  # (else complete: killed before its process ended)
-                k = rng.integers(n_done, len(seconds))
+        seen = b""
+        if n_done == len(seconds):  # complete (killed before its process ended)
+            pass
+        elif sent % 2 == 0:  # by time: a step, then a moment in it
+            k = rng.integers(n_done, len(seconds))
+            try:
                 pr.wait(timeout=start[k] - start[n_done] + rng.uniform(0.0, seconds[k]))
-        except subprocess.TimeoutExpired:
-            pr.send_signal(signal.SIGKILL)
+            except subprocess.TimeoutExpired:
+                pr.send_signal(signal.SIGKILL)
+        else:  # slowed writes: by write, one drawn from those left, then a moment in it
+            seen = _read_marks(pr.stdout)  # the copy's writes, before the run proper
+            m = rng.integers(1, WRITES_A_STEP * (len(seconds) - n_done) + 1)
+            got = 0
+            while pr.poll() is None and got < m:
+                chunk = _read_marks(pr.stdout, 0.5)
+                seen += chunk
+                got += chunk.count(b"W")
+            if pr.poll() is None:
+                time.sleep(rng.uniform(0.0, 2.0 * delay))
+                pr.send_signal(signal.SIGKILL)
         marks, err = pr.communicate()
+        marks = seen + marks
         if pr.returncode == 0:  # it got to its end before the kill: check, start again
             ended += finished_as_the_reference(out, reference) >= 1
             out.unlink()
@@ -134,13 +168,13 @@ def check_kill_series(tmp_path, solver, kills, seed, delay, **scene_kw):
     print(f"{solver}: {kills} kills, {checked} with a file checked, {in_write} inside a "
           f"write, {ended} runs resumed to their end")
     assert checked >= kills // 2
-    assert in_write >= 1 and ended >= 1
+    assert in_write >= max(1, kills // 4) and ended >= 1  # most of the slowed half
 
 
-# (solver, kills, seed, write delay [s], discs). The delay makes writes more than half of a
-# slowed run's time: a step writes about 130 datasets, and pymunk's steps take about 15
-# times GEM's (0.6 s at 30 discs against 0.04 s at 50); pymunk runs 30 discs so that its
-# series stays within the suite's budget.
+# (solver, kills, seed, write delay [s], discs). The delay is the window a kill aims at
+# inside a write (before and after the write proper); pymunk's is wider since its steps
+# take about 15 times GEM's (0.6 s at 30 discs against 0.04 s at 50), and it runs 30 discs
+# so that its series stays within the suite's budget.
 SERIES = [("gem", 10, 1, 0.001, 50), ("dem", 10, 2, 0.001, 50), ("pymunk", 8, 3, 0.004, 30)]
 
 
