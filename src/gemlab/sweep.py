@@ -324,15 +324,17 @@ def _task(text: str, src: str, base: str, out: str, solver) -> dict:
         return {"worker_status": "failed", "worker_reason": str(e)}
 
 
-def _finished(path: Path, text: str) -> bool:
-    """A run file that holds this run, complete or failed: not run again."""
+def _finished(path: Path, text: str) -> str | None:
+    """"complete" or "failed" for a run file that holds this run and has ended; None for
+    one that has not (to run or resume) or holds another run."""
     if not path.exists():
-        return False
+        return None
     try:
         with open_run(path) as rf:
-            return rf.scene_text == text and rf.status in ("complete", "failed")
+            ended = rf.scene_text == text and rf.status in ("complete", "failed")
+            return rf.status if ended else None
     except InputError:
-        return False
+        return None
 
 
 def _client(scheduler: str | None, workers: int):
@@ -362,10 +364,11 @@ def run_sweep(sweep: Sweep, out_dir, *, scheduler: str | None = None, workers: i
     todo, skipped = [], []
     for r in sweep.runs:
         h5 = runs_dir / f"{r.id}.h5"
-        if _finished(h5, r.text) and not (retry_failed and _status(h5) == "failed"):
+        ended = _finished(h5, r.text)
+        if ended == "complete" or (ended == "failed" and not retry_failed):
             skipped.append(r.id)
-        else:
-            todo.append((r.id, r.text, r.solver, h5))
+        else:  # a failed run run again starts afresh
+            todo.append((r.id, r.text, r.solver, h5, ended == "failed"))
     # the cluster first: a scheduler that does not answer leaves nothing written
     client, cluster = _client(scheduler, workers) if todo else (None, None)
     try:
@@ -375,7 +378,7 @@ def run_sweep(sweep: Sweep, out_dir, *, scheduler: str | None = None, workers: i
             scene_file = runs_dir / f"{r.id}.toml"
             if not scene_file.exists() or scene_file.read_text(encoding="utf-8") != r.text:
                 _write(scene_file, r.text)
-        worker_rows = _run_all(client, sweep, todo, len(skipped), retry_failed, progress)
+        worker_rows = _run_all(client, sweep, todo, len(skipped), progress)
     finally:
         if client is not None:
             client.close()
@@ -384,7 +387,7 @@ def run_sweep(sweep: Sweep, out_dir, *, scheduler: str | None = None, workers: i
     return results_table(sweep, out, worker_rows)
 
 
-def _run_all(client, sweep, todo, skipped: int, retry_failed: bool, progress: bool) -> dict:
+def _run_all(client, sweep, todo, skipped: int, progress: bool) -> dict:
     """Submit the runs left to the cluster and wait for them, with progress; returns
     {run id: what its task said} (a task that died: failed, with the reason)."""
     from dask.distributed import as_completed
@@ -392,8 +395,8 @@ def _run_all(client, sweep, todo, skipped: int, retry_failed: bool, progress: bo
     worker_rows: dict[str, dict] = {}
     if not todo:
         return worker_rows
-    for _, _, _, h5 in todo:
-        if retry_failed and h5.exists() and _status(h5) == "failed":
+    for *_, h5, afresh in todo:
+        if afresh:
             h5.unlink()
     bar = tqdm(total=len(sweep.runs), initial=skipped, unit="run", file=sys.stderr,
                disable=not progress, dynamic_ncols=True, desc=sweep.name)
@@ -401,7 +404,7 @@ def _run_all(client, sweep, todo, skipped: int, retry_failed: bool, progress: bo
         futures = {client.submit(_task, text, f"{sweep.path}: run {rid}",
                                  str(sweep.scene_path.parent), str(h5), solver,
                                  key=f"gemlab-{sweep.name}-{rid}", pure=False): rid
-                   for rid, text, solver, h5 in todo}
+                   for rid, text, solver, h5, _ in todo}
         failed = 0
 
         def show():  # tasks on workers, at most one a worker thread (others wait there)
@@ -424,11 +427,6 @@ def _run_all(client, sweep, todo, skipped: int, retry_failed: bool, progress: bo
     finally:
         bar.close()
     return worker_rows
-
-
-def _status(h5: Path) -> str:
-    with open_run(h5) as rf:
-        return rf.status
 
 
 def results_table(sweep: Sweep, out: Path, worker_rows: dict | None = None) -> pd.DataFrame:
