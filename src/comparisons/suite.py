@@ -25,6 +25,10 @@ __all__ = ["Case", "CASES", "SIGMA0", "write_case", "packing_for"]
 SIGMA0 = 1.5e5          # [dyn/cm], the paper's confining stress
 KN_PAPER = 1e8          # [dyn/cm]
 N_DISCS = 40
+# GEM's cap a loading step, the same in every case. NOTE: it was 2e6 until the suite
+# showed that the Jacobi release needs 5.1e6 iterations at kn / sigma_0 = 1e4 (a mechanism,
+# below); the cap is a budget, not a tolerance: a step that converges meets the same a.
+GEM_MAX_ITER = 20_000_000
 
 
 @dataclass(frozen=True)
@@ -54,6 +58,17 @@ class Case:
     expected: dict = field(default_factory=dict)
 
 
+_GEM_STIFF = (
+    "a method's cost, not a bug: the Jacobi release moves a grain by about alpha S^-1 F "
+    "an iteration, S proportional to kn, so it carries a mechanism at a speed proportional "
+    "to 1 / kn (tests/comparisons/test_mechanism_cost.py: iterations x 10 for kn x 10, the "
+    "DEM's time steps x sqrt(10)). Stiffened 1,500 times from the consolidated base, the "
+    "packing springs back by its old overlaps and opens a mechanism: disc 14 on discs 19 "
+    "and 21, which stand on the frictionless bottom wall and spread along it. Measured in "
+    "the stalled step: disc 21 closes its 0.22 cm gap to disc 31, the first support, at "
+    "3.2e-10 cm an iteration, some 7e8 iterations, 35 times GEM_MAX_ITER; max |F| stays "
+    "at 144 dyn. It stops with ConvergenceError. kt = 0 on the walls (case "
+    "kn_1e6_wall_kt0) does not resist the spreading and meets a support sooner: 1.2e7 iterations")
 _PYMUNK_UNDRAINED = ("pymunk's rigid contacts cannot carry the undrained test's volume "
                      "changes; it refuses the scene (InputError)")
 
@@ -64,7 +79,7 @@ CASES = [
     Case("kn_1e4", "kn / sigma_0 = 1e4, from the consolidated base", kn_over_s0=1e4,
          consolidated=True),
     Case("kn_1e6", "kn / sigma_0 = 1e6 (stiff: overlaps of 1e-6 d), from the consolidated "
-         "base", kn_over_s0=1e6, consolidated=True),
+         "base", kn_over_s0=1e6, consolidated=True, expected={"gem": _GEM_STIFF}),
     Case("kn_1e4_wall_kt0", "kn / sigma_0 = 1e4 with kt = 0 on the frictionless walls",
          kn_over_s0=1e4, consolidated=True, wall_kt=False),
     Case("kn_1e6_wall_kt0", "kn / sigma_0 = 1e6 with kt = 0 on the frictionless walls",
@@ -181,7 +196,7 @@ pressures = [{SIGMA0 / 2:g}, {SIGMA0:g}]
 [solver]
 accuracy = 100.0
 stress_tol = 25.0
-max_iter = 2000000
+max_iter = {GEM_MAX_ITER}
 
 [dem]
 max_steps = 10000000

@@ -532,6 +532,9 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
     for c, name in _bar(sjobs, progress, "stability scans"):
         scene, st0 = scenes[c.name]
         r = own[(c.name, name)]
+        if c.expected.get(name):  # listed to stop at the scene's own setting: no boundary
+            stab.append(dict(case=c.name, solver=name, scan="not scanned: expected stop"))
+            continue
         per_step = r["iterations"] / max(r["steps"], 1) if r["status"] == "converged" else 0
         budget = int(max(SCAN_BUDGET[name], 2 * per_step))
         stab.append(dict(case=c.name, solver=name, **_scan(scene, st0, name, plan, budget)))

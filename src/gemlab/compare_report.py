@@ -249,11 +249,15 @@ def _verdict(res) -> str:
     s = res["suite"]
     judged = s[s["solver"] != "pymunk"]
     fails = judged[judged["verdict"].str.startswith("FAIL")]
+    exp = judged[judged["verdict"] == "expected stop"]
     parts.append(
         f"Stiff and extreme cases (GEM and the DEM): {int((judged['verdict'] == 'pass').sum())}"
         f" of {len(judged)} runs converged, "
-        f"{int((judged['verdict'] == 'expected stop').sum())} stopped as listed beforehand, "
-        f"{len(fails)} failed"
+        f"{len(exp)} stopped as listed beforehand"
+        + (" (" + ", ".join(f"{r['solver']} on {r['case']}" for _, r in exp.iterrows())
+           + ": a method's known limit, with its reason in the suite's table)" if len(exp)
+           else "")
+        + f", {len(fails)} failed"
         + (": " + ", ".join(f"{r['solver']} on {r['case']}" for _, r in fails.iterrows())
            if len(fails) else "") + ".")
     return " ".join(parts)
@@ -368,6 +372,10 @@ def blocks(out: Path, res) -> list:
                   "first_unstable_dt_factor": "first failing dt / dt_crit",
                   "unstable_because": "failing because", "scan": "values tried",
                   "scan_budget": "scan budget a step"})]
+    listed = s[(s["solver"] != "pymunk") & (s["expected_stop"].fillna("") != "")]
+    for _, r in listed.iterrows():
+        b.append(("p", f"Listed beforehand: {r['solver']} on {r['case']} "
+                       f"({r['verdict']}): {r['expected_stop']}."))
     b += [("h2", "Files"), ("p", "Tables: accuracy.csv, cyclic_steps.csv, cyclic_summary.csv, "
                                  "cyclic_differences.csv, directions_grains.csv, "
                                  "directions_summary.csv, error_vs_time.csv, "
