@@ -69,3 +69,25 @@ def test_a_consolidated_case_starts_from_the_base_state(base_run):
     st = initial_state(load_scene(S.write_case(c, d, base_run=f)))
     base = initial_state(load_scene(S.write_case(S.CASES[0], d)))
     assert st.n == base.n and not np.allclose(st.x, base.x)   # moved by consolidation
+
+
+def test_a_listed_stop_is_typed_and_recorded_and_an_unlisted_one_fails(base_run):
+    """GEM on kn / sigma_0 = 1e6 is listed beforehand (a mechanism carried at |F| / kn an
+    iteration, test_mechanism_cost.py); cut short here by a small cap, it stops with
+    ConvergenceError, finite, and the suite's verdict is the listed stop; the same stop on
+    a case that lists nothing is a failure."""
+    from dataclasses import replace
+    from gemlab.compare import _finite, _verdict, solve
+    d, f = base_run
+    by = {c.name: c for c in S.CASES}
+    assert "gem" in by["kn_1e6"].expected and "dem" not in by["kn_1e6"].expected
+    sc = load_scene(S.write_case(by["kn_1e6"], d, base_run=f))
+    sc = replace(sc, solver=replace(sc.solver, max_iter=20_000))
+    o = solve(sc, initial_state(sc), "gem")
+    assert o.status == "stopped" and o.error_type == "ConvergenceError"
+    assert "not converged after 20000 iterations" in o.error and _finite(o.state)
+    row = dict(solver="gem", status=o.status, finite=True, error_type=o.error_type)
+    assert _verdict({**row, "expected_stop": by["kn_1e6"].expected["gem"]}) == "expected stop"
+    assert _verdict({**row, "expected_stop": ""}) == "FAIL: unexpected stop (ConvergenceError)"
+    assert _verdict({**row, "status": "converged", "expected_stop": "x" * 30}).startswith(
+        "FAIL: converged but expected")
