@@ -13,8 +13,9 @@ helps; the problem and the stopping test are the same.
 """
 from __future__ import annotations
 
+import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -35,6 +36,12 @@ from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_in
 
 BLOCK = 4096  # iterations per numba call between progress reports
 CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle
+RETRY_ALPHA = 2.0 / 3.0  # factor on alpha when a step is started again after a divergence
+
+
+class Diverged(SolverError):
+    """The release diverged in a loading step (a force or position not finite, or an
+    overlap above OVERLAP_MAX of the smaller radius)."""
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,7 @@ class StepStats(record.StepStats):
     cases: np.ndarray = None
     alpha: float = 0.0
     cycles: int = 0
+    retries: int = 0
     corrections: int = 0
     tried: int = 0
     factorisations: int = 0
@@ -54,7 +62,8 @@ class StepStats(record.StepStats):
         """GEM's own columns of the record (granular.record.SOLVER_SCALARS["gem"])."""
         return {"case_a": int(self.cases[0]), "case_b": int(self.cases[1]),
                 "case_c": int(self.cases[2]), "case_d": int(self.cases[3]),
-                "alpha": self.alpha, "cycles": self.cycles, "corrections": self.corrections,
+                "alpha": self.alpha, "cycles": self.cycles, "retries": self.retries,
+                "corrections": self.corrections,
                 "corrections_tried": self.tried, "factorisations": self.factorisations}
 
 
@@ -97,9 +106,36 @@ class GEMSolver:
         """Bring `state` to equilibrium under loading step `step`, in place.
 
         Raises ConvergenceError naming the step, the residual and the worst grain when the
-        iteration cap is reached, and SolverError when a value stops being finite; the state
-        is then left as it was at the failure, and the caller keeps earlier steps.
+        iteration cap is reached, and SolverError when a value stops being finite or the
+        release diverges; the state is then left as it was at the failure, and the caller
+        keeps earlier steps.
+
+        NOTE: departure from the paper, which keeps alpha constant. A step whose release
+        diverges (Diverged) is started again from the state it began with, alpha lowered
+        by RETRY_ALPHA, up to solver.divergence_retries times; the record's columns
+        retries and alpha say so. A step that does not diverge runs exactly as without
+        this guard (the suite's kt / kn = 0 case diverges at the paper's alpha = 0.75 and
+        converges at 0.5: docs/comparison.md).
         """
+        t0 = time.perf_counter()
+        alpha = self.scene.solver.alpha
+        retries = 0
+        while True:
+            keep = (copy.deepcopy(state) if retries < self.scene.solver.divergence_retries
+                    else None)
+            try:
+                stats = self._solve_inplace(state, step, progress, alpha)
+                break
+            except Diverged:
+                if keep is None:
+                    raise
+                state.__dict__.update(keep.__dict__)
+                alpha *= RETRY_ALPHA
+                retries += 1
+        return replace(stats, retries=retries, seconds=time.perf_counter() - t0)
+
+    def _solve_inplace(self, state: State, step: LoadStep, progress, alpha: float) -> StepStats:
+        """One attempt at the step with the release factor `alpha` (see solve_step_inplace)."""
         t0 = time.perf_counter()
         scene = self.scene
         N = state.n
@@ -124,6 +160,7 @@ class GEMSolver:
         Minv = np.linalg.inv(step.M)
         cases = np.zeros(4, np.int64)
         params = self.params.copy()
+        params[0] = alpha
         cycles = 0
         total = 0
         cap = scene.solver.max_iter
@@ -146,10 +183,10 @@ class GEMSolver:
             if status == K.CONVERGED:
                 break
             if status == K.NOT_FINITE:
-                raise SolverError(f"loading step {state.step + 1}: a force stopped being finite "
+                raise Diverged(f"loading step {state.step + 1}: a force stopped being finite "
                                   f"after {total} iterations (grain {worst})")
             if status in (K.NEEDS_REBUILD, K.BLOCK_DONE):
-                self._check_diverged(state, step, total)
+                self._check_diverged(state, step, total, alpha)
             if status == K.CYCLE:
                 # NOTE: departure from the paper, which keeps alpha constant. Contacts that
                 # open and close in turn can lock the Jacobi release into a two-cycle at
@@ -158,7 +195,7 @@ class GEMSolver:
                 # says so (columns alpha, cycles).
                 cycles += 1
                 if scene.solver.cycle_guard:
-                    params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * self.params[0])
+                    params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * alpha)
                 continue
             if status == K.NEEDS_REBUILD:
                 p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law,
@@ -186,23 +223,23 @@ class GEMSolver:
             f"(a = {scene.solver.accuracy:g} dyn), stress error {self.info[3]:.4g} dyn/cm "
             f"(stress_tol = {scene.solver.stress_tol:g})")
 
-    def _check_diverged(self, state: State, step: LoadStep, total: int) -> None:
+    def _check_diverged(self, state: State, step: LoadStep, total: int, alpha: float) -> None:
         """Stop with SolverError when the release has diverged (alpha too large for the
         packing, say): a position that is not finite, or a contact overlapping by more than
         OVERLAP_MAX of its smaller radius (no equilibrium of the law has that)."""
         p = state.pairs
         if not np.isfinite(state.x).all():
             bad = int(np.argmax(~np.isfinite(state.x).all(axis=1)))
-            raise SolverError(f"loading step {state.step + 1}: the release diverged after "
-                              f"{total} iterations: grain {bad}'s position is not finite")
+            raise Diverged(f"loading step {state.step + 1}: the release diverged after "
+                           f"{total} iterations: grain {bad}'s position is not finite")
         c, share = largest_overlap(state)
         if share > OVERLAP_MAX:
             i, j = int(p.i[c]), int(p.j[c])
             other = f"grain {j}" if j < state.n else f"wall {j - state.n}"
-            raise SolverError(
+            raise Diverged(
                 f"loading step {state.step + 1}: the release diverged after {total} "
                 f"iterations: grain {i} overlaps {other} by {share:.3g} of the "
-                f"smaller radius (alpha = {self.scene.solver.alpha:g}; lower solver.alpha)")
+                f"smaller radius (alpha = {alpha:g}; lower solver.alpha)")
 
     def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
                  cases):

@@ -162,12 +162,14 @@ class Scenes:
 @dataclass
 class Outcome:
     """One solver on one programme, in process: the end state, wall seconds in the solver,
-    iterations or time steps, the last step's own residual, and how it ended."""
+    iterations or time steps, the last step's own residual, GEM's steps started again
+    after a divergence (solver.divergence_retries), and how it ended."""
     solver: str
     state: object = None
     seconds: float = 0.0
     iterations: int = 0
     steps: int = 0
+    retries: int = 0
     residual: float = float("nan")
     status: str = "converged"
     error: str = ""
@@ -192,6 +194,7 @@ def solve(scene: Scene, state, solver_name: str, steps=None) -> Outcome:
             finally:
                 out.seconds += time.perf_counter() - t0
             out.iterations += int(stats.iterations)
+            out.retries += int(getattr(stats, "retries", 0))
             out.steps += 1
             out.residual = float(stats.residual)
     except GemlabError as e:
@@ -515,7 +518,8 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
         o = solve(scene, st0, name)
         row = dict(case=c.name, what=c.vary, solver=name, status=o.status,
                    expected_stop=c.expected.get(name, ""), seconds=o.seconds,
-                   iterations=o.iterations, steps=o.steps, own_residual=o.residual,
+                   iterations=o.iterations, steps=o.steps, retries=o.retries,
+                   own_residual=o.residual,
                    error_type=o.error_type, error=o.error, finite=_finite(o.state))
         if o.status == "converged":
             # the law of the case's last stage (the very loose case ends with its 45 deg)
@@ -569,8 +573,9 @@ def _scan(scene: Scene, st0, name: str, plan: Plan, budget: int) -> dict:
     start = min(range(len(values)), key=lambda k: abs(values[k] - own))
 
     def ok(v):
-        if name == "gem":
-            s = replace(scene, solver=replace(scene.solver, alpha=v, max_iter=budget))
+        if name == "gem":  # no retry at a lower alpha: the boundary of alpha itself
+            s = replace(scene, solver=replace(scene.solver, alpha=v, max_iter=budget,
+                                              divergence_retries=0))
         else:
             s = scene.with_solver("dem")
             s = replace(s, dem=replace(s.dem, safety=v, max_steps=budget))

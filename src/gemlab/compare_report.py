@@ -361,11 +361,12 @@ def blocks(out: Path, res) -> list:
                 "contacts measured as springs of the scene's kn (its overlaps are Chipmunk's "
                 "slop, not elastic): it is not comparable with the others'."),
           _table(s, ["case", "solver", "verdict", "status", "seconds", "iterations",
-                     "residual", "unbalanced_ratio", "largest_stable_alpha",
+                     "retries", "residual", "unbalanced_ratio", "largest_stable_alpha",
                      "first_unstable_alpha", "largest_stable_dt_factor",
                      "first_unstable_dt_factor", "unstable_because", "scan", "scan_budget",
                      "error"],
                  {"iterations": "iterations / time steps", "residual": "max |F| [dyn]",
+                  "retries": "steps started again at a lower alpha",
                   "largest_stable_alpha": "largest converged alpha",
                   "first_unstable_alpha": "first failing alpha",
                   "largest_stable_dt_factor": "largest converged dt / dt_crit",

@@ -79,6 +79,7 @@ SOLVER_SCALARS = {
         "case_d": ("-", "releases by case d (S singular, two or more contacts)", np.int64),
         "alpha": ("-", "release factor alpha at the end of the step (lowered after limit cycles)", np.float64),
         "cycles": ("-", "limit cycles of the release detected and broken in the step", np.int64),
+        "retries": ("-", "times the step was started again with alpha lowered by a third after its release diverged", np.int64),
         "corrections": ("-", "global corrections kept by the accelerated release (solver.method = \"twolevel\"; 0 with \"jacobi\")", np.int64),
         "corrections_tried": ("-", "global corrections made, kept or taken back", np.int64),
         "factorisations": ("-", "sparse LU factorisations of the global stiffness model", np.int64),

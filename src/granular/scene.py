@@ -200,6 +200,8 @@ class SolverSettings:
     smallest radius); rcond_tol: reciprocal condition number below which S is singular;
     cycle_guard: lower alpha for the rest of a step when the release is caught in a
     two-cycle (false: the paper's constant alpha, whatever happens).
+    divergence_retries: times a loading step whose release diverged is started again from
+    its start with alpha lowered by a third (0: the step stops with SolverError at once).
     method: "jacobi", the paper's simultaneous release, or "twolevel", the same release
     with global corrections from the assembled stiffness (gem.twolevel): coarse_every,
     Jacobi iterations between two corrections; coarse_damping, share of the elastic
@@ -222,6 +224,7 @@ class SolverSettings:
     skin: float | None = None
     rcond_tol: float = 1e-10
     cycle_guard: bool = True
+    divergence_retries: int = 2
     coarse_every: int = 30
     coarse_damping: float = 1e-3
 
@@ -611,6 +614,9 @@ def _solver(t: _Table | None) -> SolverSettings:
             t.fail(key, f"must be at most 1.5 (the release diverges above about 1), got {vals[key]:g}")
     skin = t.positive("skin", None)
     guard = t.get("cycle_guard", bool, d.cycle_guard)
+    retries = t.get("divergence_retries", int, d.divergence_retries)
+    if not 0 <= retries <= 10:
+        t.fail("divergence_retries", f"must be between 0 and 10, got {retries}")
     mi = t.get("max_iter", int, d.max_iter)
     if mi < 1:
         t.fail("max_iter", f"must be at least 1, got {mi}")
@@ -620,7 +626,7 @@ def _solver(t: _Table | None) -> SolverSettings:
     damping = t.positive("coarse_damping", d.coarse_damping)
     t.done()
     return SolverSettings(method=method, name=name, max_iter=mi, skin=skin, cycle_guard=guard,
-                          coarse_every=every, coarse_damping=damping, **vals)
+                          divergence_retries=retries, coarse_every=every, coarse_damping=damping, **vals)
 
 
 def _dem(t: _Table) -> DEMSettings:
