@@ -614,9 +614,7 @@ def _solver(t: _Table | None) -> SolverSettings:
             t.fail(key, f"must be at most 1.5 (the release diverges above about 1), got {vals[key]:g}")
     skin = t.positive("skin", None)
     guard = t.get("cycle_guard", bool, d.cycle_guard)
-    retries = t.get("divergence_retries", int, d.divergence_retries)
-    if not 0 <= retries <= 10:
-        t.fail("divergence_retries", f"must be between 0 and 10, got {retries}")
+    retries = t.int_in("divergence_retries", 0, 10, d.divergence_retries)
     mi = t.get("max_iter", int, d.max_iter)
     if mi < 1:
         t.fail("max_iter", f"must be at least 1, got {mi}")
