@@ -12,7 +12,7 @@ masses scaled) is the fastest solver for this compaction, so it makes the states
 2. the DEM relaxes it at sigma_0 = 1.5e5 dyn/cm, the walls stress-controlled, with the
    Table 1 materials, the preparation friction (17.5 deg) and the submerged weight
    (stopping when the mean unbalanced force is 1e-4 of the mean contact force);
-3. GEM (method "newton") then brings that state to GEM's own equilibrium at sigma_0
+3. GEM (method "twolevel") then brings that state to GEM's own equilibrium at sigma_0
    (a = 100 dyn, stress_tol = 25 dyn/cm), so that every benchmark starts from an
    equilibrium by GEM's criterion.
 
@@ -52,7 +52,7 @@ def squeezed_packing(n: int, path: Path) -> None:
 
 def paper_scene(n: int, solver: str, from_run: str | None = None, packing: str | None = None,
                 pressures="[1.5e5]") -> str:
-    text = PAPER.replace('method = "jacobi"', 'method = "newton"')
+    text = PAPER.replace('method = "jacobi"', 'method = "twolevel"')
     spec = f'from_run = "{from_run}"' if from_run is not None else f'packing = "{packing}"'
     text = re.sub(r"\[specimen\].*?\n\[materials\]", f'[specimen]\n{spec}\n\n[materials]',
                   text, flags=re.S)

@@ -35,21 +35,23 @@ TOO_FAST = 4
 DAMP_NONE, DAMP_LOCAL, DAMP_VISCOUS = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def resultants(x, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, acc, du_t,
-               period, v, om, m, wall_vel, visc, F, Fd, wall_fd, wall_force, wall_k, nc):
+               period, v, om, m, wall_vel, visc, dcn, dct, F, Fd, wall_fd, wall_force, wall_k,
+               nc, energy, tangential):
     """The resultants at the current positions: `update_and_resultants` after no move (the
     contact update of a zero move leaves every force as it is)."""
     dX = np.zeros((x.shape[0], 3))
     return update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, delta,
-                                 fn, ft, law, acc, du_t, period, v, om, m, wall_vel, visc, F,
-                                 Fd, wall_fd, wall_force, wall_k, nc)
+                                 fn, ft, law, acc, du_t, period, v, om, m, wall_vel, visc,
+                                 dcn, dct, F, Fd, wall_fd, wall_force, wall_k, nc, energy,
+                                 tangential)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                          law, acc, du_t, period, v, om, m, wall_vel, visc, F, Fd, wall_fd,
-                          wall_force, wall_k, nc):
+                          law, acc, du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd,
+                          wall_fd, wall_force, wall_k, nc, energy, tangential):
     """One pass over the pairs after the grains moved by dX (`move_inplace`): each pair's
     contact update, the same as `granular.contact.kernels.move_and_update` (the shared
     per-pair pieces: du_t, geometry, law and dissipation bookkeeping), then its forces
@@ -60,17 +62,22 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
     energy, taken with mid-step velocities in `integrate`); wall_force[k]: normal force the
     grains push wall k with [dyn]; wall_k[k]: the sum of kn of its contacts [dyn/cm]; nc:
     contacts per grain. visc = viscous_ratio (0: no dashpots): each touching contact has a
-    normal dashpot 2 visc sqrt(m_eff kn) and, while it sticks, a tangential one with kt; the
-    total normal force is kept compressive.
+    normal dashpot dcn[c] = 2 visc sqrt(m_eff kn) and, while it sticks, a tangential one
+    dct[c] with kt (`dashpot_coefficients`); the total normal force is kept compressive.
+    energy = False (a scene without [output] energy): no per-pair bookkeeping (acc, du_t)
+    and no dashpot share (Fd, wall_fd), which only the damping energy needs.
+    tangential = False (`has_tangential`: no tangential stiffness, no tangential force, no
+    energy bookkeeping): no tangential increments and no moments, which are then all zero.
     """
     N = F.shape[0]
     for a in range(N):
         F[a, 0] = body[a, 0]
         F[a, 1] = body[a, 1]
         F[a, 2] = 0.0
-        Fd[a, 0] = 0.0
-        Fd[a, 1] = 0.0
-        Fd[a, 2] = 0.0
+        if energy:
+            Fd[a, 0] = 0.0
+            Fd[a, 1] = 0.0
+            Fd[a, 2] = 0.0
         nc[a] = 0
     for k in range(wall_force.shape[0]):
         wall_force[k] = 0.0
@@ -83,28 +90,33 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
         # the contact update, as granular.contact.kernels.move_and_update: the same shared
         # scalar pieces; only their loads and stores are repeated here, since numba calls
         # a function that takes arrays at about 15 times the cost of inline code
+        du = 0.0
         if j < N:
-            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
-                                      dX[j, 2], nx[c], ny[c])
+            if tangential:
+                du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
+                                          dX[j, 2], nx[c], ny[c])
             gx, gy, d = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i], r[j],
                                       period[0], period[1])
             kc = 0
         else:
-            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], 0.0, 0.0, 0.0, nx[c],
-                                      ny[c])
+            if tangential:
+                du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], 0.0, 0.0, 0.0,
+                                          nx[c], ny[c])
             gx, gy, d = wall_geometry(x[i, 0], x[i, 1], r[i], wall_pos[j - N], j - N)
             kc = 1
-        du_t[c] = du
-        if delta[c] > 0.0:
-            acc[c, UT] += du
+        if energy:
+            du_t[c] = du
+            if delta[c] > 0.0:
+                acc[c, UT] += du
         nx[c] = gx
         ny[c] = gy
         delta[c] = d
         pn_, pt_, sl, opening = contact_update(d, du, ft[c], law[kc, 0], law[kc, 1],
                                                law[kc, 2], law[kc, 3])
-        acc[c, DISSIP] += opening
-        acc[c, SLIP] += abs(sl)
-        acc[c, DISSIP] += abs(pt_) * abs(sl)
+        if energy and (sl != 0.0 or opening != 0.0):  # adding zeros changes nothing
+            acc[c, DISSIP] += opening
+            acc[c, SLIP] += abs(sl)
+            acc[c, DISSIP] += abs(pt_) * abs(sl)
         fn[c] = pn_
         ft[c] = pt_
         if d <= 0.0:
@@ -113,12 +125,14 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
         cls = contact_class(j, N)
         kn = law[cls, 0]
         kt = law[cls, 1]
-        cx = nx[c]
-        cy = ny[c]
+        # the values just stored, from registers: numba cannot tell the arrays apart, so
+        # a load after a store is made again (8% of this pass)
+        cx = gx
+        cy = gy
         tx = -cy
         ty = cx
-        pn = fn[c]
-        pt = ft[c]
+        pn = pn_
+        pt = pt_
         elastic += 0.5 * pn * pn / kn
         if kt > 0.0:
             elastic += 0.5 * pt * pt / kt
@@ -127,62 +141,100 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
             if j < N:
                 rvx = v[i, 0] - v[j, 0]
                 rvy = v[i, 1] - v[j, 1]
-                meff = m[i] * m[j] / (m[i] + m[j])
-                vt = rvx * tx + rvy * ty + r[i] * om[i] + r[j] * om[j]
             else:
                 k = j - N
                 rvx = v[i, 0] - wall_vel[k] * abs(WALL_NX[k])
                 rvy = v[i, 1] - wall_vel[k] * abs(WALL_NY[k])
-                meff = m[i]
-                vt = rvx * tx + rvy * ty + r[i] * om[i]
             vn = rvx * cx + rvy * cy
-            dn = 2.0 * visc * np.sqrt(meff * kn) * vn
+            dn = dcn[c] * vn
             if pn + dn < 0.0:
                 dn = -pn
             dtg = 0.0
-            cap = fn[c] * law[cls, 2] + law[cls, 3]
-            if kt > 0.0 and abs(ft[c]) < cap:
-                dtg = 2.0 * visc * np.sqrt(meff * kt) * vt
+            cap = pn_ * law[cls, 2] + law[cls, 3]
+            if kt > 0.0 and abs(pt_) < cap:
+                if j < N:
+                    vt = rvx * tx + rvy * ty + r[i] * om[i] + r[j] * om[j]
+                else:
+                    vt = rvx * tx + rvy * ty + r[i] * om[i]
+                dtg = dct[c] * vt
             pn += dn
             pt += dtg
-            hx = dn * cx + dtg * tx
-            hy = dn * cy + dtg * ty
-            Fd[i, 0] -= hx
-            Fd[i, 1] -= hy
-            Fd[i, 2] -= dtg
-            if j < N:
-                Fd[j, 0] += hx
-                Fd[j, 1] += hy
-                Fd[j, 2] -= dtg
-            else:
-                k = j - N
-                wall_fd[k] += hx * abs(WALL_NX[k]) + hy * abs(WALL_NY[k])
+            if energy:
+                hx = dn * cx + dtg * tx
+                hy = dn * cy + dtg * ty
+                Fd[i, 0] -= hx
+                Fd[i, 1] -= hy
+                Fd[i, 2] -= dtg
+                if j < N:
+                    Fd[j, 0] += hx
+                    Fd[j, 1] += hy
+                    Fd[j, 2] -= dtg
+                else:
+                    k = j - N
+                    wall_fd[k] += hx * abs(WALL_NX[k]) + hy * abs(WALL_NY[k])
         gx = pn * cx + pt * tx
         gy = pn * cy + pt * ty
         F[i, 0] -= gx
         F[i, 1] -= gy
-        F[i, 2] -= pt
+        if tangential:
+            F[i, 2] -= pt
         nc[i] += 1
         if j < N:
             F[j, 0] += gx
             F[j, 1] += gy
-            F[j, 2] -= pt
+            if tangential:
+                F[j, 2] -= pt
             nc[j] += 1
         else:
             k = j - N
-            wall_force[k] += fn[c]
+            wall_force[k] += pn_
             wall_k[k] += kn
     return elastic
 
 
-@njit(cache=True)
-def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX):
+@njit(cache=True, error_model="numpy")
+def has_tangential(law, ft, n_pairs, energy):
+    """Whether a run of time steps has tangential work to do: some class has a tangential
+    stiffness, some pair a tangential force, or the energy bookkeeping wants the
+    tangential increments. Without any of these every p_t stays 0 (the law adds
+    kt du_t = 0 to p_t = 0), and so does every moment."""
+    if energy or law[0, 1] > 0.0 or law[1, 1] > 0.0:
+        return True
+    for c in range(n_pairs):
+        if ft[c] != 0.0:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def dashpot_coefficients(pi, pj, n_pairs, m, law, visc, dcn, dct):
+    """Each pair's dashpot coefficients [g/s]: dcn = 2 visc sqrt(m_eff kn) normal, dct the
+    same with kt; m_eff = m_i m_j / (m_i + m_j), or m_i against a wall. Made once per pair
+    list (a square root and a division a pair, a quarter of a time step's cost when made
+    in every step)."""
+    N = m.shape[0]
+    for c in range(n_pairs):
+        i = pi[c]
+        j = pj[c]
+        cls = contact_class(j, N)
+        if j < N:
+            meff = m[i] * m[j] / (m[i] + m[j])
+        else:
+            meff = m[i]
+        dcn[c] = 2.0 * visc * np.sqrt(meff * law[cls, 0])
+        dct[c] = 2.0 * visc * np.sqrt(meff * law[cls, 1])
+
+
+@njit(cache=True, error_model="numpy")
+def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX, energy):
     """Velocities to t + dt/2 and the moves dX = (v dt, r omega dt) [cm]; returns
     (energy the damping took in this step [erg] >= 0, kinetic energy at t + dt/2 [erg]
     (spins without a resisting moment left out),
-    largest |dX| / r, its grain). local = Cundall's coefficient (0: none): each component's
+    largest |dX| / r above a tenth (0 when no grain moved that far: all run_steps needs to
+    know), its grain). local = Cundall's coefficient (0: none): each component's
     force is reduced by local |F| against its velocity. The damping forces (local, and the
-    dashpots' Fd) do the work f.(v_old + v_new)/2 dt: the leapfrog's work over the step."""
+    dashpots' Fd) do the work f.(v_old + v_new)/2 dt: the leapfrog's work over the step;
+    energy = False: not counted (0), and Fd not read."""
     N = F.shape[0]
     damp = 0.0
     kin = 0.0
@@ -197,53 +249,72 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX):
             dX[a, 1] = 0.0
             dX[a, 2] = 0.0
             continue
-        inertia = 0.5 * m[a] * r[a] * r[a]
+        ma = m[a]
+        ra = r[a]
+        inertia = 0.5 * ma * ra * ra
+        # locals, not array reads after writes: numba cannot tell the arrays apart
+        vx = v[a, 0]
+        vy = v[a, 1]
+        oa = om[a]
         for k in range(3):
             f = F[a, k]
-            vel = v[a, k] if k < 2 else om[a] * r[a]
-            fdamp = Fd[a, k]
+            vel = vx if k == 0 else (vy if k == 1 else oa * ra)
+            fdamp = Fd[a, k] if energy else 0.0
             if local > 0.0 and vel != 0.0:
                 fl = local * abs(f)
                 fl = -fl if vel > 0.0 else fl
                 f += fl
                 fdamp += fl
-            if k < 2:
-                v[a, k] += dt * f / m[a]
-                new = v[a, k]
+            if k == 0:
+                vx += dt * f / ma
+                new = vx
+            elif k == 1:
+                vy += dt * f / ma
+                new = vy
             else:
-                om[a] += dt * f * r[a] / inertia
-                new = om[a] * r[a]
-            damp -= fdamp * 0.5 * (vel + new) * dt
-        dX[a, 0] = v[a, 0] * dt
-        dX[a, 1] = v[a, 1] * dt
-        dX[a, 2] = om[a] * r[a] * dt
-        kin += 0.5 * m[a] * (v[a, 0] * v[a, 0] + v[a, 1] * v[a, 1])
+                oa += dt * f * ra / inertia
+                new = oa * ra
+            if energy:
+                damp -= fdamp * 0.5 * (vel + new) * dt
+        v[a, 0] = vx
+        v[a, 1] = vy
+        om[a] = oa
+        dX[a, 0] = vx * dt
+        dX[a, 1] = vy * dt
+        dX[a, 2] = oa * ra * dt
+        kin += 0.5 * ma * (vx * vx + vy * vy)
         # NOTE: a spin that no contact resists (no contact, or only contacts without
         # Coulomb strength: zero moment) changes no force and is never damped, as
         # Cundall's damping acts on forces; it is left out of the kinetic energy that
         # decides the end of a step (comparisons.suite, case kt_1: a disc spinning on a
         # frictionless wall)
         if F[a, 2] != 0.0:
-            kin += 0.5 * inertia * om[a] * om[a]
-        s = np.sqrt(dX[a, 0] * dX[a, 0] + dX[a, 1] * dX[a, 1]) / r[a]
-        if not np.isfinite(s):
-            s = np.inf
-        if s > worst:
-            worst = s
-            wa = a
+            kin += 0.5 * inertia * oa * oa
+        dx = vx * dt
+        dy = vy * dt
+        d2 = dx * dx + dy * dy
+        if not d2 <= 0.01 * ra * ra:  # a tenth of the radius, or not finite
+            s = np.sqrt(d2) / ra
+            if not np.isfinite(s):
+                s = np.inf
+            if s > worst:
+                worst = s
+                wa = a
     return damp, kin, worst, wa
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx, ny, delta,
               fn, ft, acc, du_t, law, wall_pos, wall_vel, Minv, stress_mode, target, wparams,
               water, dt, local, visc, ramp_de, centre, ramp_left, max_steps, check_every,
               unbalanced_tol, kinetic_tol, stress_tol, x_ref, wall_ref, half_skin,
-              F, Fd, wall_fd, wall_force, wall_k, nc, dX, dwall, sigma, err, info, period):
+              F, Fd, wall_fd, wall_force, wall_k, nc, dX, dwall, sigma, err, info, period,
+              energy, tangential):
     """Up to `max_steps` time steps of one loading step; returns a status and writes
     info = (steps done, unbalanced ratio, kinetic energy, stress error, residual [dyn],
     worst grain, damping energy [erg], elastic energy [erg], servo-capped steps,
-    ramp steps left).
+    ramp steps left); energy = False ([output] energy off): no energy bookkeeping, the
+    damping energy stays 0; tangential = `has_tangential(law, ft, n_pairs, energy)`.
 
     The step has converged when the ramp is done and, at a check (every `check_every`
     steps), the mean resultant |F| over the free grains with contacts over the mean normal
@@ -254,9 +325,13 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
     N = x.shape[0]
     e_damp = info[6]
     capped = info[8]
+    dcn = np.zeros(n_pairs)
+    dct = np.zeros(n_pairs)
+    if visc > 0.0:
+        dashpot_coefficients(pi, pj, n_pairs, m, law, visc, dcn, dct)
     elastic = resultants(x, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
-                         acc, du_t, period, v, om, m, wall_vel, visc, F, Fd, wall_fd,
-                         wall_force, wall_k, nc)
+                         acc, du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd,
+                         wall_fd, wall_force, wall_k, nc, energy, tangential)
     for s in range(max_steps):
         serr = boundary_update(boundary, wall_force, wall_k, wall_pos, Minv, stress_mode,
                                target, wparams, water, sigma, err, dwall)
@@ -272,9 +347,11 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
             dwall[1] -= hx
             dwall[2] += hy
             dwall[3] -= hy
-        damp, kin, fastest, fa = integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX)
-        for k in range(dwall.shape[0]):  # the dashpots' reaction on moving walls
-            damp -= wall_fd[k] * dwall[k]
+        damp, kin, fastest, fa = integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX,
+                                           energy)
+        if energy:
+            for k in range(dwall.shape[0]):  # the dashpots' reaction on moving walls
+                damp -= wall_fd[k] * dwall[k]
         if ramp_left > 0:  # boundary discs: Eq. 16 about the boundary's centre
             fx = 1.0 - np.exp(-ramp_de[0])
             fy = 1.0 - np.exp(-ramp_de[1])
@@ -313,13 +390,14 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
         move_inplace(x, w, r, dX, dwall, wall_pos)
         elastic = update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny,
                                         delta, fn, ft, law, acc, du_t, period, v, om, m,
-                                        wall_vel, visc, F, Fd, wall_fd, wall_force, wall_k, nc)
+                                        wall_vel, visc, dcn, dct, F, Fd, wall_fd, wall_force,
+                                        wall_k, nc, energy, tangential)
         if list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
             return NEEDS_REBUILD
     return BLOCK_DONE
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def unbalance(F, kinematic, nc, fn, delta, n_pairs, r):
     """(mean |F| over free grains with contacts / mean p_n over touching contacts,
     max |F| over free grains [dyn] with F = (f_x, f_y, moment / r), its grain)."""

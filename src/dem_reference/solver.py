@@ -143,6 +143,8 @@ class DEMSolver:
         """Up to `steps` time steps (kernels.run_steps); on NEEDS_REBUILD the pair list is
         rebuilt here and `refs` (x_ref, wall_ref) reset. Returns the kernel's status."""
         p = state.pairs
+        energy = self.scene.output.energy
+        tangential = bool(K.has_tangential(law, p.ft, p.n, energy))
         status = K.run_steps(
             boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic, state.v,
             state.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
@@ -150,7 +152,7 @@ class DEMSolver:
             self.dt, self.local, self.visc, ramp_de, state.centre, ramp_left, steps,
             check_every, tols[0], tols[1], tols[2], refs[0], refs[1], 0.5 * skin, self.F,
             self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,
-            self.sigma, self.err, self.info, state.period)
+            self.sigma, self.err, self.info, state.period, energy, tangential)
         if status == K.NEEDS_REBUILD:
             state.pairs = rebuild(p, state.x, state.r, state.wall_pos,
                                   N_WALLS if state.has_walls else 0, skin, law, state.period)

@@ -30,7 +30,7 @@ PERIOD_TOL = 1e-9    # ... when the moves and the residual repeat to this relati
 CASE_A, CASE_B, CASE_C, CASE_D = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
              F, S, nc, last_c, wall_force, wall_k):
     """Fixing-force vectors F (Eq. 5) and contact stiffness matrices S (Eq. 7) of all grains.
@@ -98,7 +98,7 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
             wall_k[j - N] += kn
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rcond3(s11, s12, s13, s22, s23, s33):
     """Reciprocal 1-norm condition number of a symmetric 3x3 matrix, and its inverse.
 
@@ -123,9 +123,9 @@ def rcond3(s11, s12, s13, s22, s23, s33):
     return abs(det) / (n1 * a1), det, c11, c12, c13, c22, c23, c33
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc,
-            cases):
+            cases, energy=True):
     """Release of all fixing forces at once: dX per grain by the paper's four cases.
 
     params = (alpha, alpha', beta, beta', rcond_tol, kn_ref).
@@ -140,7 +140,8 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
         we release along the line (pseudo-inverse) and carry the free direction by the body
         force as in case b.
     Kinematic grains (boundary discs) are not released. `cases` counts the cases used;
-    the tangential energy p_t^2 / 2 kt that case c releases goes into acc[c, DISSIP].
+    the tangential energy p_t^2 / 2 kt that case c releases goes into acc[c, DISSIP]
+    (energy = False: not counted).
     """
     N = F.shape[0]
     alpha = params[0]
@@ -175,7 +176,7 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
             dX[a, 1] = sy * un + cx * ut
             dX[a, 2] = -ut
             kt = law[contact_class(pj[c], N), 1]
-            if kt > 0.0:
+            if energy and kt > 0.0:
                 acc[c, DISSIP] += 0.5 * ft[c] * ft[c] / kt
             ft[c] = 0.0
             cases[CASE_C] += 1
@@ -217,7 +218,7 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
             dX[a, 1] = beta / kn_ref * body[a, 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
               F, S, nc, last_c, wall_force, wall_k):
     """Assemble F and S; return (max F^t F over free grains, the worst grain, all finite)."""
@@ -239,10 +240,10 @@ def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
     return fmax, worst, finite
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
                      du_t, law, wall_pos, params, x_ref, wall_ref, half_skin,
-                     F, S, nc, last_c, dX, dX_prev, dwall, cases, period):
+                     F, S, nc, last_c, dX, dX_prev, dwall, cases, period, energy=True):
     """Release all grains, move grains and walls, update contact forces.
 
     Returns (status, back, moved): status NEEDS_REBUILD when some element moved more than
@@ -252,7 +253,8 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
     over all grains, the signature in which a limit cycle repeats.
     """
     N = x.shape[0]
-    release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc, cases)
+    release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc, cases,
+            energy)
     num = 0.0
     den = 0.0
     moved = 0.0
@@ -266,23 +268,23 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
             dX_prev[a, m] = dX[a, m]
     back = num / den if den > 0.0 else 1.0
     move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, acc, du_t, period)
+                    law, acc, du_t, period, energy)
     if list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
         return NEEDS_REBUILD, back, moved
     return BLOCK_DONE, back, moved
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _same(a, b):
     return abs(a - b) <= PERIOD_TOL * max(abs(a), abs(b))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
             du_t, law, wall_pos, Minv, stress_mode, target, wparams, water, params, a2,
             stress_tol, max_iter, x_ref, wall_ref, half_skin,
             F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info,
-            period):
+            period, energy=True):
     """Up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
 
     Each iteration: F and S of all grains from the last positions; stop if every free
@@ -301,7 +303,8 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
     caught exactly: the total move sum |dX| and the residual max F^t F repeat with a period
     p in 2..PERIOD_MAX (and not with period 1, which a grain falling freely would give)
     in CYCLE_RUN successive iterations. The caller then lowers alpha for the rest of the
-    step (see GEMSolver). `dX_prev` is a work buffer.
+    step (see GEMSolver). `dX_prev` is a work buffer. energy = False (a scene without
+    [output] energy): no per-pair energy bookkeeping (acc, du_t).
     """
     for a in range(dX_prev.shape[0]):
         for m in range(3):
@@ -329,7 +332,8 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
         status, back, moved = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx,
                                                ny, delta, fn, ft, acc, du_t, law, wall_pos,
                                                params, x_ref, wall_ref, half_skin, F, S, nc,
-                                               last_c, dX, dX_prev, dwall, cases, period)
+                                               last_c, dX, dX_prev, dwall, cases, period,
+                                               energy)
         run = run + 1 if back < CYCLE_RATIO else 0
         if run >= CYCLE_RUN:
             info[0] = it + 1

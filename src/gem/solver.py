@@ -253,7 +253,8 @@ class GEMSolver:
                          water, params, self.a2, self.scene.solver.stress_tol, block, x_ref,
                          wall_ref, half_skin, self.F, self.S, self.nc, self.last_c,
                          self.wall_force, self.wall_k, self.dX, self.dX_prev, self.dwall,
-                         self.sigma, self.err, cases, self.info, state.period)
+                         self.sigma, self.err, cases, self.info, state.period,
+                         self.scene.output.energy)
 
     def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
@@ -265,4 +266,4 @@ class GEMSolver:
         p = state.pairs
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
                           p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,
-                          state.period)
+                          state.period, self.scene.output.energy)

@@ -146,14 +146,15 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
                     if monitor is not None:
                         monitor(done, total, it, res, serr)
             law = law_table(scene, step.friction)
-            start = energy.snapshot(state, law)
+            start = energy.snapshot(state, law) if scene.output.energy else None
             stats = solver.solve_step_inplace(
                 state, step, progress=report if (progress or monitor) else None)
-            en = energy.step_energy(start, state, law)
+            en = energy.step_energy(start, state, law) if start is not None else None
             # NOTE: pymunk's rigid contacts store no elastic energy (its forces are impulses
             # over dt), so its energy balance is no guard; its velocities are checked
             guards.check_state(state, state.step,
-                               en[1] if scene.solver.name != "pymunk" else None)
+                               en[1] if en is not None and scene.solver.name != "pymunk"
+                               else None)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
                 rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)

@@ -218,6 +218,46 @@ def cyclic_report(run_path, out_dir, seeds: list[dict] | None = None) -> dict:
     return numbers
 
 
+def _energy_figure(plt, d, sigma0, out: Path) -> None:
+    """Fig. 9: the cumulative dissipation by three estimates beside the external work."""
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.plot(d["k"], np.cumsum(d["dD_balance"]) / sigma0, label="dissipation: work - stored energy")
+    ax.plot(d["k"], np.cumsum(d["dD"]) / sigma0, label="dissipation: Eq. 25 (sum of Eq. 24)")
+    ax.plot(d["k"], np.cumsum(d["dD_iter"]) / sigma0, ":", label="dissipation: slip per iteration")
+    wt = d["dW"] + d["dW_body"] + (d["dW_water"] if "dW_water" in d else 0.0)
+    ax.plot(d["k"], np.cumsum(wt) / sigma0, "k-", label="total external work (walls, weight, water)")
+    ax.set_xlabel("loading step")
+    ax.set_ylabel("energy per unit area / sigma_0 [-]")
+    ax.set_title("Evolution of dissipation and work (Fig. 9)")
+    ax.legend(fontsize=7)
+    _save(plt, fig, out / "fig9_energy.png")
+
+
+def _dissipation(plt, rf, d, ev, idx_all, out: Path):
+    """Table 2 and Fig. 10; returns (Table 2, the power-law fits of Fig. 10)."""
+    t2 = table2(rf, d)
+    t2.to_csv(out / "table2.csv", index=False)
+    (out / "table2.md").write_text(_markdown(t2))
+    sel = list(t2["step"].head(6))
+    for k in (2, ev["large_strain"]):
+        if k and k not in sel and k <= len(d):
+            sel.append(k)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fits = {}
+    for k in sel:
+        P = shares(rf.step(int(idx_all[k - 1]))["contacts"]["dd"])
+        if P.size == 0:
+            continue
+        ax.loglog(P, np.arange(1, P.size + 1), ".-", ms=3, lw=0.7, label=f"step {k}")
+        fits[k] = powerlaw_fit(P)
+    ax.set_xlabel("P: share of the step's dissipation at one contact [%]")
+    ax.set_ylabel("N(P): contacts whose share exceeds P [-]")
+    ax.set_title("Distribution of step dissipation (Fig. 10), positive Eq. 24 shares")
+    ax.legend(fontsize=7)
+    _save(plt, fig, out / "fig10_dissipation_distribution.png")
+    return t2, fits
+
+
 def _cyclic_report(run_path, out: Path, seeds) -> dict:
     with open_run(run_path) as rf:
         if rf.n_steps < 3:
@@ -243,18 +283,11 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
         ax.set_ylabel("shear stress q [dyn/cm]")
         ax.set_title("Stress-strain relationship (Fig. 7); numbers: loading steps")
         _save(plt, fig, out / "fig7_stress_strain.png")
-        # Fig. 9
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        ax.plot(d["k"], np.cumsum(d["dD_balance"]) / sigma0, label="dissipation: work - stored energy")
-        ax.plot(d["k"], np.cumsum(d["dD"]) / sigma0, label="dissipation: Eq. 25 (sum of Eq. 24)")
-        ax.plot(d["k"], np.cumsum(d["dD_iter"]) / sigma0, ":", label="dissipation: slip per iteration")
-        wt = d["dW"] + d["dW_body"] + (d["dW_water"] if "dW_water" in d else 0.0)
-        ax.plot(d["k"], np.cumsum(wt) / sigma0, "k-", label="total external work (walls, weight, water)")
-        ax.set_xlabel("loading step")
-        ax.set_ylabel("energy per unit area / sigma_0 [-]")
-        ax.set_title("Evolution of dissipation and work (Fig. 9)")
-        ax.legend(fontsize=7)
-        _save(plt, fig, out / "fig9_energy.png")
+        # NOTE: a run whose scene left the energy out ([output] energy = false) has no
+        # Fig. 9, Table 2 or Fig. 10; its summary says so
+        energy = "dD" in d.columns
+        if energy:
+            _energy_figure(plt, d, sigma0, out)
         # u / sigma0, coordination, fabric
         fig, axs = plt.subplots(3, 1, figsize=(6, 7), sharex=True)
         axs[0].plot(d["k"], d["ru"])
@@ -285,26 +318,7 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
             _force_network(ax, rf, i, t)
         _save(plt, fig, out / "fig5_fig8_force_networks.png")
         # Table 2 and Fig. 10
-        t2 = table2(rf, d)
-        t2.to_csv(out / "table2.csv", index=False)
-        (out / "table2.md").write_text(_markdown(t2))
-        sel = list(t2["step"].head(6))
-        for k in (2, ev["large_strain"]):
-            if k and k not in sel and k <= len(d):
-                sel.append(k)
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        fits = {}
-        for k in sel:
-            P = shares(rf.step(int(idx_all[k - 1]))["contacts"]["dd"])
-            if P.size == 0:
-                continue
-            ax.loglog(P, np.arange(1, P.size + 1), ".-", ms=3, lw=0.7, label=f"step {k}")
-            fits[k] = powerlaw_fit(P)
-        ax.set_xlabel("P: share of the step's dissipation at one contact [%]")
-        ax.set_ylabel("N(P): contacts whose share exceeds P [-]")
-        ax.set_title("Distribution of step dissipation (Fig. 10), positive Eq. 24 shares")
-        ax.legend(fontsize=7)
-        _save(plt, fig, out / "fig10_dissipation_distribution.png")
+        t2, fits = _dissipation(plt, rf, d, ev, idx_all, out) if energy else (None, {})
         # global friction angle in cyclic mobility
         phi = None
         if ev["ru_0.9"]:
@@ -313,10 +327,11 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
                 phi = math.degrees(math.asin(min(1.0, float((after["q"].abs() / after["p"]).max()))))
         numbers = {"sigma0": sigma0, "steps": int(len(d)), **ev, "phi_global_deg": phi,
                    "final_ru": float(d["ru"].iloc[-1]), "fits": fits,
-                   "table2_top3": t2.head(3)[["step", "cycle", "dD/sigma0", "P_max %"]].to_dict("records"),
+                   "table2_top3": (t2.head(3)[["step", "cycle", "dD/sigma0", "P_max %"]]
+                                   .to_dict("records") if energy else None),
                    "iterations": int(d["iterations"].sum()), "seconds": float(d["seconds"].sum()),
                    "max_iterations": int(d["iterations"].max()),
-                   "pmax_over_50": int((t2["P_max %"] > 50).sum())}
+                   "pmax_over_50": int((t2["P_max %"] > 50).sum()) if energy else None}
         text = _summary(rf, d, numbers)
         if seeds:
             from gemlab.paper import seed_section
@@ -343,13 +358,23 @@ def _summary(rf, d, n) -> str:
     top = n["table2_top3"]
     fits = "; ".join(f"step {k}: slope {s:.2f}, R^2 {r2:.3f}" for k, (s, r2) in n["fits"].items()
                      if s is not None)
-    wt = d["dW"] + d["dW_body"] + (d["dW_water"] if "dW_water" in d else 0.0)
-    dis = float(np.sum(d["dD_balance"]))
-    work = float(np.sum(wt))
+    energy = top is not None
+    if energy:
+        wt = d["dW"] + d["dW_body"] + (d["dW_water"] if "dW_water" in d else 0.0)
+        dis = float(np.sum(d["dD_balance"]))
+        work = float(np.sum(wt))
     phi = f"{n['phi_global_deg']:.1f} deg" if n["phi_global_deg"] is not None else "not reached"
     stopped = "" if rf.status == "complete" else (
         f"\n**This run stopped in cyclic step {n['steps'] + 1}** ({rf.status}: {rf.reason}); "
         "everything below is from its completed steps.\n")
+    if energy:
+        energy_rows = f"""| dissipation grows monotonically and exceeds the external work | total dissipation (work - stored energy) {dis / n['sigma0']:.4g} sigma_0, total work {work / n['sigma0']:.4g} sigma_0 | {"yes" if dis > work else "no"} |
+| largest step dissipation at the onset step (110, cycle 3) | top three steps: {", ".join(f"{r['step']} (cycle {r['cycle']}, dD/sigma_0 {r['dD/sigma0']:.3g}, P_max {r['P_max %']:.1f}%)" for r in top)} | {"yes" if n['large_strain'] and top and abs(top[0]['step'] - n['large_strain']) <= 1 else "no"} |
+| in several steps one contact takes over 50% of the step's dissipation | {n['pmax_over_50']} of the 20 steps of Table 2 have P_max > 50% | {"yes" if n['pmax_over_50'] >= 2 else "no"} |
+| early steps: N(P) log-log linear (power law) | {fits or "no fit"} | see fig10 |"""
+    else:
+        energy_rows = ("| dissipation, Table 2, Fig. 10 | not recorded: the scene leaves the "
+                       "energy out ([output] energy = false) | - |")
     return f"""# Undrained cyclic test: our run beside the paper
 
 Run file: `{rf.path}` ({rf.attrs.get('solver', '?')}, scene "{rf.attrs.get('scene_name', '?')}",
@@ -360,10 +385,7 @@ Run file: `{rf.path}` ({rf.attrs.get('solver', '?')}, scene "{rf.attrs.get('scen
 |---|---|---|
 | onset of liquefaction (first large changes of p' and gamma) in the third cycle | u/sigma_0 >= 0.9 first at {step(n['ru_0.9'])}; >= 0.95 at {step(n['ru_0.95'])}; double-amplitude gamma >= 5% at {step(n['da_5pct'])}; first large shear strain at {step(n['large_strain'])} | {"yes" if n['ru_0.9_cycle'] == 3 else ("no: onset in cycle " + str(n['ru_0.9_cycle']) if n['ru_0.9_cycle'] else "no: no onset")} |
 | cyclic mobility at the end, global friction angle below the grains' 25 deg | u/sigma_0 at the end {n['final_ru']:.3f}; largest q/p' after the onset gives {phi} | {"yes" if n['phi_global_deg'] is not None and n['phi_global_deg'] < 25 else "see the numbers"} |
-| dissipation grows monotonically and exceeds the external work | total dissipation (work - stored energy) {dis / n['sigma0']:.4g} sigma_0, total work {work / n['sigma0']:.4g} sigma_0 | {"yes" if dis > work else "no"} |
-| largest step dissipation at the onset step (110, cycle 3) | top three steps: {", ".join(f"{r['step']} (cycle {r['cycle']}, dD/sigma_0 {r['dD/sigma0']:.3g}, P_max {r['P_max %']:.1f}%)" for r in top)} | {"yes" if n['large_strain'] and top and abs(top[0]['step'] - n['large_strain']) <= 1 else "no"} |
-| in several steps one contact takes over 50% of the step's dissipation | {n['pmax_over_50']} of the 20 steps of Table 2 have P_max > 50% | {"yes" if n['pmax_over_50'] >= 2 else "no"} |
-| early steps: N(P) log-log linear (power law) | {fits or "no fit"} | see fig10 |
+{energy_rows}
 
 Definitions: {__doc__.split('Definitions used (also printed in summary.md):')[1].strip()}
 

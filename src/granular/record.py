@@ -156,10 +156,13 @@ def fields(scene: Scene, state: State) -> dict:
                                     "rebuilds", "rattlers", "contacts", "sliding",
                                     "loading_step")
                else np.float64 for k in SCALARS}
-    scalars.update({k: v[2] for k, v in SOLVER_SCALARS[solver_kind(scene)].items()})
-    scalars.update({k: np.float64 for k in ENERGY_SCALARS})
+    scalars.update({k: v[2] for k, v in solver_scalars(scene).items()})
+    if scene.output.energy:
+        scalars.update({k: np.float64 for k in ENERGY_SCALARS})
     if state.water is not None:
-        scalars.update({k: np.float64 for k in {**WATER_SCALARS, **ENERGY_WATER_SCALARS}})
+        scalars.update({k: np.float64 for k in WATER_SCALARS})
+        if scene.output.energy:
+            scalars.update({k: np.float64 for k in ENERGY_WATER_SCALARS})
     grains = {"x": ((2,), np.float64), "rattler": ((), np.bool_)}
     if scene.needs_rotation:
         grains["w"] = ((), np.float64)
@@ -167,9 +170,12 @@ def fields(scene: Scene, state: State) -> dict:
         grains["v"] = ((2,), np.float64)
         grains["om"] = ((), np.float64)
     contacts = {}
-    if scene.output.contacts:
+    if scene.output.contacts and scene.output.energy:
         contacts = {"i": ((), np.int64), "j": ((), np.int64), "kind": ((), np.int8)}
         contacts.update({k: ((), np.float64) for k in CONTACT_FLOATS})
+    elif scene.output.contacts:  # the touching contacts, without the step's energy terms
+        contacts = {"i": ((), np.int64), "j": ((), np.int64), "fn": ((), np.float64),
+                    "ft": ((), np.float64)}
     elif scene.needs_rotation:
         # NOTE: without [output] contacts the tangential forces are still kept: they are
         # the contact history a run goes on from (granular.state.restore_state)
@@ -186,6 +192,28 @@ def fields(scene: Scene, state: State) -> dict:
                 host_fields={k: np.float64 for k in HOST_SCALARS})
 
 
+def solver_scalars(scene: Scene) -> dict:
+    """The solver's own columns of this scene; without [output] energy, the DEM's damping
+    energy is not one of them."""
+    cols = SOLVER_SCALARS[solver_kind(scene)]
+    if scene.output.energy:
+        return cols
+    return {k: v for k, v in cols.items() if k not in ENERGY_SOLVER_SCALARS}
+
+
+#: the solvers' columns that are energy bookkeeping (left out without [output] energy)
+ENERGY_SOLVER_SCALARS = ("e_damping",)
+
+
+def contact_rows(state: State) -> dict:
+    """The touching contacts (i, j, fn, ft), in pair order: the contact list of a scene
+    without [output] energy, whose step has no energy terms to list the opened ones by."""
+    p = state.pairs
+    act = p.active()
+    return {"i": p.i[act].copy(), "j": p.j[act].copy(), "fn": p.fn[act].copy(),
+            "ft": p.ft[act].copy()}
+
+
 def _dynamic(scene: Scene) -> bool:
     """Whether the scene's solver steps in time (and its state has velocities)."""
     return solver_kind(scene) in ("dem", "pymunk")
@@ -196,7 +224,8 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
 
     `energy` is what `granular.energy.step_energy` returned for the step: its contact rows
     become the step's contact list (every contact of the step, those that opened included,
-    with fn = ft = 0), its scalars join the step's scalars.
+    with fn = ft = 0), its scalars join the step's scalars. None for a scene without
+    [output] energy: the contact list is then the touching contacts (`contact_rows`).
     """
     sb = analysis.boundary_stress(state)
     sc = analysis.contact_stress(state)
@@ -215,7 +244,9 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         "stage": step.stage, "stage_step": step.index, "iterations": stats.iterations,
         "residual": stats.residual, "worst_grain": stats.worst_grain,
         "stress_error": stats.stress_error, "rebuilds": stats.rebuilds,
-        "loading_step": state.step, **stats.scalars(),
+        "loading_step": state.step,
+        **{k: v for k, v in stats.scalars().items()
+           if scene.output.energy or k not in ENERGY_SOLVER_SCALARS},
         "sigma_xx": sb[0], "sigma_yy": sb[1], "sigma_xy": sb[2],
         "sigma_c_xx": sc[0], "sigma_c_yy": sc[1], "sigma_c_xy": sc[2],
         "sigma_b_xx": sbf[0], "sigma_b_yy": sbf[1], "sigma_b_xy": sbf[2],
@@ -226,8 +257,11 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         "contacts": int(act.size), "sliding": sliding,
         "fabric_xx": fab[0], "fabric_yy": fab[1], "fabric_xy": fab[2],
     }
-    rows, esc = energy
-    s.update(esc)
+    if energy is not None:
+        rows, esc = energy
+        s.update(esc)
+    else:
+        rows = contact_rows(state)
     if state.water is not None:
         u = float(state.water[3])
         s["u"] = u
@@ -240,9 +274,11 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         grains["v"] = state.v.copy() if state.v is not None else np.zeros((state.n, 2))
         grains["om"] = state.om.copy() if state.om is not None else np.zeros(state.n)
     contacts = {}
-    if scene.output.contacts:
+    if scene.output.contacts and energy is not None:
         contacts = {k: rows[k] for k in ("i", "j", *CONTACT_FLOATS)}
         contacts["kind"] = rows["kind"].astype(np.int8)
+    elif scene.output.contacts:
+        contacts = {k: rows[k] for k in ("i", "j", "fn", "ft")}
     elif scene.needs_rotation:
         contacts = {k: rows[k] for k in ("i", "j", "ft")}
     walls = {}

@@ -296,9 +296,12 @@ class PymunkSettings:
 @dataclass(frozen=True)
 class Output:
     """What the run file stores: contacts (the per-step contact list), every (record every
-    k-th loading step; the last step of each stage is always recorded)."""
+    k-th loading step; the last step of each stage is always recorded), energy (the
+    paper's energy bookkeeping, Eqs. 21-26, and the DEM's damping energy: false leaves it
+    out of the solvers' loops, the record and the reports)."""
     contacts: bool = True
     every: int = 1
+    energy: bool = True
 
 
 @dataclass(frozen=True)
@@ -398,7 +401,8 @@ def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
     out = top.get("output", "table", None)
     output = Output()
     if out is not None:
-        output = Output(out.get("contacts", bool, True), out.get("every", int, 1))
+        output = Output(out.get("contacts", bool, True), out.get("every", int, 1),
+                        out.get("energy", bool, True))
         if output.every < 1:
             out.fail("every", f"must be at least 1, got {output.every}")
         out.done()

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def boundary_stresses(wall_force, wall_pos, sigma):
     """Axis stresses of the four-wall box from the wall forces [dyn/cm], compression positive.
 
@@ -27,7 +27,7 @@ def boundary_stresses(wall_force, wall_pos, sigma):
     sigma[1] = 0.5 * (wall_force[2] + wall_force[3]) / W
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wall_axis_stiffness(wall_k, wall_pos, kmin):
     """(D_x, D_y): axis stiffness of the symmetric wall pairs [dyn/cm per unit strain].
 
@@ -44,7 +44,7 @@ def wall_axis_stiffness(wall_k, wall_pos, kmin):
     return Dx, Dy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wparams, err,
                 dwall):
     """Wall displacements that move the stress-controlled modes towards their targets.
@@ -99,7 +99,7 @@ def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wpara
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def log_strain_moves(wall_pos, dex, dey, dwall):
     """Wall displacements `dwall` (positive = along +x or +y) of the axis strain increments
     (dex, dey), compression positive, as logarithmic strains: each wall of a pair travels
@@ -120,7 +120,7 @@ def log_strain_moves(wall_pos, dex, dey, dwall):
 # the orchestrator picks one by its code (HOLD, WALLS, WALLS_UNDRAINED) for `iterate`.
 HOLD, WALLS, WALLS_UNDRAINED = 0, 1, 2
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def boundary_hold(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams, water,
                   sigma, err, dwall):
     """No boundary update: boundary discs stay where the step's increment put them."""
@@ -129,7 +129,7 @@ def boundary_hold(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wpara
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams, water,
                   sigma, err, dwall):
     """Stress control of a dry specimen: the walls move by the boundary's own contact
@@ -141,7 +141,7 @@ def boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wpara
                        dwall)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pore_pressure(wall_pos, water):
     """Undrained pore pressure u = Kw ln(V_ref / V) [dyn/cm^2], the integral of
     du = -Kw dV / V_void (no seepage) over the void area V = W H - A_solid [cm^2].
@@ -152,7 +152,7 @@ def pore_pressure(wall_pos, water):
     return water[0] * np.log(water[2] / V), V
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
                             water, sigma, err, dwall):
     """Stress control of an undrained specimen: targets are TOTAL stresses, effective stress
@@ -172,7 +172,7 @@ def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, tar
                        wparams, err, dwall)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def boundary_update(kind, wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
                     water, sigma, err, dwall):
     """The boundary kernel the orchestrator chose for this step (`kind`).

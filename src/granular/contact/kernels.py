@@ -28,7 +28,7 @@ WALL_NX = np.array([-1.0, 1.0, 0.0, 0.0])
 WALL_NY = np.array([0.0, 0.0, -1.0, 1.0])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j, period):
     """Candidate pairs closer than r_i + r_j + skin (discs) or r_i + skin (walls).
 
@@ -119,7 +119,7 @@ def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j, period):
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _find_pairs_periodic(x, r, skin, wall_pos, out_i, out_j, period):
     """find_pairs in a periodic box: a cell grid over the box, wrapped."""
     N = x.shape[0]
@@ -175,7 +175,7 @@ def _find_pairs_periodic(x, r, skin, wall_pos, out_i, out_j, period):
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wall_gap(px, py, wall_pos, k):
     """Distance [cm] from a point to the inside face of wall k (positive inside the box)."""
     if k == 0:
@@ -187,7 +187,7 @@ def wall_gap(px, py, wall_pos, k):
     return wall_pos[3] - py
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period):
     """Contact normal n (from disc i to the contact) and overlap delta [cm] of every pair.
 
@@ -211,21 +211,26 @@ def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period):
 # times a plain loop here), scalars for free, so every pass over the pairs (GEM's, the
 # DEM's fused one) is built from these.
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def disc_geometry(xi, yi, xj, yj, ri, rj, Lx, Ly):
     """(n_x, n_y, delta) of two discs; Lx > 0: a periodic box (nearest image)."""
     dx = xj - xi
     dy = yj - yi
     if Lx > 0.0:
-        dx -= Lx * np.floor(dx / Lx + 0.5)
-        dy -= Ly * np.floor(dy / Ly + 0.5)
+        # the nearest image; the floor only where an image is needed (it costs a quarter
+        # of the DEM's time step when taken for every pair); the same numbers for every
+        # pair closer than half the box (all pairs in a list are)
+        if abs(dx) >= 0.5 * Lx:
+            dx -= Lx * np.floor(dx / Lx + 0.5)
+        if abs(dy) >= 0.5 * Ly:
+            dy -= Ly * np.floor(dy / Ly + 0.5)
     d = np.sqrt(dx * dx + dy * dy)
     if d > 0.0:
         return dx / d, dy / d, ri + rj - d
     return 1.0, 0.0, ri + rj - d  # coincident centres: any direction (refused on input)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wall_geometry(px, py, ri, face, k):
     """(n_x, n_y, delta) of a disc against wall k whose inside face is at `face`."""
     if k == 0:
@@ -239,14 +244,14 @@ def wall_geometry(px, py, ri, face, k):
     return WALL_NX[k], WALL_NY[k], ri - gap
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tangential_increment(dxi, dyi, dri, dxj, dyj, drj, nx, ny):
     """du_t = (dx_i - dx_j).t + r_i dw_i + r_j dw_j, t = (-n_y, n_x) (Eq. 21); zeros for
     j when j is a wall."""
     return (dxi * -ny + dyi * nx + dri) + (-dxj * -ny - dyj * nx + drj)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_update(delta, du_t, ft, kn, kt, tan_phi, coh):
     """The law after a move: (p_n, p_t, slip, opening energy). The opening energy is
     p_t^2 / 2 kt of a contact that opens with a tangential force (it is dropped), for the
@@ -258,13 +263,13 @@ def contact_update(delta, du_t, ft, kn, kt, tan_phi, coh):
     return pn, pt, slip, opening
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_class(j, N):
     """Law-table row of a pair: 0 disc-disc, 1 disc-wall."""
     return 1 if j >= N else 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def apply_law(delta, du_t, ft, kn, kt, tan_phi, coh):
     """Linear spring law for one contact (its law-table row: kn, kt, tan_phi, coh); returns
     (p_n, p_t, slip).
@@ -294,7 +299,7 @@ def apply_law(delta, du_t, ft, kn, kt, tan_phi, coh):
     return pn, pt, slip
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
     """Normal forces from the overlaps, and the law's limits on the kept tangential forces.
 
@@ -309,9 +314,9 @@ def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
         ft[c] = pt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, acc, du_t, period):
+                    law, acc, du_t, period, energy=True):
     """Move all grains and walls, then update every contact force from the motion of both
     elements (Eq. 21 for the tangential part) and apply no tension and the Coulomb cap.
 
@@ -319,8 +324,9 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
     wall motion is along the wall's normal and adds nothing to du_t. `acc` accumulates per
     pair the Coulomb slip, the energy dissipated (cap * slip; p_t^2 / 2 kt when an opening
     contact drops its tangential force) and du_t while in contact (columns SLIP, DISSIP,
-    UT); `du_t` keeps each pair's du_t of this move. One pass over the pairs, after the
-    grains have moved: each pair's du_t uses its normal from before the move.
+    UT); `du_t` keeps each pair's du_t of this move. energy = False (a scene without
+    [output] energy) leaves both untouched. One pass over the pairs, after the grains have
+    moved: each pair's du_t uses its normal from before the move.
     """
     N = x.shape[0]
     move_inplace(x, w, r, dX, dwall, wall_pos)
@@ -338,22 +344,24 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
                                       ny[c])
             gx, gy, d = wall_geometry(x[i, 0], x[i, 1], r[i], wall_pos[j - N], j - N)
             k = 1
-        du_t[c] = du
-        if delta[c] > 0.0:
-            acc[c, UT] += du
+        if energy:
+            du_t[c] = du
+            if delta[c] > 0.0:
+                acc[c, UT] += du
         nx[c] = gx
         ny[c] = gy
         delta[c] = d
         pn, pt, s, opening = contact_update(d, du, ft[c], law[k, 0], law[k, 1], law[k, 2],
                                             law[k, 3])
-        acc[c, DISSIP] += opening
-        acc[c, SLIP] += abs(s)
-        acc[c, DISSIP] += abs(pt) * abs(s)
+        if energy and (s != 0.0 or opening != 0.0):  # adding zeros changes nothing
+            acc[c, DISSIP] += opening
+            acc[c, SLIP] += abs(s)
+            acc[c, DISSIP] += abs(pt) * abs(s)
         fn[c] = pn
         ft[c] = pt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def move_inplace(x, w, r, dX, dwall, wall_pos):
     """Grains by dX = (dx, dy, r dw), walls by dwall."""
     for k in range(dwall.shape[0]):
@@ -364,7 +372,7 @@ def move_inplace(x, w, r, dX, dwall, wall_pos):
         w[a] += dX[a, 2] / r[a]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
     """True when the pair list built at x_ref, wall_ref may miss a contact: some grain moved
     more than half the skin, or a grain and a wall together closed more than the skin
@@ -381,7 +389,7 @@ def list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
     return dmax > half_skin or dmax + wmax > 2.0 * half_skin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stiffness_triplets(pos, i, j, Bi, Bj, D, rows, cols, vals):
     """COO entries of K = sum_c B_c^T D_c B_c (granular.stiffness) in GEM's DOFs, for the
     grains with pos[g] >= 0 (their index in the matrix; -1: left out, with their coupling).
