@@ -23,8 +23,8 @@ from numba import njit
 
 from granular.boundary.kernels import boundary_update
 from granular.contact.kernels import (DISSIP, SLIP, UT, WALL_NX, WALL_NY, contact_class,
-                                      contact_update, disc_geometry, list_outdated,
-                                      move_inplace, tangential_increment, wall_geometry)
+                                      contact_update, disc_geometry, outdated,
+                                      tangential_increment, wall_geometry)
 
 CONVERGED = 0
 NEEDS_REBUILD = 1
@@ -36,32 +36,35 @@ DAMP_NONE, DAMP_LOCAL, DAMP_VISCOUS = 0, 1, 2
 
 
 @njit(cache=True, error_model="numpy")
-def resultants(x, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, acc, du_t,
-               period, v, om, m, wall_vel, visc, dcn, dct, F, Fd, wall_fd, wall_force, wall_k,
-               nc, energy, tangential):
-    """The resultants at the current positions: `update_and_resultants` after no move (the
-    contact update of a zero move leaves every force as it is)."""
+def resultants(x, w, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, acc,
+               du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd, wall_fd, wall_force,
+               wall_k, energy, tangential):
+    """The resultants at the current positions (returns the elastic energy [erg]):
+    `update_and_resultants` after no move (the contact update of a zero move leaves every
+    force as it is)."""
     dX = np.zeros((x.shape[0], 3))
-    return update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, delta,
-                                 fn, ft, law, acc, du_t, period, v, om, m, wall_vel, visc,
-                                 dcn, dct, F, Fd, wall_fd, wall_force, wall_k, nc, energy,
-                                 tangential)
+    return update_and_resultants(x, w, r, dX, x, wall_pos, body, pi, pj, n_pairs, nx, ny,
+                                 delta, fn, ft, law, acc, du_t, period, v, om, m, wall_vel,
+                                 visc, dcn, dct, F, Fd, wall_fd, wall_force, wall_k, energy,
+                                 tangential)[0]
 
 
 @njit(cache=True, error_model="numpy")
-def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                          law, acc, du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd,
-                          wall_fd, wall_force, wall_k, nc, energy, tangential):
-    """One pass over the pairs after the grains moved by dX (`move_inplace`): each pair's
-    contact update, the same as `granular.contact.kernels.move_and_update` (the shared
-    per-pair pieces: du_t, geometry, law and dissipation bookkeeping), then its forces
-    added to the resultants. Returns the contacts' elastic energy [erg].
+def update_and_resultants(x, w, r, dX, x_ref, wall_pos, body, pi, pj, n_pairs, nx, ny,
+                          delta, fn, ft, law, acc, du_t, period, v, om, m, wall_vel, visc,
+                          dcn, dct, F, Fd, wall_fd, wall_force, wall_k, energy, tangential):
+    """The grains moved by dX (the walls already moved), then one pass over the pairs:
+    each pair's contact update, the same as `granular.contact.kernels.move_and_update`
+    (the shared per-pair pieces: du_t, geometry, law and dissipation bookkeeping), then its
+    forces added to the resultants. Returns (the contacts' elastic energy [erg], the
+    largest squared displacement of a grain from x_ref [cm^2], for `outdated`): the move,
+    the clearing of the resultants and the pair list's test are one pass over the grains.
 
     F[a] = (f_x, f_y, moment / r_a) [dyn], dashpots included; Fd[a]: the dashpots' part of
     it, and wall_fd[k] the dashpots' force on wall k along its axis (for the damping
     energy, taken with mid-step velocities in `integrate`); wall_force[k]: normal force the
-    grains push wall k with [dyn]; wall_k[k]: the sum of kn of its contacts [dyn/cm]; nc:
-    contacts per grain. visc = viscous_ratio (0: no dashpots): each touching contact has a
+    grains push wall k with [dyn]; wall_k[k]: the sum of kn of its contacts [dyn/cm].
+    visc = viscous_ratio (0: no dashpots): each touching contact has a
     normal dashpot dcn[c] = 2 visc sqrt(m_eff kn) and, while it sticks, a tangential one
     dct[c] with kt (`dashpot_coefficients`); the total normal force is kept compressive.
     energy = False (a scene without [output] energy): no per-pair bookkeeping (acc, du_t)
@@ -70,7 +73,16 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
     energy bookkeeping): no tangential increments and no moments, which are then all zero.
     """
     N = F.shape[0]
+    dmax2 = 0.0
     for a in range(N):
+        xa = x[a, 0] + dX[a, 0]
+        ya = x[a, 1] + dX[a, 1]
+        x[a, 0] = xa
+        x[a, 1] = ya
+        w[a] += dX[a, 2] / r[a]
+        ddx = xa - x_ref[a, 0]
+        ddy = ya - x_ref[a, 1]
+        dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
         F[a, 0] = body[a, 0]
         F[a, 1] = body[a, 1]
         F[a, 2] = 0.0
@@ -78,7 +90,6 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
             Fd[a, 0] = 0.0
             Fd[a, 1] = 0.0
             Fd[a, 2] = 0.0
-        nc[a] = 0
     for k in range(wall_force.shape[0]):
         wall_force[k] = 0.0
         wall_k[k] = 0.0
@@ -178,18 +189,16 @@ def update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny, del
         F[i, 1] -= gy
         if tangential:
             F[i, 2] -= pt
-        nc[i] += 1
         if j < N:
             F[j, 0] += gx
             F[j, 1] += gy
             if tangential:
                 F[j, 2] -= pt
-            nc[j] += 1
         else:
             k = j - N
             wall_force[k] += pn_
             wall_k[k] += kn
-    return elastic
+    return elastic, dmax2
 
 
 @njit(cache=True, error_model="numpy")
@@ -329,9 +338,9 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
     dct = np.zeros(n_pairs)
     if visc > 0.0:
         dashpot_coefficients(pi, pj, n_pairs, m, law, visc, dcn, dct)
-    elastic = resultants(x, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
-                         acc, du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd,
-                         wall_fd, wall_force, wall_k, nc, energy, tangential)
+    elastic = resultants(x, w, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft,
+                         law, acc, du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd,
+                         wall_fd, wall_force, wall_k, energy, tangential)
     for s in range(max_steps):
         serr = boundary_update(boundary, wall_force, wall_k, wall_pos, Minv, stress_mode,
                                target, wparams, water, sigma, err, dwall)
@@ -378,7 +387,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
             info[5] = fa
             return TOO_FAST
         if (s + 1) % check_every == 0:  # on the resultants of the positions not yet moved
-            ratio, res, worst = unbalance(F, kinematic, nc, fn, delta, n_pairs, r)
+            ratio, res, worst = unbalance(F, kinematic, nc, pi, pj, fn, delta, n_pairs)
             info[1] = ratio
             info[4] = res
             info[5] = worst
@@ -386,22 +395,33 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
                     kin <= kinetic_tol * max(elastic, 1e-300):
                 info[0] = s  # this step's move is not made: the state is the one checked
                 return CONVERGED
-        # one pass over the pairs: the contact update, then the next step's resultants
-        move_inplace(x, w, r, dX, dwall, wall_pos)
-        elastic = update_and_resultants(x, r, dX, wall_pos, body, pi, pj, n_pairs, nx, ny,
-                                        delta, fn, ft, law, acc, du_t, period, v, om, m,
-                                        wall_vel, visc, dcn, dct, F, Fd, wall_fd, wall_force,
-                                        wall_k, nc, energy, tangential)
-        if list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
+        # the walls move; then one pass over the grains (their move) and one over the
+        # pairs: the contact update, then the next step's resultants
+        for k in range(dwall.shape[0]):
+            wall_pos[k] += dwall[k]
+        elastic, dmax2 = update_and_resultants(x, w, r, dX, x_ref, wall_pos, body, pi, pj,
+                                               n_pairs, nx, ny, delta, fn, ft, law, acc,
+                                               du_t, period, v, om, m, wall_vel, visc, dcn,
+                                               dct, F, Fd, wall_fd, wall_force, wall_k,
+                                               energy, tangential)
+        if outdated(dmax2, wall_pos, wall_ref, half_skin):
             return NEEDS_REBUILD
     return BLOCK_DONE
 
 
 @njit(cache=True, error_model="numpy")
-def unbalance(F, kinematic, nc, fn, delta, n_pairs, r):
+def unbalance(F, kinematic, nc, pi, pj, fn, delta, n_pairs):
     """(mean |F| over free grains with contacts / mean p_n over touching contacts,
-    max |F| over free grains [dyn] with F = (f_x, f_y, moment / r), its grain)."""
+    max |F| over free grains [dyn] with F = (f_x, f_y, moment / r), its grain). nc: a work
+    array, the contacts of each grain (counted here, as only this test needs them)."""
     N = F.shape[0]
+    for a in range(N):
+        nc[a] = 0
+    for c in range(n_pairs):
+        if delta[c] > 0.0:
+            nc[pi[c]] += 1
+            if pj[c] < N:
+                nc[pj[c]] += 1
     fsum = 0.0
     nf = 0
     res = 0.0

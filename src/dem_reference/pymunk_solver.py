@@ -308,11 +308,8 @@ class PymunkSolver:
         forces and the body forces (numpy: once a loading step)."""
         from dem_reference import kernels as K
         from granular import analysis
-        N = state.n
         p = state.pairs
-        a = p.active()
-        nc = analysis.contacts_per_grain(p.i[a], p.j[a], N)
         F = analysis.residuals(state)  # the fixing force, minus the resultant: same norms
-        ratio, res, worst = K.unbalance(F, state.kinematic, nc.astype(np.int64), p.fn,
-                                        p.delta, p.n, state.r)
+        ratio, res, worst = K.unbalance(F, state.kinematic, np.zeros(state.n, np.int64), p.i,
+                                        p.j, p.fn, p.delta, p.n)
         return float(ratio), float(res), int(worst)

@@ -64,15 +64,17 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
         kt = law[cls, 1]
         cx = nx[c]
         sy = ny[c]
+        pn = fn[c]
+        pt = ft[c]  # locals: numba cannot tell the arrays apart, and reads again after writes
         # T^t P = p_n n + p_t t, third row p_t
-        gx = fn[c] * cx - ft[c] * sy
-        gy = fn[c] * sy + ft[c] * cx
+        gx = pn * cx - pt * sy
+        gy = pn * sy + pt * cx
         s11 = kn * cx * cx + kt * sy * sy
         s12 = (kn - kt) * cx * sy
         s22 = kn * sy * sy + kt * cx * cx
         F[i, 0] += gx
         F[i, 1] += gy
-        F[i, 2] += ft[c]
+        F[i, 2] += pt
         S[i, 0] += s11
         S[i, 1] += s12
         S[i, 2] += -kt * sy
@@ -84,7 +86,7 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
         if j < N:  # the other grain sees n' = -n, t' = -t and the same (p_n, p_t)
             F[j, 0] -= gx
             F[j, 1] -= gy
-            F[j, 2] += ft[c]
+            F[j, 2] += pt
             S[j, 0] += s11
             S[j, 1] += s12
             S[j, 2] += kt * sy
@@ -94,7 +96,7 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
             nc[j] += 1
             last_c[j] = c
         else:
-            wall_force[j - N] += fn[c]
+            wall_force[j - N] += pn
             wall_k[j - N] += kn
 
 
@@ -188,19 +190,22 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
         s23 = S[a, 4]
         s33 = S[a, 5]
         rc, det, c11, c12, c13, c22, c23, c33 = rcond3(s11, s12, s13, s22, s23, s33)
+        f0 = F[a, 0]
+        f1 = F[a, 1]
+        f2 = F[a, 2]
         if rc > tol:
             g = -alpha / det
-            dX[a, 0] = g * (c11 * F[a, 0] + c12 * F[a, 1] + c13 * F[a, 2])
-            dX[a, 1] = g * (c12 * F[a, 0] + c22 * F[a, 1] + c23 * F[a, 2])
-            dX[a, 2] = g * (c13 * F[a, 0] + c23 * F[a, 1] + c33 * F[a, 2])
+            dX[a, 0] = g * (c11 * f0 + c12 * f1 + c13 * f2)
+            dX[a, 1] = g * (c12 * f0 + c22 * f1 + c23 * f2)
+            dX[a, 2] = g * (c13 * f0 + c23 * f1 + c33 * f2)
             cases[CASE_A] += 1
             continue
         cases[CASE_D] += 1
         det2 = s11 * s22 - s12 * s12
         n2 = max(abs(s11) + abs(s12), abs(s12) + abs(s22))
         if n2 > 0.0 and abs(det2) / (n2 * n2) > tol:
-            dX[a, 0] = -alpha * (s22 * F[a, 0] - s12 * F[a, 1]) / det2
-            dX[a, 1] = -alpha * (-s12 * F[a, 0] + s11 * F[a, 1]) / det2
+            dX[a, 0] = -alpha * (s22 * f0 - s12 * f1) / det2
+            dX[a, 1] = -alpha * (-s12 * f0 + s11 * f1) / det2
             continue
         # S' of rank one (or zero): eigenvector e of the nonzero eigenvalue lam = trace
         lam = s11 + s22

@@ -382,6 +382,13 @@ def list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
         ddx = x[a, 0] - x_ref[a, 0]
         ddy = x[a, 1] - x_ref[a, 1]
         dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
+    return outdated(dmax2, wall_pos, wall_ref, half_skin)
+
+
+@njit(cache=True, error_model="numpy")
+def outdated(dmax2, wall_pos, wall_ref, half_skin):
+    """`list_outdated` from the largest squared grain displacement since the list was built
+    [cm^2], for a pass that has it already."""
     dmax = np.sqrt(dmax2)
     wmax = 0.0
     for k in range(wall_pos.shape[0]):
