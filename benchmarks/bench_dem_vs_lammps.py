@@ -5,7 +5,8 @@ Both codes run the same start, one of two (--packing):
   0.84 cm in equal areas, made once by our DEM (random placement at solid fraction 0.5 in a
   periodic box, then the box squeezed affinely by 0.01 of solid fraction at a time, 1,500
   time steps of relaxation after each squeeze, up to 0.86, and 20,000 time steps at rest
-  there) and stored in benchmarks/states/jammed_N.npz; coordination near 4 (printed);
+  there), numbered in cell order (as LAMMPS sorts its atoms), and stored in
+  benchmarks/states/jammed_N.npz; coordination near 4 (printed);
 - "crystal": a hexagonal crystal of equal discs (r = 0.3 cm), spacing 2r - 1e-3 cm (six
   contacts each), whose relaxed pressure is exact: sqrt(3) kn delta / d.
 Density 2.53 g/cm^3, kn = 1e8 dyn/cm, frictionless (kt = 0, tan phi = 0); every disc shaken
@@ -116,12 +117,19 @@ def jammed(n: int, seed: int = 1):
     L = st.period
     x = st.x - L * np.floor((st.x - st.wall_pos[[0, 2]]) / L)   # wrapped into the box
     box = np.array(st.wall_pos, float)
+    # numbered in cell order (rows of cells of the large diameter), as LAMMPS's atom sort
+    # keeps its atoms (atom_modify sort, on by default every 1,000 steps): neighbours sit
+    # near one another in memory in both codes
+    cx = np.floor((x[:, 0] - box[0]) / (2 * R_BIG)).astype(int)
+    cy = np.floor((x[:, 1] - box[2]) / (2 * R_BIG)).astype(int)
+    order = np.lexsort((cx, cy))
     STATES.mkdir(parents=True, exist_ok=True)
-    np.savez(path, x=x, r=st.r, box=box)
+    np.savez(path, x=x[order], r=st.r[order], box=box)
+    x, r = x[order], st.r[order]
     z = 2 * int(np.sum(st.pairs.delta[:st.pairs.n] > 0)) / st.n
     print(f"made {path} in {time.perf_counter() - t0:.0f} s: {st.n} discs, solid fraction "
           f"0.86, coordination {z:.2f}")
-    return x, st.r.copy(), tuple(box), _shake(st.n, seed)
+    return x, r, tuple(box), _shake(st.n, seed)
 
 
 def ours(pts, radii, box, v, steps, every):

@@ -11,6 +11,7 @@ compilation: printed apart as "first call". B/disc is the solver's array memory 
 pair list with its capacity, work buffers) per disc.
 
     python benchmarks/bench_iteration_cost.py [--iterations 2000] [--json out.json]
+        [--energy-off]     # each size also with [output] energy = false
 """
 from __future__ import annotations
 
@@ -44,17 +45,18 @@ max_iter = {iters}
 """
 
 
-def dense_state(n, iters, seed=1):
+def dense_state(n, iters, seed=1, energy=True):
     pk = polydisperse(n, [0.6, 0.9, 1.2], solid_fraction=0.55, seed=seed)
     s = math.sqrt(0.55 / 0.80)
     x0, x1, y0, y1 = pk.box
     pk = Packing(pk.x * s, pk.r, pk.boundary, (x0 * s, x1 * s, y0 * s, y1 * s))
-    scene = parse_scene(SCENE.format(iters=iters))
+    scene = parse_scene(SCENE.format(iters=iters)
+                        + ("" if energy else "[output]\nenergy = false\n"))
     return scene, initial_state(scene, pk)
 
 
-def measure(n, iters):
-    scene, st = dense_state(n, iters)
+def measure(n, iters, energy=True):
+    scene, st = dense_state(n, iters, energy=energy)
     step = next(iter(programme(scene)))
     solver = GEMSolver(scene)
     t0 = time.perf_counter()
@@ -83,18 +85,27 @@ def main():
     ap.add_argument("--iterations", type=int, default=2000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
     ap.add_argument("--json", help="write the table as JSON here")
+    ap.add_argument("--energy-off", action="store_true",
+                    help="also time each size with [output] energy = false, right after")
     args = ap.parse_args()
     t0 = time.perf_counter()
     measure(50, 10)  # numba cache load / compile
     first = time.perf_counter() - t0
     print(f"first call (numba cache load or compile, 50 discs x 10 iterations): {first:.2f} s")
-    rows = [measure(n, args.iterations) for n in args.sizes]
+    rows = []
+    for n in args.sizes:
+        rows.append(measure(n, args.iterations))
+        if args.energy_off:
+            off = measure(n, args.iterations, energy=False)
+            rows[-1]["us_per_iteration_energy_off"] = off["us_per_iteration"]
     print(f"{'discs':>7} {'pairs':>8} {'contacts':>9} {'us/iter':>9} "
           f"{'contact-it/s':>13} {'grain-it/s':>12} {'B/disc':>7}")
     for r in rows:
+        off = (f"  energy off: {r['us_per_iteration_energy_off']:.1f} us/iter"
+               if "us_per_iteration_energy_off" in r else "")
         print(f"{r['n_discs']:7d} {r['pairs']:8d} {r['contacts']:9d} {r['us_per_iteration']:9.1f} "
               f"{r['contact_iterations_per_s']:13.3e} {r['grain_iterations_per_s']:12.3e} "
-              f"{r['bytes_per_disc']:7.0f}")
+              f"{r['bytes_per_disc']:7.0f}{off}")
     base = rows[0]["contact_iterations_per_s"]
     print("contact-iterations/s relative to the smallest size: "
           + ", ".join(f"{r['n_discs']}: {r['contact_iterations_per_s'] / base:.2f}" for r in rows))

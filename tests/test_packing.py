@@ -302,3 +302,64 @@ def test_solid_area_and_void_ratio_hand_example():
     # 4 x 4 cm box with discs of radius 1 and 0.5: e = (16 - 1.25 pi) / (1.25 pi)
     r = [1.0, 0.5]
     assert void_ratio(r, 16.0) == pytest.approx(16.0 / (1.25 * np.pi) - 1.0, rel=1e-15)
+
+
+def test_cell_order_renumbers_the_same_discs_row_by_row():
+    pk = polydisperse(300, (0.6, 0.9, 1.2), solid_fraction=0.55, seed=2)
+    c = gp.cell_order(pk)
+    # the same discs: every (x, y, r) row once
+    key = lambda p: np.lexsort((p.r, p.x[:, 1], p.x[:, 0]))  # noqa: E731
+    a, b = key(pk), key(c)
+    assert np.array_equal(pk.x[a], c.x[b]) and np.array_equal(pk.r[a], c.r[b])
+    assert c.box == pk.box
+    # rows of cells of the largest diameter, bottom to top, left to right in a row
+    h = 2 * pk.r.max()
+    x0, y0 = pk.x.min(axis=0)
+    cell = np.floor((c.x[:, 1] - y0) / h) * 1e6 + np.floor((c.x[:, 0] - x0) / h)
+    assert (np.diff(cell) >= 0).all() and np.diff(cell).max() > 0
+    # neighbours near in number: the mean index gap of touching-range pairs shrinks
+    def gap(p):
+        i, j = np.array(sorted(cKDTree(p.x).query_pairs(2.4 * h / 2))).T
+        return np.abs(i - j).mean()
+    assert gap(c) < 0.2 * gap(pk)
+    again = gp.cell_order(c)
+    assert np.array_equal(again.x, c.x)
+
+
+def test_scene_numbering_cells_gives_the_same_packing_and_forces_renumbered():
+    from pathlib import Path
+
+    from granular import analysis
+    from granular.scene import parse_scene
+    from granular.state import initial_state
+    text = (Path(__file__).resolve().parents[1] / "scenes" / "isotropic_paper.toml").read_text()
+    text = text.replace("n_discs = 400 ", "n_discs = 200 ")
+    plain = parse_scene(text)
+    cells = parse_scene(text.replace("seed = 1", "seed = 1\nnumbering = \"cells\""))
+    assert plain.specimen.numbering == "placement" and cells.specimen.numbering == "cells"
+    s0, s1 = initial_state(plain), initial_state(cells)
+    # disc k of the cells numbering is disc perm[k] of the placement one
+    where = {tuple(v): k for k, v in enumerate(s0.x)}
+    perm = np.array([where[tuple(v)] for v in s1.x])
+    assert sorted(perm) == list(range(s0.n))
+    assert np.array_equal(s1.r, s0.r[perm])
+    # squeezed so that discs overlap: the same contact forces, summed in another order
+    for st in (s0, s1):
+        st.x[:] = st.x * 0.9
+        st.pairs = None
+    from granular.contact.pairs import rebuild
+    law = np.array([[1e8, 7e7, math.tan(math.radians(25)), 0.0], [1e8, 7e7, 0.0, 0.0]])
+    for st in (s0, s1):
+        st.pairs = rebuild(None, st.x, st.r, st.wall_pos, 4, 0.06, law, st.period)
+    F0, F1 = analysis.residuals(s0), analysis.residuals(s1)
+    assert s0.pairs.active().size == s1.pairs.active().size > 100
+    assert np.allclose(F1, F0[perm], rtol=1e-12, atol=1e-9 * np.abs(F0).max())
+
+
+def test_scene_numbering_unknown_is_refused():
+    from pathlib import Path
+
+    from granular.scene import parse_scene
+    text = (Path(__file__).resolve().parents[1] / "scenes" / "isotropic_paper.toml").read_text()
+    with pytest.raises(InputError, match="specimen.numbering: unknown numbering \"hilbert\""):
+        parse_scene(text.replace("seed = 1", "seed = 1\nnumbering = \"hilbert\""))

@@ -769,6 +769,25 @@ def write_csv(path, packing: Packing) -> None:
 
 # --------------------------------------------------------------------------------------------
 # area measures
+def cell_order(pk: Packing) -> Packing:
+    """The same discs numbered in cell order: rows of square cells of the largest
+    diameter, bottom to top, each row left to right (in a cell, the discs keep their order).
+
+    Neighbours then sit near one another in memory, which a solver's pass over the pairs
+    reads faster once a packing's arrays outgrow the processor's cache (16 to 25% a GEM
+    iteration at 8,000 discs: docs/performance.md). Boundary flags move with their discs.
+    """
+    n = len(pk.r)
+    if n == 0:
+        return pk
+    h = 2.0 * float(pk.r.max())
+    x0, y0 = pk.x.min(axis=0)
+    cx = np.floor((pk.x[:, 0] - x0) / h)
+    cy = np.floor((pk.x[:, 1] - y0) / h)
+    order = np.lexsort((np.arange(n), cx, cy))
+    return Packing(pk.x[order].copy(), pk.r[order].copy(), pk.boundary[order].copy(), pk.box)
+
+
 # --------------------------------------------------------------------------------------------
 
 

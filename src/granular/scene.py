@@ -145,7 +145,9 @@ class Specimen:
     the diameter of the frame of boundary discs laid around it. from_run, from_step: start
     from recorded step `from_step` (0-based, negative from the end) of a run file instead:
     positions, rotations, walls, tangential forces and strains as recorded, whichever
-    solver wrote it (so GEM, the DEM and pymunk can start from one state).
+    solver wrote it (so GEM, the DEM and pymunk can start from one state). numbering of a
+    generated packing: "placement" (the order of random placement, the paper runs') or
+    "cells" (`granular.packing.cell_order`: faster on large packings).
     """
     generator: str | None
     n_discs: int = 0
@@ -157,6 +159,7 @@ class Specimen:
     boundary_disc_diameter: float | None = None
     from_run: Path | None = None
     from_step: int = -1
+    numbering: str = "placement"
 
 
 @dataclass(frozen=True)
@@ -475,8 +478,15 @@ def _specimen(t: _Table, base) -> Specimen:
     bd = t.get("boundary_disc_diameter", float, None)
     if bd is not None and bd <= 0:
         t.fail("boundary_disc_diameter", f"must be positive, got {bd:g}")
+    numbering = t.get("numbering", str, "placement")
+    if numbering not in NUMBERINGS:
+        t.fail("numbering", f"unknown numbering \"{numbering}\" (known: "
+                            f"{', '.join(NUMBERINGS)})")
     t.done()
-    return Specimen(gen, n, d, sf, aspect, seed, None, bd)
+    return Specimen(gen, n, d, sf, aspect, seed, None, bd, numbering=numbering)
+
+
+NUMBERINGS = ("placement", "cells")  # of a generated packing's discs (Specimen)
 
 
 def _material(t: _Table) -> Material:

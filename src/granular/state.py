@@ -123,8 +123,9 @@ def specimen_packing(scene: Scene) -> packing_mod.Packing:
     sp = scene.specimen
     if sp.packing is not None:
         return packing_mod.read_csv(sp.packing)
-    return packing_mod.polydisperse(sp.n_discs, sp.diameters, solid_fraction=sp.solid_fraction,
-                                    aspect=sp.aspect, seed=sp.seed)
+    pk = packing_mod.polydisperse(sp.n_discs, sp.diameters, solid_fraction=sp.solid_fraction,
+                                  aspect=sp.aspect, seed=sp.seed)
+    return packing_mod.cell_order(pk) if sp.numbering == "cells" else pk
 
 
 def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
