@@ -79,3 +79,9 @@ def test_cyclic_report_of_a_run_without_energy_leaves_out_only_the_energy_parts(
     summary = (out / "summary.md").read_text()
     assert "not recorded: the scene leaves the energy out" in summary
     assert "onset of liquefaction" in summary
+    # the command, with the seed table that reads every seed's outcome
+    from conftest import gemlab
+    res = gemlab("report", str(rf), "--out", str(tmp_path / "again"), "--seeds", str(rf))
+    assert res.returncode == 0, res.stderr
+    assert "no Table 2: the run has no energy" in res.stdout
+    assert (tmp_path / "again" / "summary.md").exists()

@@ -202,6 +202,17 @@ def update_and_resultants(x, w, r, dX, x_ref, wall_pos, body, pi, pj, n_pairs, n
 
 
 @njit(cache=True, error_model="numpy")
+def first_not_finite(F, v, x):
+    """The first grain with a resultant, velocity or position not finite, or -1."""
+    for a in range(F.shape[0]):
+        if not (np.isfinite(F[a, 0]) and np.isfinite(F[a, 1]) and np.isfinite(F[a, 2])
+                and np.isfinite(v[a, 0]) and np.isfinite(v[a, 1])
+                and np.isfinite(x[a, 0]) and np.isfinite(x[a, 1])):
+            return a
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
 def has_tangential(law, ft, n_pairs, energy):
     """Whether a run of time steps has tangential work to do: some class has a tangential
     stiffness, some pair a tangential force, or the energy bookkeeping wants the
@@ -302,7 +313,9 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX, energy):
         dx = vx * dt
         dy = vy * dt
         d2 = dx * dx + dy * dy
-        if not d2 <= 0.01 * ra * ra:  # a tenth of the radius, or not finite
+        # the exact test below for every grain near a tenth of its radius or beyond (the
+        # margin covers the rounding of d2 against r^2), or not finite
+        if not d2 <= 0.0099 * ra * ra:
             s = np.sqrt(d2) / ra
             if not np.isfinite(s):
                 s = np.inf
@@ -381,7 +394,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
         info[8] = capped
         info[9] = ramp_left
         if not (np.isfinite(kin) and np.isfinite(serr) and np.isfinite(elastic)):
-            info[5] = fa
+            info[5] = fa if fa >= 0 else first_not_finite(F, v, x)
             return NOT_FINITE
         if fastest > 0.1:
             info[5] = fa

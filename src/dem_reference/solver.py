@@ -224,9 +224,11 @@ class DEMSolver:
             if status in (K.NOT_FINITE, K.TOO_FAST):
                 what = ("a value stopped being finite" if status == K.NOT_FINITE else
                         "a grain moved more than a tenth of its radius in one time step")
+                grain = (f"grain {int(info[5])}" if info[5] >= 0 else
+                         "every grain finite: the boundary's stress or the contacts' energy")
                 raise SolverError(
                     f"loading step {state.step + 1}: the DEM blew up at time step {total}: "
-                    f"{what} (grain {int(info[5])}, dt = {self.dt:.3g} s, kinetic energy "
+                    f"{what} ({grain}, dt = {self.dt:.3g} s, kinetic energy "
                     f"{info[2]:.3g} erg); lower dem.safety or dem.servo_gain")
             if status == K.NEEDS_REBUILD:
                 rebuilds += 1

@@ -341,8 +341,10 @@ def _print_report(out, n):
         return f"step {k} (cycle {n[key + '_cycle']})" if k else "not reached"
     print(f"{out}: report written; u/sigma_0 >= 0.9 at {at('ru_0.9')}, double-amplitude "
           f"shear strain >= 5% at {at('da_5pct')}, first large shear strain at "
-          f"{at('large_strain')}; top steps of Table 2: "
-          + ", ".join(str(r["step"]) for r in n["table2_top3"]))
+          f"{at('large_strain')}; "
+          + ("top steps of Table 2: " + ", ".join(str(r["step"]) for r in n["table2_top3"])
+             if n["table2_top3"] is not None
+             else "no Table 2: the run has no energy ([output] energy = false)"))
 
 
 def _paper(args) -> int:

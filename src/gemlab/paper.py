@@ -131,7 +131,8 @@ def seed_outcome(path) -> dict:
         ev = events(d)
         row.update(cyclic_steps=int(len(d)), final_ru=float(d["ru"].iloc[-1]),
                    max_ru=float(d["ru"].max()),
-                   top_dD_step=int(d.loc[d["dD"].idxmax(), "k"]))
+                   top_dD_step=(int(d.loc[d["dD"].idxmax(), "k"]) if "dD" in d.columns
+                                else None))  # None: a run without [output] energy
         for key in ("ru_0.9", "ru_0.95", "da_5pct", "large_strain"):
             row[key] = ev[key]
             row[key + "_cycle"] = ev[key + "_cycle"]
