@@ -32,13 +32,25 @@ ROOT = Path(__file__).resolve().parents[1]
 STATES = ROOT / "benchmarks" / "states"
 
 
-def scene_for(state_file: Path, method: str, pressure: float = 1.65e5):
+def scene_text(state_file: Path, method: str, pressure: float = 1.65e5) -> str:
+    """The paper's isotropic scene from the stored state, one pressure step, GEM's method."""
     text = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
     text = re.sub(r"\[specimen\].*?\n\[materials\]",
                   f'[specimen]\nfrom_run = "{state_file}"\n\n[materials]', text, flags=re.S)
     text = re.sub(r"pressures = \[[^\]]*\]", f"pressures = [{pressure}]", text)
-    text = text.replace('method = "jacobi"', f'method = "{method}"')
-    return parse_scene(text)
+    return text.replace('method = "jacobi"', f'method = "{method}"')
+
+
+def scene_for(state_file: Path, method: str, pressure: float = 1.65e5):
+    return parse_scene(scene_text(state_file, method, pressure))
+
+
+def require_states(sizes) -> None:
+    """Stop, naming the command that makes them, when a size has no stored state."""
+    missing = [n for n in sizes if not (STATES / f"iso_{n}.h5").exists()]
+    if missing:
+        raise SystemExit(f"no stored state for {missing} discs: run python "
+                         f"benchmarks/make_states.py --sizes {' '.join(map(str, missing))}")
 
 
 def one_step(state_file: Path, method: str) -> dict:
@@ -61,10 +73,7 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
     ap.add_argument("--json", help="write the rows as JSON here")
     a = ap.parse_args(argv)
-    missing = [n for n in a.sizes if not (STATES / f"iso_{n}.h5").exists()]
-    if missing:
-        raise SystemExit(f"no stored state for {missing} discs: run python "
-                         f"benchmarks/make_states.py --sizes {' '.join(map(str, missing))}")
+    require_states(a.sizes)
     # numba cache load and first calls, on the smallest stored state (not a size measured)
     small = min(int(f.stem.split("_")[1]) for f in STATES.glob("iso_*.h5")
                 if f.stem.split("_")[1].isdigit())

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench_gem_methods import STATES, require_states, scene_text
 from comparisons.evaluate import evaluate
 from dem_reference.solver import DEMSolver
 from gem.solver import GEMSolver
@@ -41,28 +42,23 @@ from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import law_table, state_from_run
 
-ROOT = Path(__file__).resolve().parents[1]
-STATES = ROOT / "benchmarks" / "states"
 SOLVERS = ("jacobi", "twolevel", "dem")
 
 
-def scene_text(state_file: Path, solver: str, cap: int, ratio: float = 1e-3) -> str:
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
-    text = re.sub(r"\[specimen\].*?\n\[materials\]",
-                  f'[specimen]\nfrom_run = "{state_file}"\n\n[materials]', text, flags=re.S)
-    text = re.sub(r"pressures = \[[^\]]*\]", "pressures = [1.65e5]", text)
-    text = re.sub(r"max_iter = \d+", f"max_iter = {cap}", text)
+def solver_scene_text(state_file: Path, solver: str, cap: int, ratio: float = 1e-3) -> str:
+    """bench_gem_methods' scene of the step, capped at `cap` iterations (time steps); the
+    DEM's with its unbalanced-force ratio."""
+    text = re.sub(r"max_iter = \d+", f"max_iter = {cap}",
+                  scene_text(state_file, "jacobi" if solver == "dem" else solver))
     if solver == "dem":
         text = text.replace('method = "jacobi"', 'name = "dem"')
         text += f"\n[dem]\nunbalanced_tol = {ratio!r}\nmax_steps = {cap}\n"
-    else:
-        text = text.replace('method = "jacobi"', f'method = "{solver}"')
     return text
 
 
 def run(state_file: Path, solver: str, cap: int, ratio: float = 1e-3):
     """(row, end state) of one solver on the step, stopped at `cap` iterations."""
-    scene = parse_scene(scene_text(state_file, solver, cap, ratio))
+    scene = parse_scene(solver_scene_text(state_file, solver, cap, ratio))
     st = state_from_run(scene, state_file)
     sol = DEMSolver(scene, st) if solver == "dem" else GEMSolver(scene)
     step = next(iter(programme(scene)))
@@ -97,10 +93,7 @@ def main(argv=None):
     ap.add_argument("--solvers", nargs="+", default=list(SOLVERS), choices=SOLVERS)
     ap.add_argument("--json", help="write the rows as JSON here")
     a = ap.parse_args(argv)
-    missing = [n for n in a.sizes if not (STATES / f"iso_{n}.h5").exists()]
-    if missing:
-        raise SystemExit(f"no stored state for {missing} discs: run python "
-                         f"benchmarks/make_states.py --sizes {' '.join(map(str, missing))}")
+    require_states(a.sizes)
     small = STATES / f"iso_{min(a.sizes)}.h5"
     t0 = time.perf_counter()
     for s in a.solvers:

@@ -358,7 +358,7 @@ def _summary(rf, d, n) -> str:
     top = n["table2_top3"]
     fits = "; ".join(f"step {k}: slope {s:.2f}, R^2 {r2:.3f}" for k, (s, r2) in n["fits"].items()
                      if s is not None)
-    energy = top is not None
+    energy = "dD" in d.columns
     if energy:
         wt = d["dW"] + d["dW_body"] + (d["dW_water"] if "dW_water" in d else 0.0)
         dis = float(np.sum(d["dD_balance"]))

@@ -174,8 +174,7 @@ def fields(scene: Scene, state: State) -> dict:
         contacts = {"i": ((), np.int64), "j": ((), np.int64), "kind": ((), np.int8)}
         contacts.update({k: ((), np.float64) for k in CONTACT_FLOATS})
     elif scene.output.contacts:  # the touching contacts, without the step's energy terms
-        contacts = {"i": ((), np.int64), "j": ((), np.int64), "fn": ((), np.float64),
-                    "ft": ((), np.float64)}
+        contacts = {k: ((), dtype) for k, dtype in TOUCHING_FIELDS.items()}
     elif scene.needs_rotation:
         # NOTE: without [output] contacts the tangential forces are still kept: they are
         # the contact history a run goes on from (granular.state.restore_state)
@@ -205,13 +204,16 @@ def solver_scalars(scene: Scene) -> dict:
 ENERGY_SOLVER_SCALARS = ("e_damping",)
 
 
+#: the contact list of a scene without [output] energy: name -> dtype
+TOUCHING_FIELDS = {"i": np.int64, "j": np.int64, "fn": np.float64, "ft": np.float64}
+
+
 def contact_rows(state: State) -> dict:
-    """The touching contacts (i, j, fn, ft), in pair order: the contact list of a scene
+    """The touching contacts (TOUCHING_FIELDS), in pair order: the contact list of a scene
     without [output] energy, whose step has no energy terms to list the opened ones by."""
     p = state.pairs
     act = p.active()
-    return {"i": p.i[act].copy(), "j": p.j[act].copy(), "fn": p.fn[act].copy(),
-            "ft": p.ft[act].copy()}
+    return {k: getattr(p, k)[act].copy() for k in TOUCHING_FIELDS}
 
 
 def _dynamic(scene: Scene) -> bool:
@@ -240,13 +242,13 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
     cap = p.fn[act] * law[cls, 2] + law[cls, 3]
     sliding = int(np.sum((np.abs(p.ft[act]) >= cap * (1 - 1e-12)) & (cap > 0)))
     eps = state.eps
+    own = solver_scalars(scene)
     s = {
         "stage": step.stage, "stage_step": step.index, "iterations": stats.iterations,
         "residual": stats.residual, "worst_grain": stats.worst_grain,
         "stress_error": stats.stress_error, "rebuilds": stats.rebuilds,
         "loading_step": state.step,
-        **{k: v for k, v in stats.scalars().items()
-           if scene.output.energy or k not in ENERGY_SOLVER_SCALARS},
+        **{k: v for k, v in stats.scalars().items() if k in own},
         "sigma_xx": sb[0], "sigma_yy": sb[1], "sigma_xy": sb[2],
         "sigma_c_xx": sc[0], "sigma_c_yy": sc[1], "sigma_c_xy": sc[2],
         "sigma_b_xx": sbf[0], "sigma_b_yy": sbf[1], "sigma_b_xy": sbf[2],
@@ -278,7 +280,7 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         contacts = {k: rows[k] for k in ("i", "j", *CONTACT_FLOATS)}
         contacts["kind"] = rows["kind"].astype(np.int8)
     elif scene.output.contacts:
-        contacts = {k: rows[k] for k in ("i", "j", "fn", "ft")}
+        contacts = rows
     elif scene.needs_rotation:
         contacts = {k: rows[k] for k in ("i", "j", "ft")}
     walls = {}
