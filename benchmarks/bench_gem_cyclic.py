@@ -11,10 +11,19 @@ step where the pore pressures differ by more than 2% of sigma_0, and each method
 
     python benchmarks/bench_gem_cyclic.py [--from RUN.h5] [--steps 160]
         [--methods jacobi twolevel] [--json out.json]
+
+After the first collapse step each method follows its own path, so that step k of one
+run is not the state of step k of the other. --same-start compares the methods on the
+same states instead: the Jacobi release carries the run, and before each of its steps
+the twolevel release solves that step from a copy of the same state (both timed, the
+shorter steps three times each, interleaved, the least time kept):
+
+    python benchmarks/bench_gem_cyclic.py --same-start [--steps 160] [--json out.json]
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import re
 import time
@@ -62,6 +71,48 @@ def run(state_file: Path, method: str, steps: int) -> list[dict]:
     return rows
 
 
+def same_start(state_file: Path, steps: int) -> list[dict]:
+    """Per step of the Jacobi run: each method's iterations and least wall seconds from the
+    same state (steps under 1 s timed three times each, in turn)."""
+    scenes = {m: scene_for(state_file, m) for m in ("jacobi", "twolevel")}
+    st = state_from_run(scenes["jacobi"], state_file)
+    solvers = {m: GEMSolver(sc) for m, sc in scenes.items()}
+    rows = []
+    for k, (sj, stw) in enumerate(zip(programme(scenes["jacobi"]), programme(scenes["twolevel"]))):
+        if k >= steps:
+            break
+        best = {"jacobi": np.inf, "twolevel": np.inf}
+        its = {}
+        repeats, r = 1, 0
+        while r < repeats:
+            for m, step in (("twolevel", stw), ("jacobi", sj)):
+                c = copy.deepcopy(st)
+                t0 = time.perf_counter()
+                s = solvers[m].solve_step_inplace(c, step)
+                best[m] = min(best[m], time.perf_counter() - t0)
+                its[m] = (s.iterations, s.corrections, s.tried, s.factorisations,
+                          float(c.water[3]))
+                if m == "jacobi":  # deterministic: every repeat ends in the same state
+                    keep = c
+            if r == 0 and best["jacobi"] < 1.0:
+                repeats = 3
+            r += 1
+        st = keep
+        st.step += 1
+        row = {"step": k + 1}
+        for m in best:
+            n, kept, tried, lu, u = its[m]
+            row[m] = {"iterations": n, "corrections": kept, "tried": tried,
+                      "factorisations": lu, "seconds": best[m], "u": u}
+        rows.append(row)
+        j, t = row["jacobi"], row["twolevel"]
+        print(f"{k + 1:4d} jacobi {j['iterations']:9d} {j['seconds']:8.3f} s | twolevel "
+              f"{t['iterations']:9d} {t['corrections']:5d}/{t['tried']:<5d} "
+              f"{t['seconds']:8.3f} s | {t['seconds'] / j['seconds']:6.2f} | u/s0 "
+              f"{j['u'] / SIGMA_0:.4f} {t['u'] / SIGMA_0:.4f}", flush=True)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  epilog="example: python benchmarks/bench_gem_cyclic.py "
@@ -71,11 +122,29 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=160)
     ap.add_argument("--methods", nargs="+", default=["jacobi", "twolevel"],
                     choices=["jacobi", "twolevel"])
+    ap.add_argument("--same-start", action="store_true",
+                    help="both methods from the same state at every step (the Jacobi path)")
     ap.add_argument("--json", help="write the rows as JSON here")
     a = ap.parse_args(argv)
     if not a.src.exists():
         raise SystemExit(f"{a.src}: not found; make it with gemlab run "
                          "scenes/isotropic_paper.toml --out reports/isotropic_paper.h5")
+    if a.same_start:
+        rows = same_start(a.src, a.steps)
+        tj = np.array([r["jacobi"]["seconds"] for r in rows])
+        tt = np.array([r["twolevel"]["seconds"] for r in rows])
+        ij = np.array([r["jacobi"]["iterations"] for r in rows])
+        it = np.array([r["twolevel"]["iterations"] for r in rows])
+        slow = np.flatnonzero(tt > 1.1 * tj)
+        print(f"same start, {len(rows)} steps: jacobi {ij.sum()} iterations {tj.sum():.1f} s, "
+              f"twolevel {it.sum()} iterations {tt.sum():.1f} s (time ratio "
+              f"{tt.sum() / tj.sum():.3f}); steps more than 10% slower: {len(slow)}"
+              + (f" (worst {np.max(tt[slow] / tj[slow]):.2f}x at step "
+                 f"{int(slow[np.argmax(tt[slow] / tj[slow])]) + 1}: "
+                 f"{tt[slow].sum() - tj[slow].sum():.1f} s in all)" if len(slow) else ""))
+        if a.json:
+            Path(a.json).write_text(json.dumps(rows, indent=2))
+        return
     out = {m: run(a.src, m, a.steps) for m in a.methods}
     for m, rows in out.items():
         u = np.array([r["u"] for r in rows]) / SIGMA_0

@@ -174,8 +174,10 @@ def check_kill_series(tmp_path, solver, kills, seed, delay, **scene_kw):
 # (solver, kills, seed, write delay [s], discs). The delay is the window a kill aims at
 # inside a write (before and after the write proper); pymunk's is wider since its steps
 # take about 15 times GEM's (0.6 s at 30 discs against 0.04 s at 50), and it runs 30 discs
-# so that its series stays within the suite's budget.
-SERIES = [("gem", 10, 1, 0.001, 50), ("dem", 10, 2, 0.001, 50), ("pymunk", 8, 3, 0.004, 30)]
+# so that its series stays within the suite's budget. Six kills a solver (half of them
+# aimed inside a write), about 13 s each with the restart: the long series (-m slow) makes
+# six times as many on a larger packing.
+SERIES = [("gem", 6, 1, 0.001, 50), ("dem", 6, 2, 0.001, 50), ("pymunk", 6, 3, 0.004, 30)]
 
 
 @pytest.mark.parametrize("solver, kills, seed, delay, discs", SERIES)
