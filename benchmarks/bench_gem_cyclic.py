@@ -9,8 +9,8 @@ the totals, the steps where twolevel took more than 10% longer than Jacobi, the 
 step where the pore pressures differ by more than 2% of sigma_0, and each method's onset
 (first u / sigma_0 >= 0.9).
 
-    python benchmarks/bench_gem_cyclic.py [--from RUN.h5] [--steps 160]
-        [--methods jacobi twolevel] [--json out.json]
+    python benchmarks/bench_gem_cyclic.py [--from RUN.h5 [--from-step K]] [--steps 160]
+        [--methods jacobi twolevel] [--until-onset] [--json out.json]
 
 After the first collapse step each method follows its own path, so that step k of one
 run is not the state of step k of the other. --same-start compares the methods on the
@@ -40,19 +40,21 @@ ROOT = Path(__file__).resolve().parents[1]
 SIGMA_0 = 1.5e5
 
 
-def scene_for(state_file: Path, method: str):
+def scene_for(state_file: Path, method: str, from_step: int = -1):
     text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
     text = re.sub(r"\[specimen\].*?\n\[materials\]",
-                  f'[specimen]\nfrom_run = "{state_file}"\n\n[materials]', text, flags=re.S)
+                  f'[specimen]\nfrom_run = "{state_file}"\nfrom_step = {from_step}\n\n'
+                  '[materials]', text, flags=re.S)
     text = re.sub(r'\[\[stages\]\]\nkind = "isotropic".*?\[\[stages\]\]', "[[stages]]", text,
                   flags=re.S)
     text = text.replace('method = "jacobi"', f'method = "{method}"')
     return parse_scene(text)
 
 
-def run(state_file: Path, method: str, steps: int) -> list[dict]:
-    scene = scene_for(state_file, method)
-    st = state_from_run(scene, state_file)
+def run(state_file: Path, method: str, steps: int, from_step: int = -1,
+        until_onset: bool = False) -> list[dict]:
+    scene = scene_for(state_file, method, from_step)
+    st = state_from_run(scene, state_file, from_step)
     solver = GEMSolver(scene)
     rows = []
     for k, step in enumerate(programme(scene)):
@@ -68,14 +70,16 @@ def run(state_file: Path, method: str, steps: int) -> list[dict]:
         print(f"{method:>9} {k + 1:4d} {r['iterations']:9d} {r['corrections']:5d}/"
               f"{r['tried']:<5d} {r['factorisations']:5d} {r['seconds']:8.3f} s "
               f"u/s0 {r['u'] / SIGMA_0:.4f}", flush=True)
+        if until_onset and r["u"] >= 0.9 * SIGMA_0:
+            break
     return rows
 
 
-def same_start(state_file: Path, steps: int) -> list[dict]:
+def same_start(state_file: Path, steps: int, from_step: int = -1) -> list[dict]:
     """Per step of the Jacobi run: each method's iterations and least wall seconds from the
     same state (steps under 1 s timed three times each, in turn)."""
-    scenes = {m: scene_for(state_file, m) for m in ("jacobi", "twolevel")}
-    st = state_from_run(scenes["jacobi"], state_file)
+    scenes = {m: scene_for(state_file, m, from_step) for m in ("jacobi", "twolevel")}
+    st = state_from_run(scenes["jacobi"], state_file, from_step)
     solvers = {m: GEMSolver(sc) for m, sc in scenes.items()}
     rows = []
     for k, (sj, stw) in enumerate(zip(programme(scenes["jacobi"]), programme(scenes["twolevel"]))):
@@ -122,6 +126,11 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=160)
     ap.add_argument("--methods", nargs="+", default=["jacobi", "twolevel"],
                     choices=["jacobi", "twolevel"])
+    ap.add_argument("--from-step", type=int, default=-1,
+                    help="the recorded step of --from to start from (0-based, negative from "
+                         "the end; default the last)")
+    ap.add_argument("--until-onset", action="store_true",
+                    help="stop each method at its onset (the first u / sigma_0 >= 0.9)")
     ap.add_argument("--same-start", action="store_true",
                     help="both methods from the same state at every step (the Jacobi path)")
     ap.add_argument("--json", help="write the rows as JSON here")
@@ -130,7 +139,7 @@ def main(argv=None):
         raise SystemExit(f"{a.src}: not found; make it with gemlab run "
                          "scenes/isotropic_paper.toml --out reports/isotropic_paper.h5")
     if a.same_start:
-        rows = same_start(a.src, a.steps)
+        rows = same_start(a.src, a.steps, a.from_step)
         tj = np.array([r["jacobi"]["seconds"] for r in rows])
         tt = np.array([r["twolevel"]["seconds"] for r in rows])
         ij = np.array([r["jacobi"]["iterations"] for r in rows])
@@ -145,7 +154,7 @@ def main(argv=None):
         if a.json:
             Path(a.json).write_text(json.dumps(rows, indent=2))
         return
-    out = {m: run(a.src, m, a.steps) for m in a.methods}
+    out = {m: run(a.src, m, a.steps, a.from_step, a.until_onset) for m in a.methods}
     for m, rows in out.items():
         u = np.array([r["u"] for r in rows]) / SIGMA_0
         on = np.flatnonzero(u >= 0.9)
