@@ -18,7 +18,8 @@ same states instead: the Jacobi release carries the run, and before each of its 
 the twolevel release solves that step from a copy of the same state (both timed, the
 shorter steps three times each, interleaved, the least time kept):
 
-    python benchmarks/bench_gem_cyclic.py --same-start [--steps 160] [--json out.json]
+    python benchmarks/bench_gem_cyclic.py --same-start [--from RUN.h5 [--from-step K]]
+        [--steps 160] [--json out.json]      (both methods always; --methods is not used)
 """
 from __future__ import annotations
 
@@ -62,7 +63,6 @@ def run(state_file: Path, method: str, steps: int, from_step: int = -1,
             break
         t0 = time.perf_counter()
         s = solver.solve_step_inplace(st, step)
-        st.step += 1
         rows.append({"step": k + 1, "iterations": s.iterations, "corrections": s.corrections,
                      "tried": s.tried, "factorisations": s.factorisations,
                      "seconds": time.perf_counter() - t0, "u": float(st.water[3])})
@@ -102,7 +102,6 @@ def same_start(state_file: Path, steps: int, from_step: int = -1) -> list[dict]:
                 repeats = 3
             r += 1
         st = keep
-        st.step += 1
         row = {"step": k + 1}
         for m in best:
             n, kept, tried, lu, u = its[m]
@@ -121,8 +120,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  epilog="example: python benchmarks/bench_gem_cyclic.py "
                                         "--steps 40 --methods jacobi twolevel")
-    ap.add_argument("--from", dest="src", type=Path,
-                    default=ROOT / "reports" / "isotropic_paper.h5")
+    ap.add_argument("--from", dest="src", type=Path, metavar="RUN.h5",
+                    default=ROOT / "reports" / "isotropic_paper.h5",
+                    help="the run file to start from (default reports/isotropic_paper.h5)")
     ap.add_argument("--steps", type=int, default=160)
     ap.add_argument("--methods", nargs="+", default=["jacobi", "twolevel"],
                     choices=["jacobi", "twolevel"])
@@ -135,6 +135,9 @@ def main(argv=None):
                     help="both methods from the same state at every step (the Jacobi path)")
     ap.add_argument("--json", help="write the rows as JSON here")
     a = ap.parse_args(argv)
+    if a.same_start and a.until_onset:
+        ap.error("--same-start runs the given --steps of both methods; --until-onset is for "
+                 "the runs of each method on its own path")
     if not a.src.exists():
         raise SystemExit(f"{a.src}: not found; make it with gemlab run "
                          "scenes/isotropic_paper.toml --out reports/isotropic_paper.h5")

@@ -168,16 +168,18 @@ def check_kill_series(tmp_path, solver, kills, seed, delay, **scene_kw):
     print(f"{solver}: {kills} kills, {checked} with a file checked, {in_write} inside a "
           f"write, {ended} runs resumed to their end")
     assert checked >= kills // 2
-    assert in_write >= max(1, kills // 4) and ended >= 1  # most of the slowed half
+    # at least half of the slowed half (the kills aimed inside a write) landed in one
+    assert in_write >= max(1, (kills // 2 + 1) // 2) and ended >= 1
 
 
 # (solver, kills, seed, write delay [s], discs). The delay is the window a kill aims at
 # inside a write (before and after the write proper); pymunk's is wider since its steps
 # take about 15 times GEM's (0.6 s at 30 discs against 0.04 s at 50), and it runs 30 discs
 # so that its series stays within the suite's budget. Six kills a solver (half of them
-# aimed inside a write), about 13 s each with the restart: the long series (-m slow) makes
-# six times as many on a larger packing.
+# aimed inside a write), 12 to 16 s each kill with its restart; the long series (-m slow,
+# LONG_SERIES: solver, kills, write delay) makes ten times as many on a larger packing.
 SERIES = [("gem", 6, 1, 0.001, 50), ("dem", 6, 2, 0.001, 50), ("pymunk", 6, 3, 0.004, 30)]
+LONG_SERIES = [("gem", 60, 0.001), ("dem", 60, 0.001), ("pymunk", 48, 0.004)]
 
 
 @pytest.mark.parametrize("solver, kills, seed, delay, discs", SERIES)
@@ -188,8 +190,8 @@ def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_run(
 
 @pytest.mark.slow
 @pytest.mark.parametrize("solver, kills, seed, delay",
-                         [(s, 6 * k, 10 + i, d) for i, (s, k, _, d, _) in enumerate(SERIES)])
+                         [(s, k, 10 + i, d) for i, (s, k, d) in enumerate(LONG_SERIES)])
 def test_long_sigkill_series_on_a_larger_packing(tmp_path, solver, kills, seed, delay):
-    """The long version (python -m pytest -m slow): 100 discs, two cycles, six times the
+    """The long version (python -m pytest -m slow): 100 discs, two cycles, 60, 60 and 48
     kills."""
     check_kill_series(tmp_path, solver, kills, seed, delay, discs=100, cycles=2)
