@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench_gem_methods import from_run
 from gem.solver import GEMSolver
 from granular.protocols import programme
 from granular.scene import parse_scene
@@ -42,10 +43,8 @@ SIGMA_0 = 1.5e5
 
 
 def scene_for(state_file: Path, method: str, from_step: int = -1):
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = re.sub(r"\[specimen\].*?\n\[materials\]",
-                  f'[specimen]\nfrom_run = "{state_file}"\nfrom_step = {from_step}\n\n'
-                  '[materials]', text, flags=re.S)
+    text = from_run((ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text(), state_file,
+                    from_step)
     text = re.sub(r'\[\[stages\]\]\nkind = "isotropic".*?\[\[stages\]\]', "[[stages]]", text,
                   flags=re.S)
     text = text.replace('method = "jacobi"', f'method = "{method}"')
@@ -85,28 +84,24 @@ def same_start(state_file: Path, steps: int, from_step: int = -1) -> list[dict]:
     for k, (sj, stw) in enumerate(zip(programme(scenes["jacobi"]), programme(scenes["twolevel"]))):
         if k >= steps:
             break
-        best = {"jacobi": np.inf, "twolevel": np.inf}
-        its = {}
+        row = {"step": k + 1}
         repeats, r = 1, 0
         while r < repeats:
             for m, step in (("twolevel", stw), ("jacobi", sj)):
                 c = copy.deepcopy(st)
                 t0 = time.perf_counter()
                 s = solvers[m].solve_step_inplace(c, step)
-                best[m] = min(best[m], time.perf_counter() - t0)
-                its[m] = (s.iterations, s.corrections, s.tried, s.factorisations,
-                          float(c.water[3]))
+                t = time.perf_counter() - t0
+                row[m] = {"iterations": s.iterations, "corrections": s.corrections,
+                          "tried": s.tried, "factorisations": s.factorisations,
+                          "seconds": min(t, row[m]["seconds"]) if m in row else t,
+                          "u": float(c.water[3])}
                 if m == "jacobi":  # deterministic: every repeat ends in the same state
                     keep = c
-            if r == 0 and best["jacobi"] < 1.0:
+            if r == 0 and row["jacobi"]["seconds"] < 1.0:
                 repeats = 3
             r += 1
         st = keep
-        row = {"step": k + 1}
-        for m in best:
-            n, kept, tried, lu, u = its[m]
-            row[m] = {"iterations": n, "corrections": kept, "tried": tried,
-                      "factorisations": lu, "seconds": best[m], "u": u}
         rows.append(row)
         j, t = row["jacobi"], row["twolevel"]
         print(f"{k + 1:4d} jacobi {j['iterations']:9d} {j['seconds']:8.3f} s | twolevel "
@@ -114,6 +109,18 @@ def same_start(state_file: Path, steps: int, from_step: int = -1) -> list[dict]:
               f"{t['seconds']:8.3f} s | {t['seconds'] / j['seconds']:6.2f} | u/s0 "
               f"{j['u'] / SIGMA_0:.4f} {t['u'] / SIGMA_0:.4f}", flush=True)
     return rows
+
+
+def slower(tj, tt) -> str:
+    """The steps where twolevel's seconds tt exceed Jacobi's tj by more than 10%: how many,
+    the worst and the seconds they cost."""
+    slow = np.flatnonzero(tt > 1.1 * tj)
+    out = f"steps more than 10% slower: {len(slow)} of {len(tj)}"
+    if len(slow):
+        w = slow[np.argmax(tt[slow] / tj[slow])]
+        out += (f" (worst {tt[w] / tj[w]:.2f}x at step {int(w) + 1}; "
+                f"{tt[slow].sum() - tj[slow].sum():.1f} s in all)")
+    return out
 
 
 def main(argv=None):
@@ -147,13 +154,9 @@ def main(argv=None):
         tt = np.array([r["twolevel"]["seconds"] for r in rows])
         ij = np.array([r["jacobi"]["iterations"] for r in rows])
         it = np.array([r["twolevel"]["iterations"] for r in rows])
-        slow = np.flatnonzero(tt > 1.1 * tj)
         print(f"same start, {len(rows)} steps: jacobi {ij.sum()} iterations {tj.sum():.1f} s, "
               f"twolevel {it.sum()} iterations {tt.sum():.1f} s (time ratio "
-              f"{tt.sum() / tj.sum():.3f}); steps more than 10% slower: {len(slow)}"
-              + (f" (worst {np.max(tt[slow] / tj[slow]):.2f}x at step "
-                 f"{int(slow[np.argmax(tt[slow] / tj[slow])]) + 1}: "
-                 f"{tt[slow].sum() - tj[slow].sum():.1f} s in all)" if len(slow) else ""))
+              f"{tt.sum() / tj.sum():.3f}); {slower(tj, tt)}")
         if a.json:
             Path(a.json).write_text(json.dumps(rows, indent=2))
         return
@@ -168,15 +171,11 @@ def main(argv=None):
         tj = np.array([r["seconds"] for r in out["jacobi"]])
         tt = np.array([r["seconds"] for r in out["twolevel"]])
         n = min(len(tj), len(tt))
-        slow = np.flatnonzero(tt[:n] > 1.1 * tj[:n])
         du = np.abs(np.array([r["u"] for r in out["twolevel"]][:n])
                     - np.array([r["u"] for r in out["jacobi"]][:n])) / SIGMA_0
         apart = np.flatnonzero(du > 0.02)
-        print(f"twolevel / jacobi time {tt[:n].sum() / tj[:n].sum():.3f}; steps more than 10% "
-              f"slower: {len(slow)} of {n}"
-              + (f" (worst {np.max(tt[slow] / tj[slow]):.2f}x at step "
-                 f"{int(slow[np.argmax(tt[slow] / tj[slow])]) + 1})" if len(slow) else "")
-              + f"; pore pressures first more than 2% of sigma_0 apart at step "
+        print(f"twolevel / jacobi time {tt[:n].sum() / tj[:n].sum():.3f}; "
+              f"{slower(tj[:n], tt[:n])}; pore pressures first more than 2% of sigma_0 apart at step "
               f"{int(apart[0]) + 1 if apart.size else 'none'}")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))

@@ -32,11 +32,16 @@ ROOT = Path(__file__).resolve().parents[1]
 STATES = ROOT / "benchmarks" / "states"
 
 
+def from_run(text: str, state_file: Path, from_step: int = -1) -> str:
+    """A scene text whose [specimen] is recorded step `from_step` of `state_file`."""
+    return re.sub(r"\[specimen\].*?\n\[materials\]",
+                  f'[specimen]\nfrom_run = "{state_file}"\nfrom_step = {from_step}\n\n'
+                  '[materials]', text, flags=re.S)
+
+
 def scene_text(state_file: Path, method: str, pressure: float = 1.65e5) -> str:
     """The paper's isotropic scene from the stored state, one pressure step, GEM's method."""
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
-    text = re.sub(r"\[specimen\].*?\n\[materials\]",
-                  f'[specimen]\nfrom_run = "{state_file}"\n\n[materials]', text, flags=re.S)
+    text = from_run((ROOT / "scenes" / "isotropic_paper.toml").read_text(), state_file)
     text = re.sub(r"pressures = \[[^\]]*\]", f"pressures = [{pressure}]", text)
     return text.replace('method = "jacobi"', f'method = "{method}"')
 

@@ -177,7 +177,7 @@ def check_kill_series(tmp_path, solver, kills, seed, delay, **scene_kw):
 # take about 15 times GEM's (0.6 s at 30 discs against 0.04 s at 50), and it runs 30 discs
 # so that its series stays within the suite's budget. Six kills a solver (half of them
 # aimed inside a write), 12 to 16 s each kill with its restart; the long series (-m slow,
-# LONG_SERIES: solver, kills, write delay) makes ten times as many on a larger packing.
+# LONG_SERIES: solver, kills, write delay) makes 60, 60 and 48 on a larger packing.
 SERIES = [("gem", 6, 1, 0.001, 50), ("dem", 6, 2, 0.001, 50), ("pymunk", 6, 3, 0.004, 30)]
 LONG_SERIES = [("gem", 60, 0.001), ("dem", 60, 0.001), ("pymunk", 48, 0.004)]
 
