@@ -59,6 +59,8 @@ def pieces(n: int, rounds: int) -> dict:
                                          p.n, p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,
                                          st.period, e)
 
+    ft_copy = p.ft.copy()  # case c zeroes a p_t, which would change the state timed next
+    acc_copy = p.acc.copy()
     calls = {
         "residuals": lambda: K.residuals(st.body, st.kinematic, p.i, p.j, p.n, p.nx, p.ny,
                                          p.delta, p.fn, p.ft, law, sv.F, sv.S, sv.nc,
@@ -67,7 +69,6 @@ def pieces(n: int, rounds: int) -> dict:
                                                      st.wall_pos.copy(), Minv,
                                                      step.stress_mode, step.target, sv.wparams,
                                                      water, sv.sigma, sv.err, sv.dwall),
-        # ft and acc copies: case c zeroes a p_t, which would change the state timed next
         "release": lambda: K.release(sv.F, sv.S, sv.nc, sv.last_c, st.body, st.kinematic,
                                      p.i, p.nx, p.ny, p.j, law, sv.params, sv.dX, ft_copy,
                                      acc_copy, cases, energy),
@@ -76,10 +77,11 @@ def pieces(n: int, rounds: int) -> dict:
         "list_outdated": lambda: C.list_outdated(st.x, x_ref, st.wall_pos, wall_ref,
                                                  0.5 * skin),
     }
-    ft_copy = p.ft.copy()
-    acc_copy = p.acc.copy()
-    per = {"residuals": p.n, "move_and_update": p.n, "move_and_update, energy off": p.n,
-           "release": st.n, "list_outdated": st.n, "boundary_update": 1}
+    # what each piece loops over: pairs, grains, or nothing (None)
+    unit = {"residuals": "pair", "boundary_update": None, "release": "grain",
+            "move_and_update": "pair", "move_and_update, energy off": "pair",
+            "list_outdated": "grain"}
+    count = {"pair": p.n, "grain": st.n, None: 1}
     reps = max(20, int(2e5 / max(p.n, 1)))
     best = {k: np.inf for k in calls}
     for fn in calls.values():
@@ -91,13 +93,10 @@ def pieces(n: int, rounds: int) -> dict:
                 fn()
             best[name] = min(best[name], (time.perf_counter() - t0) / reps)
 
-    def whole():
-        K.iterate(boundary, st.x, st.w, st.r, st.body, st.kinematic, p.i, p.j, p.n, p.nx, p.ny,
-                  p.delta, p.fn, p.ft, p.acc, p.du, law, st.wall_pos, Minv, step.stress_mode,
-                  step.target, sv.wparams, water, sv.params, 0.0, 0.0, WHOLE, x_ref,
-                  wall_ref, np.inf, sv.F, sv.S, sv.nc, sv.last_c, sv.wall_force, sv.wall_k,
-                  sv.dX, sv.dX_prev, sv.dwall, sv.sigma, sv.err, cases, sv.info, st.period,
-                  energy)
+    sv.a2 = 0.0  # no grain reaches F^t F <= 0: every call runs its WHOLE iterations
+
+    def whole():  # the solver's own call of the kernel; an infinite skin: no rebuild
+        sv._iterate(st, step, law, Minv, sv.params, WHOLE, x_ref, wall_ref, np.inf, cases)
 
     contacts = int((p.delta[:p.n] > 0.0).sum())  # before the whole kernel moves the grains
     whole()
@@ -110,7 +109,7 @@ def pieces(n: int, rounds: int) -> dict:
         t_whole = min(t_whole, (time.perf_counter() - t0) / (calls_whole * WHOLE))
     return {"n_discs": st.n, "pairs": int(p.n), "contacts": contacts,
             "us": {k: 1e6 * v for k, v in best.items()},
-            "ns_per_item": {k: 1e9 * best[k] / per[k] for k in best},
+            "unit": unit, "ns_per_item": {k: 1e9 * best[k] / count[unit[k]] for k in best},
             "us_whole_iteration": 1e6 * t_whole,
             "grain_iterations_per_s": st.n / t_whole}
 
@@ -133,10 +132,8 @@ def main(argv=None):
         print(f"  {'piece':30s} {'us/call':>9} {'share':>6} {'ns/item':>8}")
         for k, v in r["us"].items():
             share = "" if k == "move_and_update, energy off" else f"{100 * v / summed:5.1f}%"
-            item = "pair" if k in ("residuals", "move_and_update",
-                                   "move_and_update, energy off") else \
-                ("grain" if k in ("release", "list_outdated") else "call")
-            per_item = "" if item == "call" else f"{r['ns_per_item'][k]:8.1f} a {item}"
+            item = r["unit"][k]
+            per_item = "" if item is None else f"{r['ns_per_item'][k]:8.1f} a {item}"
             print(f"  {k:30s} {v:9.1f} {share:>6} {per_item}")
         print(f"  {'sum of the pieces':30s} {summed:9.1f}")
         print(f"  {'whole iteration (iterate)':30s} {r['us_whole_iteration']:9.1f}"
