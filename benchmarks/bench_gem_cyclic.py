@@ -42,12 +42,23 @@ ROOT = Path(__file__).resolve().parents[1]
 SIGMA_0 = 1.5e5
 
 
+def method_text(method: str) -> str:
+    """The [solver] lines of a method name: "jacobi", "twolevel" or "fire", with "+landing",
+    "+affine" (the predictor) or "+coarse" (FIRE's global corrections) after it."""
+    base, *opts = method.split("+")
+    lines = [f'method = "{base}"']
+    for o in opts:
+        lines.append({"landing": "landing = true", "affine": 'predictor = "affine"',
+                      "coarse": "coarse = true"}[o])
+    return "\n".join(lines)
+
+
 def scene_for(state_file: Path, method: str, from_step: int = -1):
     text = from_run((ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text(), state_file,
                     from_step)
     text = re.sub(r'\[\[stages\]\]\nkind = "isotropic".*?\[\[stages\]\]', "[[stages]]", text,
                   flags=re.S)
-    text = text.replace('method = "jacobi"', f'method = "{method}"')
+    text = text.replace('method = "jacobi"', method_text(method))
     return parse_scene(text)
 
 
@@ -74,37 +85,42 @@ def run(state_file: Path, method: str, steps: int, from_step: int = -1,
     return rows
 
 
-def same_start(state_file: Path, steps: int, from_step: int = -1) -> list[dict]:
+def same_start(state_file: Path, steps: int, from_step: int = -1, other: str = "twolevel",
+               repeats_short: int = 3) -> list[dict]:
     """Per step of the Jacobi run: each method's iterations and least wall seconds from the
-    same state (steps under 1 s timed three times each, in turn)."""
-    scenes = {m: scene_for(state_file, m, from_step) for m in ("jacobi", "twolevel")}
+    same state (steps under 1 s timed `repeats_short` times each, in turn); `other` is the
+    method set beside Jacobi (its rows are keyed "twolevel" in the JSON for either, with
+    "method" naming it)."""
+    scenes = {m: scene_for(state_file, m, from_step) for m in ("jacobi", other)}
     st = state_from_run(scenes["jacobi"], state_file, from_step)
     solvers = {m: GEMSolver(sc) for m, sc in scenes.items()}
     rows = []
-    for k, (sj, stw) in enumerate(zip(programme(scenes["jacobi"]), programme(scenes["twolevel"]))):
+    for k, (sj, stw) in enumerate(zip(programme(scenes["jacobi"]), programme(scenes[other]))):
         if k >= steps:
             break
-        row = {"step": k + 1}
+        row = {"step": k + 1, "method": other}
         repeats, r = 1, 0
         while r < repeats:
-            for m, step in (("twolevel", stw), ("jacobi", sj)):
+            for m, step in ((other, stw), ("jacobi", sj)):
                 c = copy.deepcopy(st)
                 t0 = time.perf_counter()
                 s = solvers[m].solve_step_inplace(c, step)
                 t = time.perf_counter() - t0
-                row[m] = {"iterations": s.iterations, "corrections": s.corrections,
-                          "tried": s.tried, "factorisations": s.factorisations,
-                          "seconds": min(t, row[m]["seconds"]) if m in row else t,
-                          "u": float(c.water[3])}
+                key = "jacobi" if m == "jacobi" else "twolevel"
+                row[key] = {"iterations": s.iterations, "corrections": s.corrections,
+                            "tried": s.tried, "factorisations": s.factorisations,
+                            "restarts": s.fire_restarts,
+                            "seconds": min(t, row[key]["seconds"]) if key in row else t,
+                            "u": float(c.water[3])}
                 if m == "jacobi":  # deterministic: every repeat ends in the same state
                     keep = c
             if r == 0 and row["jacobi"]["seconds"] < 1.0:
-                repeats = 3
+                repeats = repeats_short
             r += 1
         st = keep
         rows.append(row)
         j, t = row["jacobi"], row["twolevel"]
-        print(f"{k + 1:4d} jacobi {j['iterations']:9d} {j['seconds']:8.3f} s | twolevel "
+        print(f"{k + 1:4d} jacobi {j['iterations']:9d} {j['seconds']:8.3f} s | {other} "
               f"{t['iterations']:9d} {t['corrections']:5d}/{t['tried']:<5d} "
               f"{t['seconds']:8.3f} s | {t['seconds'] / j['seconds']:6.2f} | u/s0 "
               f"{j['u'] / SIGMA_0:.4f} {t['u'] / SIGMA_0:.4f}", flush=True)
@@ -132,7 +148,14 @@ def main(argv=None):
                     help="the run file to start from (default reports/isotropic_paper.h5)")
     ap.add_argument("--steps", type=int, default=160)
     ap.add_argument("--methods", nargs="+", default=["jacobi", "twolevel"],
-                    choices=["jacobi", "twolevel"])
+                    help="methods to run on their own paths (jacobi, twolevel, fire; options "
+                         "after +, as for --against)")
+    ap.add_argument("--against", default="twolevel",
+                    help="with --same-start: the method beside Jacobi (default twolevel; "
+                         "fire; options after +: fire+landing, fire+landing+coarse)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="with --same-start: timings of each step under 1 s (default 3; "
+                         "iterations do not depend on it)")
     ap.add_argument("--from-step", type=int, default=-1,
                     help="the recorded step of --from to start from (0-based, negative from "
                          "the end; default the last)")
@@ -149,14 +172,19 @@ def main(argv=None):
         raise SystemExit(f"{a.src}: not found; make it with gemlab run "
                          "scenes/isotropic_paper.toml --out reports/isotropic_paper.h5")
     if a.same_start:
-        rows = same_start(a.src, a.steps, a.from_step)
+        rows = same_start(a.src, a.steps, a.from_step, a.against, a.repeats)
         tj = np.array([r["jacobi"]["seconds"] for r in rows])
         tt = np.array([r["twolevel"]["seconds"] for r in rows])
         ij = np.array([r["jacobi"]["iterations"] for r in rows])
         it = np.array([r["twolevel"]["iterations"] for r in rows])
         print(f"same start, {len(rows)} steps: jacobi {ij.sum()} iterations {tj.sum():.1f} s, "
-              f"twolevel {it.sum()} iterations {tt.sum():.1f} s (time ratio "
+              f"{a.against} {it.sum()} iterations {tt.sum():.1f} s (time ratio "
               f"{tt.sum() / tj.sum():.3f}); {slower(tj, tt)}")
+        more = np.flatnonzero(it > 1.1 * ij)
+        print(f"iterations: {a.against} / jacobi {it.sum() / ij.sum():.3f} over all steps; "
+              f"steps with more than 10% more iterations: {len(more)} of {len(ij)}"
+              + (f" (worst {np.max(it[more] / ij[more]):.2f}x at step "
+                 f"{int(more[np.argmax(it[more] / ij[more])]) + 1})" if len(more) else ""))
         if a.json:
             Path(a.json).write_text(json.dumps(rows, indent=2))
         return
@@ -167,14 +195,16 @@ def main(argv=None):
         print(f"{m}: {sum(r['iterations'] for r in rows)} iterations, "
               f"{sum(r['seconds'] for r in rows):.1f} s, onset "
               f"{int(on[0]) + 1 if on.size else 'none'}")
-    if {"jacobi", "twolevel"} <= set(out):
+    for other in ("twolevel", "fire"):
+        if not {"jacobi", other} <= set(out):
+            continue
         tj = np.array([r["seconds"] for r in out["jacobi"]])
-        tt = np.array([r["seconds"] for r in out["twolevel"]])
+        tt = np.array([r["seconds"] for r in out[other]])
         n = min(len(tj), len(tt))
-        du = np.abs(np.array([r["u"] for r in out["twolevel"]][:n])
+        du = np.abs(np.array([r["u"] for r in out[other]][:n])
                     - np.array([r["u"] for r in out["jacobi"]][:n])) / SIGMA_0
         apart = np.flatnonzero(du > 0.02)
-        print(f"twolevel / jacobi time {tt[:n].sum() / tj[:n].sum():.3f}; "
+        print(f"{other} / jacobi time {tt[:n].sum() / tj[:n].sum():.3f}; "
               f"{slower(tj[:n], tt[:n])}; pore pressures first more than 2% of sigma_0 apart at step "
               f"{int(apart[0]) + 1 if apart.size else 'none'}")
     if a.json:

@@ -1,5 +1,6 @@
-"""GEM's two releases side by side on one loading step: the paper's Jacobi release and the
-accelerated twolevel release (gem.twolevel), from the same consolidated state.
+"""GEM's releases side by side on one loading step: the paper's Jacobi release, the
+accelerated twolevel release (gem.twolevel) and FIRE on the paper's moves
+(solver.method = "fire"), from the same consolidated state.
 
 The states are benchmarks/states/iso_N.h5 (made once by benchmarks/make_states.py: the
 paper's material, DEM-consolidated and brought to GEM's equilibrium at sigma_0 =
@@ -11,7 +12,8 @@ corrections kept / made, factorisations, wall seconds of each method and their r
 then the exponent of a power law fitted to each method's seconds (and iterations) against
 the number of discs.
 
-    python benchmarks/bench_gem_methods.py [--sizes 500 2000 8000] [--json out.json]
+    python benchmarks/bench_gem_methods.py [--sizes 500 2000 8000]
+        [--methods jacobi twolevel fire] [--json out.json]
 """
 from __future__ import annotations
 
@@ -67,7 +69,8 @@ def one_step(state_file: Path, method: str) -> dict:
     s = solver.solve_step_inplace(st, step)
     return {"method": method, "discs": st.n, "iterations": s.iterations,
             "corrections": s.corrections, "tried": s.tried,
-            "factorisations": s.factorisations, "seconds": time.perf_counter() - t0,
+            "factorisations": s.factorisations, "restarts": s.fire_restarts,
+            "seconds": time.perf_counter() - t0,
             "residual": s.residual, "stress_error": s.stress_error}
 
 
@@ -76,35 +79,44 @@ def main(argv=None):
                                  epilog="example: python benchmarks/bench_gem_methods.py "
                                         "--sizes 500 2000")
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
+    ap.add_argument("--methods", nargs="+", default=["jacobi", "twolevel"],
+                    choices=["jacobi", "twolevel", "fire"],
+                    help="the releases to run, in this order at each size (the first is the "
+                         "reference of the ratios)")
     ap.add_argument("--json", help="write the rows as JSON here")
     a = ap.parse_args(argv)
+    methods = a.methods
     require_states(a.sizes)
     # numba cache load and first calls, on the smallest stored state (not a size measured)
     small = min(int(f.stem.split("_")[1]) for f in STATES.glob("iso_*.h5")
                 if f.stem.split("_")[1].isdigit())
     t0 = time.perf_counter()
-    for m in ("jacobi", "twolevel"):
+    for m in methods:
         one_step(STATES / f"iso_{small}.h5", m)
     cold = time.perf_counter() - t0
-    print(f"cold (numba cache load, first calls, both methods at {small} discs): "
+    print(f"cold (numba cache load, first calls, every method at {small} discs): "
           f"{cold:.2f} s")
     rows = []
+    ref = methods[0]
     print(f"{'discs':>6} {'method':>9} {'iterations':>10} {'corr kept/made':>15} "
-          f"{'LU':>4} {'seconds':>8} {'jacobi/twolevel':>16}")
+          f"{'LU':>4} {'restarts':>8} {'seconds':>8} {ref + '/method':>16} {'it ratio':>9}")
     for n in a.sizes:
         f = STATES / f"iso_{n}.h5"
-        pair = [one_step(f, m) for m in ("jacobi", "twolevel")]
-        ratio = pair[0]["seconds"] / pair[1]["seconds"]
-        for r in pair:
-            r["ratio_jacobi_over_twolevel"] = ratio
-            tail = f"{ratio:.2f}" if r["method"] == "twolevel" else ""
+        group = [one_step(f, m) for m in methods]
+        for r in group:
+            r["seconds_ratio"] = group[0]["seconds"] / r["seconds"]
+            r["iterations_ratio"] = group[0]["iterations"] / r["iterations"]
+            if r["method"] == "twolevel" and ref == "jacobi":
+                r["ratio_jacobi_over_twolevel"] = r["seconds_ratio"]
+            tail = f"{r['seconds_ratio']:.2f}" if r is not group[0] else ""
+            it_tail = f"{r['iterations_ratio']:.2f}" if r is not group[0] else ""
             rows.append(r)
             print(f"{n:6d} {r['method']:>9} {r['iterations']:10d} "
                   f"{r['corrections']:7d}/{r['tried']:<7d} {r['factorisations']:4d} "
-                  f"{r['seconds']:8.2f} {tail:>16}")
+                  f"{r['restarts']:8d} {r['seconds']:8.2f} {tail:>16} {it_tail:>9}")
     fits = {}
     if len(a.sizes) >= 2:
-        for m in ("jacobi", "twolevel"):
+        for m in methods:
             r = [x for x in rows if x["method"] == m]
             n = np.log([x["discs"] for x in r])
             fits[m] = {k: float(np.polyfit(n, np.log([x[k] for x in r]), 1)[0])

@@ -10,10 +10,13 @@ Boundary control (the mode update of the walls, drained or undrained) and the co
 update after a move are shared with the DEM reference: `granular.boundary.kernels` and
 `granular.contact.kernels`.
 """
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update  # noqa: F401
+from granular.arrays import Boundary, Contacts, Grains
 from granular.contact.kernels import DISSIP, contact_class, list_outdated, move_and_update
 
 CONVERGED = 0
@@ -248,18 +251,28 @@ def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
 @njit(cache=True, error_model="numpy")
 def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
                      du_t, law, wall_pos, params, x_ref, wall_ref, half_skin,
-                     F, S, nc, last_c, dX, dX_prev, dwall, cases, period, energy=True):
+                     F, S, nc, last_c, dX, dX_prev, dwall, cases, period, energy=True,
+                     landing=None):
     """Release all grains, move grains and walls, update contact forces.
 
     Returns (status, back, moved): status NEEDS_REBUILD when some element moved more than
     half the neighbour skin since the pair list was built, else BLOCK_DONE (go on); back is
     sum |dX_k + dX_k-1| / sum |dX_k| over the grains with two or more contacts, small when
     the release goes back and forth (`dX_prev` keeps the last moves); moved is sum |dX_k|
-    over all grains, the signature in which a limit cycle repeats.
+    over all grains, the signature in which a limit cycle repeats. landing: None (the
+    paper's Eq. 11), or (scale (N,), count (1,)): grains without contact land
+    (`land_inplace`), count adds the landings.
     """
     N = x.shape[0]
     release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc, cases,
             energy)
+    if landing is not None:
+        landing[1][0] += land_inplace(
+            Grains(x, w, r, body, kinematic),
+            Contacts(pi, pj, n_pairs, nx, ny, delta, fn, ft, acc, du_t, law),
+            Boundary(0, wall_pos, np.eye(2), np.zeros(2, np.bool_), np.zeros(2), params,
+                     np.zeros(4), period),
+            nc, dX, dwall, params[5], half_skin, landing[0])
     num = 0.0
     den = 0.0
     moved = 0.0
@@ -289,7 +302,7 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
             du_t, law, wall_pos, Minv, stress_mode, target, wparams, water, params, a2,
             stress_tol, max_iter, x_ref, wall_ref, half_skin,
             F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info,
-            period, energy=True):
+            period, energy=True, landing=None):
     """Up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
 
     Each iteration: F and S of all grains from the last positions; stop if every free
@@ -338,7 +351,7 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
                                                ny, delta, fn, ft, acc, du_t, law, wall_pos,
                                                params, x_ref, wall_ref, half_skin, F, S, nc,
                                                last_c, dX, dX_prev, dwall, cases, period,
-                                               energy)
+                                               energy, landing)
         run = run + 1 if back < CYCLE_RATIO else 0
         if run >= CYCLE_RUN:
             info[0] = it + 1
@@ -364,3 +377,290 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
         info[0] = it
         if status != BLOCK_DONE:
             return status
+
+
+# ---------------------------------------------------------------------------------------
+# FIRE on the paper's moves (solver.method = "fire"), and the landing free flight.
+# These kernels take their arrays by name (granular.arrays and the namedtuples below).
+
+# slots of the release's parameter array `params` (release, iterate, fire_iterate)
+ALPHA, ALPHA1, BETA, BETA1, RCOND_TOL, KN_REF = range(6)
+
+#: FIRE 2.0's settings (Guenole et al. 2020), dt in units of one release move: dt_start,
+#: dt_max, dt_min; f_inc, f_dec the factors on dt after n_delay iterations of positive
+#: power and at a restart; a_start, f_a the mixing at a restart and its factor per
+#: iteration of positive power; landing: case-b grains land (`land_inplace`)
+FireParams = namedtuple("FireParams", ["dt_start", "dt_max", "dt_min", "f_inc", "f_dec",
+                                       "a_start", "f_a", "n_delay", "landing"])
+
+#: the stopping test and the iteration budget of one call: a2 = a^2 [dyn^2] of Eq. 15,
+#: stress_tol [dyn/cm], max_iter, and the pair list's validity: x_ref, wall_ref where it
+#: was built, half_skin [cm]
+Stop = namedtuple("Stop", ["a2", "stress_tol", "max_iter", "x_ref", "wall_ref",
+                           "half_skin"])
+
+#: the release's work buffers and outputs: F (N, 3), S (N, 6), nc, last_c (N,) int64,
+#: wall_force, wall_k, dwall (4,), sigma, err (2,), dX (N, 3) the move, cases (4,) int64,
+#: info (4,) = (iterations, max F^t F, worst grain, stress error), scale (N,) the landing
+#: share of each grain's move
+Work = namedtuple("Work", ["F", "S", "nc", "last_c", "wall_force", "wall_k", "dwall",
+                           "sigma", "err", "dX", "cases", "info", "scale"])
+
+#: what FIRE carries from one iteration to the next within a loading step: v (N, 3) and
+#: vwall (4,), velocities in moves per unit dt [cm]; ctl (FIRE_SLOTS,) the slots below
+FireState = namedtuple("FireState", ["v", "vwall", "ctl"])
+DT, MIX, NPOS, RESTARTS, DT_SUM, LANDED = range(6)
+FIRE_SLOTS = 6
+
+
+@njit(cache=True, error_model="numpy")
+def wall_power(pos, Minv, err, vwall):
+    """Power of the stress-controlled boundary modes [dyn cm per unit dt]: A err . dz/dt.
+
+    The boundary's part of the loading step's potential is -A target . z, so the
+    generalised force on mode z is A (target - s) = A err (zero for strain-controlled
+    modes); the walls' velocities vwall give the axis strain rates (compression positive)
+    de_x = (v_left - v_right) / W, de_y = (v_bottom - v_top) / H and z = M e.
+    """
+    W = pos[1] - pos[0]
+    H = pos[3] - pos[2]
+    ex = (vwall[0] - vwall[1]) / W
+    ey = (vwall[2] - vwall[3]) / H
+    det = Minv[0, 0] * Minv[1, 1] - Minv[0, 1] * Minv[1, 0]
+    z0 = (Minv[1, 1] * ex - Minv[0, 1] * ey) / det
+    z1 = (-Minv[1, 0] * ex + Minv[0, 0] * ey) / det
+    return W * H * (err[0] * z0 + err[1] * z1)
+
+
+# the overlap a landing grain is left with, share of its settlement |B| / kn under its own
+# weight: small, so that the contacts it lands on start near zero force and the release
+# (case a or c) loads them along its own path, not along the line of fall
+LANDING_SHARE = 1e-3
+
+
+@njit(cache=True, error_model="numpy")
+def _first_touch(dx, dy, mx, my, reach):
+    """Least s in [0, 1] with |d + s m| = reach (d the centre distance vector, m the
+    relative move), 1 when the move does not reach it; d is outside reach."""
+    mm = mx * mx + my * my
+    dm = dx * mx + dy * my
+    if mm == 0.0 or dm >= 0.0:
+        return 1.0
+    disc = dm * dm - mm * (dx * dx + dy * dy - reach * reach)
+    if disc < 0.0:
+        return 1.0
+    s = (-dm - np.sqrt(disc)) / mm
+    return min(max(s, 0.0), 1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def land_inplace(g, c, b, nc, dX, dwall, kn_ref, half_skin, scale):
+    """The landing free flight: a grain without contact (case b) moves at most to where it
+    first touches a neighbour or a wall along its move, overlapping it then by LANDING_SHARE
+    of its own settlement |B| / kn, and at most half the skin in one move.
+
+    NOTE: departure from the paper's Eq. 11, which carries such a grain by beta B / kn
+    whatever lies in its way: at beta = 20 a resting grain lands about 40 times deeper than
+    it settles, and the unloading leaves tangential forces that statics does not have
+    (docs/method.md). Candidates are the pair list's; a neighbour outside the skin cannot
+    be reached within half of it. Writes scale[a] (1: the whole move) and scales dX;
+    returns the number of grains that landed.
+    """
+    N = g.x.shape[0]
+    for a in range(N):
+        scale[a] = 1.0
+        if nc[a] == 0 and not g.kinematic[a]:
+            m = np.sqrt(dX[a, 0] * dX[a, 0] + dX[a, 1] * dX[a, 1])
+            if m > half_skin:
+                scale[a] = half_skin / m
+    Lx = b.period[0]
+    Ly = b.period[1]
+    for k in range(c.n):
+        if c.delta[k] > 0.0:  # a contact already made: the grain is on it
+            continue
+        i = c.i[k]
+        j = c.j[k]
+        fi = nc[i] == 0 and not g.kinematic[i]
+        if j < N:
+            fj = nc[j] == 0 and not g.kinematic[j]
+            if not (fi or fj):
+                continue
+            dx = g.x[i, 0] - g.x[j, 0]
+            dy = g.x[i, 1] - g.x[j, 1]
+            if Lx > 0.0:
+                dx -= Lx * np.floor(dx / Lx + 0.5)
+                dy -= Ly * np.floor(dy / Ly + 0.5)
+            bi = np.sqrt(g.body[i, 0] ** 2 + g.body[i, 1] ** 2)
+            bj = np.sqrt(g.body[j, 0] ** 2 + g.body[j, 1] ** 2)
+            ov = LANDING_SHARE * (max(bi, bj) if fi and fj else (bi if fi else bj)) / kn_ref
+            reach = g.r[i] + g.r[j] - ov
+            if dx * dx + dy * dy <= reach * reach:
+                continue
+            s = _first_touch(dx, dy, dX[i, 0] - dX[j, 0], dX[i, 1] - dX[j, 1], reach)
+            if fi:
+                scale[i] = min(scale[i], s)
+            if fj:
+                scale[j] = min(scale[j], s)
+        elif fi:
+            w = j - N
+            if w < 2:
+                gap = (g.x[i, 0] - b.pos[w]) if w == 0 else (b.pos[w] - g.x[i, 0])
+                ax = 0
+            else:
+                gap = (g.x[i, 1] - b.pos[w]) if w == 2 else (b.pos[w] - g.x[i, 1])
+                ax = 1
+            sgn = -1.0 if w % 2 == 0 else 1.0  # the outward normal seen from the disc
+            ov = LANDING_SHARE * np.sqrt(g.body[i, 0] ** 2 + g.body[i, 1] ** 2) / kn_ref
+            to_go = gap - g.r[i] + ov
+            approach = sgn * (dX[i, ax] - dwall[w])
+            if to_go > 0.0 and approach > to_go:
+                scale[i] = min(scale[i], to_go / approach)
+    landed = 0
+    for a in range(N):
+        if scale[a] < 1.0:
+            dX[a, 0] *= scale[a]
+            dX[a, 1] *= scale[a]
+            dX[a, 2] *= scale[a]
+            landed += 1
+    return landed
+
+
+@njit(cache=True, error_model="numpy")
+def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
+    """Up to stop.max_iter FIRE iterations of one loading step on the paper's moves.
+
+    The "force" of FIRE is the paper's release: each iteration, from the last positions,
+    F and S of every grain (Eqs. 5, 7) and the release move g = dX of the four cases
+    (Eqs. 10-13, `release`, alpha in params) with the walls' own Newton move (the boundary
+    kernel); the stopping test is the Jacobi release's (Eq. 15 and stress_tol). FIRE 2.0
+    (Bitzek et al. 2006; Guenole et al. 2020, semi-implicit Euler, unit masses):
+    v <- v + dt g, v <- (1 - a) v + a |v| g / |g|, x <- x + dt v. The power is the true one,
+    P = -sum_a F_a . v_a + A err . dz/dt (`wall_power`), in energy units for grains and
+    walls alike (F the fixing force, so -F the unbalanced force). After n_delay
+    iterations with P > 0, dt grows by f_inc up to dt_max and a shrinks by f_a; when
+    P <= 0 (a restart) dt shrinks by f_dec down to dt_min, a is reset to a_start, the
+    state is backed off by dt v / 2 (in the same move as the next one) and v is zeroed.
+    With dt = 1 and v = 0 the first move is the Jacobi release's.
+
+    Case c's p_t = 0 and its energy are the Jacobi release's.
+    The move of every grain and
+    wall goes through the one contact law (`move_and_update`). Returns a status of
+    `iterate` (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE) with info as there;
+    fs carries v, vwall and ctl (DT, MIX, NPOS, RESTARTS, DT_SUM, LANDED) across calls.
+    """
+    N = g.x.shape[0]
+    v = fs.v
+    vw = fs.vwall
+    ctl = fs.ctl
+    dX = wk.dX
+    it = 0
+    while True:
+        fmax, worst, finite = residuals(g.body, g.kinematic, c.i, c.j, c.n, c.nx, c.ny,
+                                        c.delta, c.fn, c.ft, c.law, wk.F, wk.S, wk.nc,
+                                        wk.last_c, wk.wall_force, wk.wall_k)
+        serr = boundary_update(b.kind, wk.wall_force, wk.wall_k, b.pos, b.Minv,
+                               b.stress_mode, b.target, b.wparams, b.water, wk.sigma, wk.err,
+                               wk.dwall)
+        wk.info[0] = it
+        wk.info[1] = fmax
+        wk.info[2] = worst
+        wk.info[3] = serr
+        if not finite or not np.isfinite(serr):
+            return NOT_FINITE
+        if fmax <= stop.a2 and serr <= stop.stress_tol:
+            return CONVERGED
+        if it >= stop.max_iter:
+            return BLOCK_DONE
+        release(wk.F, wk.S, wk.nc, wk.last_c, g.body, g.kinematic, c.i, c.nx, c.ny, c.j,
+                c.law, params, dX, c.ft, c.acc, wk.cases, energy)
+        # the power of the velocities carried in, and their norm
+        P = 0.0
+        vv = 0.0
+        for a in range(N):
+            for m in range(3):
+                P -= wk.F[a, m] * v[a, m]
+                vv += v[a, m] * v[a, m]
+        ww = 0.0
+        for k in range(4):
+            ww += vw[k] * vw[k]
+        if ww > 0.0:  # walls that move (none when boundary discs are held)
+            P += wall_power(b.pos, b.Minv, wk.err, vw)
+        vv += ww
+        dt = ctl[DT]
+        restart = False
+        if vv > 0.0:
+            if P > 0.0:
+                ctl[NPOS] += 1.0
+                if ctl[NPOS] > fp.n_delay:
+                    dt = min(dt * fp.f_inc, fp.dt_max)
+                    ctl[MIX] *= fp.f_a
+            else:
+                restart = True
+                ctl[NPOS] = 0.0
+                ctl[MIX] = fp.a_start
+                ctl[RESTARTS] += 1.0
+        if restart:
+            # back off half the last move (dt_old v), zero v, shrink dt; from rest the
+            # mixing leaves v = dt g as it is, so the move is dt^2 g less the back-off
+            back = 0.5 * dt
+            dt = max(dt * fp.f_dec, fp.dt_min)
+            for a in range(N):
+                for m in range(3):
+                    gm = dX[a, m]
+                    vo = v[a, m]
+                    v[a, m] = dt * gm
+                    dX[a, m] = dt * dt * gm - back * vo
+            for k in range(4):
+                gm = wk.dwall[k]
+                vo = vw[k]
+                vw[k] = dt * gm
+                wk.dwall[k] = dt * dt * gm - back * vo
+        else:
+            # v <- v + dt g, then the mixing towards g; the move is dt v
+            vv = 0.0
+            gg = 0.0
+            for a in range(N):
+                for m in range(3):
+                    va = v[a, m] + dt * dX[a, m]
+                    v[a, m] = va
+                    vv += va * va
+                    gg += dX[a, m] * dX[a, m]
+            for k in range(4):
+                va = vw[k] + dt * wk.dwall[k]
+                vw[k] = va
+                vv += va * va
+                gg += wk.dwall[k] * wk.dwall[k]
+            mix = ctl[MIX]
+            f = mix * np.sqrt(vv / gg) if gg > 0.0 else 0.0
+            for a in range(N):
+                for m in range(3):
+                    va = (1.0 - mix) * v[a, m] + f * dX[a, m] if gg > 0.0 else v[a, m]
+                    v[a, m] = va
+                    dX[a, m] = dt * va
+            for k in range(4):
+                va = (1.0 - mix) * vw[k] + f * wk.dwall[k] if gg > 0.0 else vw[k]
+                vw[k] = va
+                wk.dwall[k] = dt * va
+        big = max(abs(wk.dwall[0]), abs(wk.dwall[2]))
+        if big > b.wparams[1]:  # wall_step_max: the walls' travel in one move
+            for k in range(4):
+                wk.dwall[k] *= b.wparams[1] / big
+                vw[k] *= b.wparams[1] / big
+        if fp.landing:
+            n_land = land_inplace(g, c, b, wk.nc, dX, wk.dwall, params[KN_REF],
+                                  stop.half_skin, wk.scale)
+            if n_land > 0:
+                ctl[LANDED] += n_land
+                for a in range(N):
+                    if wk.scale[a] < 1.0:
+                        v[a, 0] = 0.0
+                        v[a, 1] = 0.0
+                        v[a, 2] = 0.0
+        move_and_update(g.x, g.w, g.r, dX, wk.dwall, b.pos, c.i, c.j, c.n, c.nx, c.ny,
+                        c.delta, c.fn, c.ft, c.law, c.acc, c.du, b.period, energy)
+        ctl[DT] = dt
+        ctl[DT_SUM] += dt
+        it += 1
+        wk.info[0] = it
+        if list_outdated(g.x, stop.x_ref, b.pos, stop.wall_ref, stop.half_skin):
+            return NEEDS_REBUILD

@@ -23,6 +23,7 @@ from gem import kernels as K
 from gem.twolevel import TwoLevel
 from granular.contact.kernels import reset_forces
 from granular import record
+from granular.arrays import boundary_of, contacts_of, grains_of
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, SolverError
 # a contact overlapping by more than OVERLAP_MAX of its smaller radius: the release has
@@ -57,6 +58,9 @@ class StepStats(record.StepStats):
     corrections: int = 0
     tried: int = 0
     factorisations: int = 0
+    fire_restarts: int = 0
+    fire_dt: float = 0.0
+    landed: int = 0
 
     def scalars(self) -> dict:
         """GEM's own columns of the record (granular.record.SOLVER_SCALARS["gem"])."""
@@ -64,7 +68,9 @@ class StepStats(record.StepStats):
                 "case_c": int(self.cases[2]), "case_d": int(self.cases[3]),
                 "alpha": self.alpha, "cycles": self.cycles, "retries": self.retries,
                 "corrections": self.corrections,
-                "corrections_tried": self.tried, "factorisations": self.factorisations}
+                "corrections_tried": self.tried, "factorisations": self.factorisations,
+                "fire_restarts": self.fire_restarts, "fire_dt": self.fire_dt,
+                "landed": self.landed}
 
 
 class GEMSolver:
@@ -85,6 +91,9 @@ class GEMSolver:
                                 scene.materials.disc_disc.kn])
         self.wparams = np.array([s.wall_alpha, s.wall_step_max, scene.materials.disc_wall.kn])
         self.a2 = s.accuracy ** 2
+        self.fire = K.FireParams(s.fire_dt_start, s.fire_dt_max, s.fire_dt_min, s.fire_f_inc,
+                                 s.fire_f_dec, s.fire_a_start, s.fire_f_a, s.fire_n_delay,
+                                 s.landing)
 
     def _buffers(self, N):
         if getattr(self, "_N", None) != N:
@@ -101,6 +110,9 @@ class GEMSolver:
             self.sigma = np.zeros(2)
             self.err = np.zeros(2)
             self.info = np.zeros(4)
+            self.scale = np.ones(N)
+            self.v = np.zeros((N, 3))
+            self.vwall = np.zeros(N_WALLS)
 
     def solve_step_inplace(self, state: State, step: LoadStep, progress=None) -> StepStats:
         """Bring `state` to equilibrium under loading step `step`, in place.
@@ -159,21 +171,33 @@ class GEMSolver:
         wall_ref = state.wall_pos.copy()
         Minv = np.linalg.inv(step.M)
         cases = np.zeros(4, np.int64)
+        self._landing = (self.scale, np.zeros(1, np.int64)) if scene.solver.landing else None
         params = self.params.copy()
         params[0] = alpha
         cycles = 0
         total = 0
         cap = scene.solver.max_iter
-        two = None
-        if scene.solver.method == "twolevel":
+        two = fire = None
+        method = scene.solver.method
+        if method == "twolevel" or (method == "fire" and scene.solver.coarse):
             boundary, water = step_boundary(state, step)
             two = TwoLevel(self, state, step, law, Minv, boundary, water, 0.5 * skin)
+        if method == "fire":
+            fire = self._fire_state()
         while True:
             block = min(BLOCK if two is None else two.begin_inplace(), cap - total)
-            status = self._iterate(state, step, law, Minv, params, block, x_ref, wall_ref,
-                                   0.5 * skin, cases)
+            if fire is not None and two is not None and two.pending is not None:
+                self._fire_rest(fire)  # a correction moved the state: FIRE from rest
+            if fire is None:
+                status = self._iterate(state, step, law, Minv, params, block, x_ref, wall_ref,
+                                       0.5 * skin, cases)
+            else:
+                status = self._fire_iterate(state, step, law, Minv, params, block, x_ref,
+                                            wall_ref, 0.5 * skin, cases, fire)
             total += int(self.info[0])
             if two is not None and two.end_inplace(status):
+                if fire is not None:  # the state was taken back: FIRE from rest
+                    self._fire_rest(fire)
                 continue
             residual = float(np.sqrt(self.info[1]))
             worst = int(self.info[2])
@@ -208,11 +232,16 @@ class GEMSolver:
                 self._not_converged(state, step, total)
         add_step_strain_inplace(state, size0, step.d_eps)
         residual = float(np.sqrt(self.info[1]))
+        ctl = fire.ctl if fire is not None else np.zeros(K.FIRE_SLOTS)
         return StepStats(total, residual, int(self.info[2]), float(self.info[3]), rebuilds,
                          time.perf_counter() - t0, cases=cases, alpha=float(params[0]),
                          cycles=cycles, corrections=0 if two is None else two.corrections,
                          tried=0 if two is None else two.tried,
-                         factorisations=0 if two is None else two.factorisations)
+                         factorisations=0 if two is None else two.factorisations,
+                         fire_restarts=int(ctl[K.RESTARTS]),
+                         fire_dt=float(ctl[K.DT_SUM] / total) if total else 0.0,
+                         landed=int(ctl[K.LANDED]) + (0 if self._landing is None
+                                                      else int(self._landing[1][0])))
 
     def _not_converged(self, state: State, step: LoadStep, total: int) -> None:
         scene = self.scene
@@ -254,7 +283,37 @@ class GEMSolver:
                          wall_ref, half_skin, self.F, self.S, self.nc, self.last_c,
                          self.wall_force, self.wall_k, self.dX, self.dX_prev, self.dwall,
                          self.sigma, self.err, cases, self.info, state.period,
-                         self.scene.output.energy)
+                         self.scene.output.energy, self._landing)
+
+    def _fire_state(self) -> K.FireState:
+        """FIRE from rest at a loading step's start: v = 0, dt = fire_dt_start, the mixing
+        at fire_a_start. Nothing of it outlives the step, so a run resumed from a recorded
+        step goes on exactly."""
+        self.v[:] = 0.0
+        self.vwall[:] = 0.0
+        ctl = np.zeros(K.FIRE_SLOTS)
+        ctl[K.DT] = self.fire.dt_start
+        ctl[K.MIX] = self.fire.a_start
+        return K.FireState(self.v, self.vwall, ctl)
+
+    def _fire_rest(self, fire: K.FireState) -> None:
+        """FIRE from rest (v = 0, dt and the mixing at their starts), its counts kept."""
+        fire.v[:] = 0.0
+        fire.vwall[:] = 0.0
+        fire.ctl[K.DT] = self.fire.dt_start
+        fire.ctl[K.MIX] = self.fire.a_start
+        fire.ctl[K.NPOS] = 0.0
+
+    def _fire_iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
+                      cases, fire):
+        """One block of FIRE iterations (gem.kernels.fire_iterate)."""
+        kind, water = step_boundary(state, step)
+        work = K.Work(self.F, self.S, self.nc, self.last_c, self.wall_force, self.wall_k,
+                      self.dwall, self.sigma, self.err, self.dX, cases, self.info, self.scale)
+        stop = K.Stop(self.a2, self.scene.solver.stress_tol, block, x_ref, wall_ref, half_skin)
+        return K.fire_iterate(grains_of(state), contacts_of(state.pairs, law),
+                              boundary_of(state, step, kind, water, Minv, self.wparams),
+                              params, self.fire, stop, work, fire, self.scene.output.energy)
 
     def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
@@ -262,7 +321,9 @@ class GEMSolver:
         de = step.d_eps
         if not de.any():
             return
-        dX, dwall = boundary_increment(state, de)
+        # NOTE: solver.predictor = "affine" moves the free grains by the increment's affine
+        # map as well (issue 20 part 3); the paper moves the boundary only.
+        dX, dwall = boundary_increment(state, de, self.scene.solver.predictor == "affine")
         p = state.pairs
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
                           p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,

@@ -9,6 +9,7 @@ import argparse
 import sys
 
 from granular.errors import GemlabError, InputError, RunFileError
+from granular.scene import METHODS
 
 EXAMPLES = {
     "run": "examples:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5\n"
@@ -65,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--solver", choices=("gem", "dem", "pymunk"), default=None,
                    help="run with this solver instead of the scene's solver.name")
-    p.add_argument("--method", choices=("jacobi", "twolevel"), default=None,
+    p.add_argument("--method", choices=METHODS, default=None,
                    help="GEM's release instead of the scene's solver.method (the run file's "
                         "scene text says which)")
     p.add_argument("--from", dest="from_run", metavar="RUN.h5", default=None,
@@ -121,9 +122,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--preparation-friction", default=None, metavar="DEG[,DEG...]",
                    help="replace the scene's materials.preparation_friction_deg [deg]; a list "
                         "runs every seed of each preparation, side by side in summary.md")
-    p.add_argument("--method", choices=("jacobi", "twolevel"), default=None,
+    p.add_argument("--method", choices=METHODS, default=None,
                    help="GEM's release instead of the scene's solver.method: the paper's "
-                        "Jacobi release or the accelerated twolevel (docs/performance.md)")
+                        "Jacobi release, the accelerated twolevel or FIRE on its moves (docs/method.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("sweep", help="many runs of one base scene on Dask: a parameter study",

@@ -61,7 +61,7 @@ PARAMETERS = {
     "friction_deg": ("materials.disc_disc.friction_deg", "disc-disc friction angle [deg]"),
     "Kw": ("pore_water.bulk_modulus", "bulk modulus of the pore water [dyn/cm^2]"),
     "solver": (None, "gem, dem or pymunk"),
-    "method": ("solver.method", "GEM's release: jacobi or twolevel"),
+    "method": ("solver.method", "GEM's release: jacobi, twolevel or fire"),
     "alpha": ("solver.alpha", "GEM's modification factor alpha [-]"),
     "accuracy": ("solver.accuracy", "GEM's accuracy a [dyn]"),
     "stress_tol": ("solver.stress_tol", "allowed boundary stress error [dyn/cm]"),

@@ -98,6 +98,16 @@ SOLVER_SCALARS = {
     },
 }
 
+# GEM's columns that only some of its options have: FIRE (solver.method = "fire") and the
+# landing free flight (solver.landing = true)
+GEM_FIRE_SCALARS = {
+    "fire_restarts": ("-", "FIRE restarts (power P <= 0: v zeroed, dt shrunk) in the step", np.int64),
+    "fire_dt": ("-", "FIRE's dt averaged over the step's iterations, in release moves", np.float64),
+}
+GEM_LANDING_SCALARS = {
+    "landed": ("-", "moves of grains without contact shortened to their first touch (landings), summed over iterations", np.int64),
+}
+
 # energy of the step (granular.energy; paper Eqs. 21-26), densities per area inside the boundary
 ENERGY_SCALARS = {
     "dD": ("dyn/cm", "dissipation of the step, Eq. 25 (sum of Eq. 24 over contacts) / A"),
@@ -195,6 +205,12 @@ def solver_scalars(scene: Scene) -> dict:
     """The solver's own columns of this scene; without [output] energy, the DEM's damping
     energy is not one of them."""
     cols = SOLVER_SCALARS[solver_kind(scene)]
+    if solver_kind(scene) == "gem":
+        cols = dict(cols)
+        if scene.solver.method == "fire":
+            cols.update(GEM_FIRE_SCALARS)
+        if scene.solver.landing:
+            cols.update(GEM_LANDING_SCALARS)
     if scene.output.energy:
         return cols
     return {k: v for k, v in cols.items() if k not in ENERGY_SOLVER_SCALARS}

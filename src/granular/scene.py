@@ -209,6 +209,17 @@ class SolverSettings:
     with global corrections from the assembled stiffness (gem.twolevel): coarse_every,
     Jacobi iterations between two corrections; coarse_damping, share of the elastic
     diagonal added to the stiffness model [-].
+    method "fire": FIRE 2.0 on the paper's release moves (gem.kernels.fire_iterate), with
+    fire_dt_start, fire_dt_max, fire_dt_min (dt in units of one release move), fire_f_inc,
+    fire_f_dec (dt's factors), fire_a_start, fire_f_a (the mixing and its factor) and
+    fire_n_delay (iterations of positive power before dt grows); docs/method.md.
+    coarse: with "fire", the global corrections of "twolevel" between runs of
+    coarse_every FIRE iterations, FIRE starting again from rest after each.
+    landing: a grain with no contact (case b) or one (case c) moves at most to where it
+    first touches a new neighbour (gem.kernels.land_inplace; false: the paper's Eqs. 11-12
+    as they stand).
+    predictor: "none", or "affine": a strain-controlled increment moves every free grain
+    by the affine map of the increment as well as the boundary (rotations kept).
     name: the solver that runs the scene: "gem", "dem" (dem_reference, settings in [dem])
     or "pymunk"; `gemlab run --solver` overrides it. stress_tol, skin and wall_step_max
     apply to every solver.
@@ -230,10 +241,24 @@ class SolverSettings:
     divergence_retries: int = 2
     coarse_every: int = 30
     coarse_damping: float = 1e-3
+    fire_dt_start: float = 1.0
+    fire_dt_max: float = 1.3
+    fire_dt_min: float = 0.2
+    fire_f_inc: float = 1.1
+    fire_f_dec: float = 0.5
+    fire_a_start: float = 0.1
+    fire_f_a: float = 0.99
+    fire_n_delay: int = 5
+    landing: bool = False
+    predictor: str = "none"
+    coarse: bool = False
 
 
 SOLVERS = ("gem", "dem", "pymunk")
-METHODS = ("jacobi", "twolevel")  # GEM's release: the paper's, or accelerated (gem.twolevel)
+# GEM's release: the paper's, accelerated by global corrections (gem.twolevel), or FIRE on
+# the paper's moves (gem.kernels.fire_iterate)
+METHODS = ("jacobi", "twolevel", "fire")
+PREDICTORS = ("none", "affine")
 DAMPING = ("local", "viscous", "none")
 
 
@@ -636,9 +661,36 @@ def _solver(t: _Table | None) -> SolverSettings:
     if not 1 <= every <= 100_000:
         t.fail("coarse_every", f"must be between 1 and 100000 iterations, got {every}")
     damping = t.positive("coarse_damping", d.coarse_damping)
+    fire = {k: t.positive(k, getattr(d, k)) for k in
+            ("fire_dt_start", "fire_dt_max", "fire_dt_min", "fire_f_inc", "fire_a_start")}
+    for k in ("fire_f_dec", "fire_f_a"):
+        fire[k] = t.positive(k, getattr(d, k))
+        if fire[k] >= 1.0:
+            t.fail(k, f"must be below 1, got {fire[k]:g}")
+    if fire["fire_f_inc"] < 1.0:
+        t.fail("fire_f_inc", f"must be at least 1, got {fire['fire_f_inc']:g}")
+    if fire["fire_a_start"] >= 1.0:
+        t.fail("fire_a_start", f"must be below 1, got {fire['fire_a_start']:g}")
+    if not fire["fire_dt_min"] <= fire["fire_dt_start"] <= fire["fire_dt_max"]:
+        t.fail("fire_dt_start", "must lie between fire_dt_min and fire_dt_max, got "
+               f"{fire['fire_dt_min']:g} <= {fire['fire_dt_start']:g} <= {fire['fire_dt_max']:g} false")
+    if fire["fire_dt_max"] > 2.0:
+        t.fail("fire_dt_max", f"must be at most 2 (FIRE is unstable above about 1.6 release "
+               f"moves), got {fire['fire_dt_max']:g}")
+    fire["fire_n_delay"] = t.int_in("fire_n_delay", 0, 1000, d.fire_n_delay)
+    landing = t.get("landing", bool, d.landing)
+    coarse = t.get("coarse", bool, d.coarse)
+    if coarse and method != "fire":
+        t.fail("coarse", f"applies to method \"fire\" (\"twolevel\" always corrects; "
+               f"\"jacobi\" never), got method \"{method}\"")
+    predictor = t.get("predictor", str, d.predictor)
+    if predictor not in PREDICTORS:
+        t.fail("predictor", f"unknown predictor \"{predictor}\" (known: {', '.join(PREDICTORS)})")
     t.done()
     return SolverSettings(method=method, name=name, max_iter=mi, skin=skin, cycle_guard=guard,
-                          divergence_retries=retries, coarse_every=every, coarse_damping=damping, **vals)
+                          divergence_retries=retries, coarse_every=every, coarse_damping=damping,
+                          landing=landing, predictor=predictor, coarse=coarse, **fire,
+                          **vals)
 
 
 def _dem(t: _Table) -> DEMSettings:

@@ -236,11 +236,16 @@ def drainage_inplace(state: State, undrained: bool) -> None:
         w[3] = 0.0
 
 
-def boundary_increment(state: State, d_eps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def boundary_increment(state: State, d_eps: np.ndarray, affine: bool = False
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """The boundary motion of a strain increment d_eps = (de_x, de_y) (logarithmic,
     compression positive): (dX (N, 3) of the boundary discs by Eq. 16, zero for free
     grains; dwall (4,) wall travel, positive along +x or +y). Every solver applies it:
-    GEM at once at the step's start, the DEM as a velocity over its ramp."""
+    GEM at once at the step's start, the DEM as a velocity over its ramp.
+
+    affine = True (GEM's solver.predictor = "affine"): the free grains too move by the
+    same map about the boundary's centre, dx = -(1 - exp(-de_x)) (x - x_c), rotations
+    kept, so that the increment is not taken by the first layer of contacts alone."""
     de = np.asarray(d_eps, float)
     N = state.n
     dX = np.zeros((N, 3))
@@ -251,7 +256,7 @@ def boundary_increment(state: State, d_eps: np.ndarray) -> tuple[np.ndarray, np.
         hx = 0.5 * W * (1.0 - np.exp(-de[0]))
         hy = 0.5 * H * (1.0 - np.exp(-de[1]))
         dwall[:] = (hx, -hx, hy, -hy)
-    kin = state.kinematic
+    kin = np.ones(N, bool) if affine else state.kinematic
     if kin.any():
         d = state.x[kin] - state.centre
         dX[kin, 0] = -(1.0 - np.exp(-de[0])) * d[:, 0]

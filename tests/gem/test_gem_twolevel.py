@@ -1,4 +1,5 @@
-"""The accelerated release (solver.method = "twolevel", gem.twolevel) against the paper's
+"""The accelerated releases (solver.method = "twolevel", gem.twolevel; "fire", FIRE on the
+paper's moves, with the landing and with the global corrections) against the paper's
 Jacobi release: the same loading-step problem, the same stopping test, so the same
 equilibrium where the path does not matter (an elastic increment) and the same response
 up to the first collapse step where it does (undrained cyclic shear with sliding).
@@ -28,7 +29,13 @@ def _scene(stages="", method="jacobi", kw=None, phi=80.0):
     water = f"[pore_water]\nbulk_modulus = {float(kw)!r}\n" if kw else ""
     text = UNDRAINED_BASE.format(stages=stages, water=water, extra="")
     text = text.replace("friction_deg = 80.0", f"friction_deg = {phi}")
-    return parse_scene(text + f'method = "{method}"\ncoarse_every = 10\n')
+    base, *opts = method.split("+")
+    more = "".join({"landing": "landing = true\n", "coarse": "coarse = true\n"}[o]
+                   for o in opts)
+    return parse_scene(text + f'method = "{base}"\ncoarse_every = 10\n' + more)
+
+
+ACCELERATED = ["twolevel", "fire", "fire+landing", "fire+coarse"]
 
 
 def _normal_forces(state):
@@ -63,11 +70,13 @@ def consolidated():
     return solve_all(_scene())
 
 
-def test_elastic_increment_reaches_the_jacobi_equilibrium(consolidated):
+@pytest.mark.parametrize("method", ACCELERATED)
+def test_elastic_increment_reaches_the_jacobi_equilibrium(consolidated, method):
     stage = f'[[stages]]\nkind = "isotropic"\npressures = [{P0 * 1.1}]\n'
     ja, sj = continue_from(consolidated, _scene(stage, "jacobi"))
-    tl, st = continue_from(consolidated, _scene(stage, "twolevel"))
-    assert st[0].corrections >= 1          # the corrections did the work ...
+    tl, st = continue_from(consolidated, _scene(stage, method))
+    if method in ("twolevel", "fire+coarse"):
+        assert st[0].corrections >= 1      # the corrections did the work ...
     assert st[0].iterations < sj[0].iterations
     # contact forces, matched by pair: the determinate part of the equilibrium (a grain on a
     # soft mode, nearly free along it, may sit anywhere within a / k_soft there)
@@ -78,20 +87,22 @@ def test_elastic_increment_reaches_the_jacobi_equilibrium(consolidated):
     assert np.abs(diff).max() <= 0.01 * np.abs(dj).max()
     assert tl.eps.sum() == pytest.approx(ja.eps.sum(), rel=0.01)
     # ... and the shared evaluator, which recomputes the forces, finds it in equilibrium
-    ev = evaluate(tl, law_table(_scene(stage, "twolevel"), "test"))
+    ev = evaluate(tl, law_table(_scene(stage, method), "test"))
     assert ev["residual"] <= _scene().solver.accuracy * (1 + 1e-6)
 
 
-def test_undrained_cyclic_response_matches_until_the_first_collapse(consolidated):
+@pytest.mark.parametrize("method", ACCELERATED)
+def test_undrained_cyclic_response_matches_until_the_first_collapse(consolidated, method):
     stage = ('[[stages]]\nkind = "undrained_shear"\np = 5e4\n'
              'cyclic = { increment = 1e3, amplitude = 6e3, cycles = 1 }\n')
     sj, u_j = _steps(consolidated, _scene(stage, "jacobi", kw=1e10, phi=25.0))
-    st, u_t = _steps(consolidated, _scene(stage, "twolevel", kw=1e10, phi=25.0))
+    st, u_t = _steps(consolidated, _scene(stage, method, kw=1e10, phi=25.0))
     assert len(sj) == len(st) == 24
     it = np.array([s.iterations for s in sj])
     collapse = next((k for k in range(1, len(it)) if it[k] > 10 * np.median(it[:k])), len(it))
     assert collapse >= 4
-    assert sum(s.corrections for s in st[:collapse]) >= 1
+    if method in ("twolevel", "fire+coarse"):
+        assert sum(s.corrections for s in st[:collapse]) >= 1
     for k in range(collapse):
         assert st[k].residual <= 0.5 and st[k].stress_error <= 0.5
     u_j, u_t = u_j[:collapse], u_t[:collapse]
@@ -106,6 +117,15 @@ def test_method_settings_are_checked():
         parse_scene(text + 'coarse_every = 0\n')
     with pytest.raises(InputError, match="solver.coarse_damping"):
         parse_scene(text + 'coarse_damping = -1.0\n')
+    with pytest.raises(InputError, match="solver.coarse: applies to method \"fire\""):
+        parse_scene(text + 'coarse = true\n')
+    for bad, key in (("fire_dt_max = 2.5", "fire_dt_max"), ("fire_f_dec = 1.0", "fire_f_dec"),
+                     ("fire_f_inc = 0.9", "fire_f_inc"), ("fire_a_start = 1.5", "fire_a_start"),
+                     ("fire_dt_start = 0.1", "fire_dt_start"),
+                     ("fire_n_delay = -1", "fire_n_delay"), ('predictor = "linear"', "predictor"),
+                     ("landing = 1", "landing")):
+        with pytest.raises(InputError, match=f"solver.{key}"):
+            parse_scene(text + 'method = "fire"\n' + bad + "\n")
 
 
 def test_sliding_tangent_is_the_derivative_of_the_contact_law(consolidated):
