@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench_gem_methods import from_run
+from bench_gem_methods import from_run, method_text
 from gem.solver import GEMSolver
 from granular.protocols import programme
 from granular.scene import parse_scene
@@ -40,17 +40,6 @@ from granular.state import state_from_run
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA_0 = 1.5e5
-
-
-def method_text(method: str) -> str:
-    """The [solver] lines of a method name: "jacobi", "twolevel" or "fire", with "+landing",
-    "+affine" (the predictor) or "+coarse" (FIRE's global corrections) after it."""
-    base, *opts = method.split("+")
-    lines = [f'method = "{base}"']
-    for o in opts:
-        lines.append({"landing": "landing = true", "affine": 'predictor = "affine"',
-                      "coarse": "coarse = true"}[o])
-    return "\n".join(lines)
 
 
 def scene_for(state_file: Path, method: str, from_step: int = -1):

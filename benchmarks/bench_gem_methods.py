@@ -41,11 +41,22 @@ def from_run(text: str, state_file: Path, from_step: int = -1) -> str:
                   '[materials]', text, flags=re.S)
 
 
+def method_text(method: str) -> str:
+    """The [solver] lines of a method name: "jacobi", "twolevel" or "fire", with "+landing",
+    "+affine" (the predictor) or "+coarse" (FIRE's global corrections) after it."""
+    base, *opts = method.split("+")
+    lines = [f'method = "{base}"']
+    for o in opts:
+        lines.append({"landing": "landing = true", "affine": 'predictor = "affine"',
+                      "coarse": "coarse = true"}[o])
+    return "\n".join(lines)
+
+
 def scene_text(state_file: Path, method: str, pressure: float = 1.65e5) -> str:
     """The paper's isotropic scene from the stored state, one pressure step, GEM's method."""
     text = from_run((ROOT / "scenes" / "isotropic_paper.toml").read_text(), state_file)
     text = re.sub(r"pressures = \[[^\]]*\]", f"pressures = [{pressure}]", text)
-    return text.replace('method = "jacobi"', f'method = "{method}"')
+    return text.replace('method = "jacobi"', method_text(method))
 
 
 def scene_for(state_file: Path, method: str, pressure: float = 1.65e5):
@@ -80,9 +91,9 @@ def main(argv=None):
                                         "--sizes 500 2000")
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
     ap.add_argument("--methods", nargs="+", default=["jacobi", "twolevel"],
-                    choices=["jacobi", "twolevel", "fire"],
                     help="the releases to run, in this order at each size (the first is the "
-                         "reference of the ratios)")
+                         "reference of the ratios): jacobi, twolevel, fire, with options after "
+                         "+ (fire+landing, fire+landing+coarse)")
     ap.add_argument("--json", help="write the rows as JSON here")
     a = ap.parse_args(argv)
     methods = a.methods
@@ -98,7 +109,7 @@ def main(argv=None):
           f"{cold:.2f} s")
     rows = []
     ref = methods[0]
-    print(f"{'discs':>6} {'method':>9} {'iterations':>10} {'corr kept/made':>15} "
+    print(f"{'discs':>6} {'method':>20} {'iterations':>10} {'corr kept/made':>15} "
           f"{'LU':>4} {'restarts':>8} {'seconds':>8} {ref + '/method':>16} {'it ratio':>9}")
     for n in a.sizes:
         f = STATES / f"iso_{n}.h5"
@@ -111,7 +122,7 @@ def main(argv=None):
             tail = f"{r['seconds_ratio']:.2f}" if r is not group[0] else ""
             it_tail = f"{r['iterations_ratio']:.2f}" if r is not group[0] else ""
             rows.append(r)
-            print(f"{n:6d} {r['method']:>9} {r['iterations']:10d} "
+            print(f"{n:6d} {r['method']:>20} {r['iterations']:10d} "
                   f"{r['corrections']:7d}/{r['tried']:<7d} {r['factorisations']:4d} "
                   f"{r['restarts']:8d} {r['seconds']:8.2f} {tail:>16} {it_tail:>9}")
     fits = {}

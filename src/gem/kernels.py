@@ -409,8 +409,8 @@ Work = namedtuple("Work", ["F", "S", "nc", "last_c", "wall_force", "wall_k", "dw
 #: what FIRE carries from one iteration to the next within a loading step: v (N, 3) and
 #: vwall (4,), velocities in moves per unit dt [cm]; ctl (FIRE_SLOTS,) the slots below
 FireState = namedtuple("FireState", ["v", "vwall", "ctl"])
-DT, MIX, NPOS, RESTARTS, DT_SUM, LANDED = range(6)
-FIRE_SLOTS = 6
+DT, MIX, NPOS, RESTARTS, DT_SUM, LANDED, CAPPED = range(7)
+FIRE_SLOTS = 7
 
 
 @njit(cache=True, error_model="numpy")
@@ -546,7 +546,8 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
     The move of every grain and
     wall goes through the one contact law (`move_and_update`). Returns a status of
     `iterate` (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE) with info as there;
-    fs carries v, vwall and ctl (DT, MIX, NPOS, RESTARTS, DT_SUM, LANDED) across calls.
+    fs carries v, vwall and ctl (DT, MIX, NPOS, RESTARTS, DT_SUM, LANDED, CAPPED: moves
+    shortened to half the skin) across calls.
     """
     N = g.x.shape[0]
     v = fs.v
@@ -641,6 +642,18 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
                 va = (1.0 - mix) * vw[k] + f * wk.dwall[k] if gg > 0.0 else vw[k]
                 vw[k] = va
                 wk.dwall[k] = dt * va
+        # no grain travels more than half the skin in one move: beyond it the pair list
+        # may not know what it runs into (a grain on a free direction, case b or d,
+        # gathers speed without bound)
+        h2 = stop.half_skin * stop.half_skin
+        for a in range(N):
+            m2 = dX[a, 0] * dX[a, 0] + dX[a, 1] * dX[a, 1]
+            if m2 > h2:
+                ctl[CAPPED] += 1.0
+                f = stop.half_skin / np.sqrt(m2)
+                for m in range(3):
+                    dX[a, m] *= f
+                    v[a, m] *= f
         big = max(abs(wk.dwall[0]), abs(wk.dwall[2]))
         if big > b.wparams[1]:  # wall_step_max: the walls' travel in one move
             for k in range(4):

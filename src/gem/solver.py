@@ -60,6 +60,7 @@ class StepStats(record.StepStats):
     factorisations: int = 0
     fire_restarts: int = 0
     fire_dt: float = 0.0
+    fire_capped: int = 0
     landed: int = 0
 
     def scalars(self) -> dict:
@@ -70,6 +71,7 @@ class StepStats(record.StepStats):
                 "corrections": self.corrections,
                 "corrections_tried": self.tried, "factorisations": self.factorisations,
                 "fire_restarts": self.fire_restarts, "fire_dt": self.fire_dt,
+                "fire_capped": self.fire_capped,
                 "landed": self.landed}
 
 
@@ -240,6 +242,7 @@ class GEMSolver:
                          factorisations=0 if two is None else two.factorisations,
                          fire_restarts=int(ctl[K.RESTARTS]),
                          fire_dt=float(ctl[K.DT_SUM] / total) if total else 0.0,
+                         fire_capped=int(ctl[K.CAPPED]),
                          landed=int(ctl[K.LANDED]) + (0 if self._landing is None
                                                       else int(self._landing[1][0])))
 

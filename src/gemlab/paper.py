@@ -111,6 +111,7 @@ def seed_outcome(path) -> dict:
     with open_run(path) as rf:
         sc = parse_scene(rf.scene_text, src=str(path))
         row.update(seed=sc.specimen.seed,
+                   release=sc.solver.release if sc.solver.name == "gem" else sc.solver.name,
                    preparation_friction_deg=sc.materials.preparation_friction_deg,
                    status=rf.status, reason=rf.reason or "", steps=rf.n_steps)
         st = rf.steps
@@ -285,8 +286,8 @@ def _one_preparation(friction, rows, paper_cycle):
     lines = [f"## Every seed of this preparation (preparation friction {name})", "",
              "Steps are cyclic steps (cycle in brackets). e, Z: at sigma_0 after consolidation; "
              "Z_nr: without rattlers.", "",
-             "| seed | e | Z | Z_nr | rattlers | u/s0 >= 0.9 | u/s0 >= 0.95 | DA >= 5% | "
-             "first large strain | max u/s0 | run |", "|" + "---|" * 11]
+             "| seed | release | e | Z | Z_nr | rattlers | u/s0 >= 0.9 | u/s0 >= 0.95 | "
+             "DA >= 5% | first large strain | max u/s0 | run |", "|" + "---|" * 12]
     for r in rows:
         if r.get("status") == "complete":
             how = f"complete, {r.get('iterations', 0):,} it, {r.get('solver_seconds', 0):.0f} s"
@@ -294,7 +295,7 @@ def _one_preparation(friction, rows, paper_cycle):
             how = f"stopped in cyclic step {r['stopped_at']} (not converged)"
         else:
             how = f"{r.get('status')} after {r.get('steps', 0)} steps {r.get('reason', '')[:80]}"
-        lines.append(f"| {r['seed']} | {num(r, 'void_ratio', '.3f')} | "
+        lines.append(f"| {r['seed']} | {r.get('release', '-')} | {num(r, 'void_ratio', '.3f')} | "
                      f"{num(r, 'coordination', '.2f')} | {num(r, 'coordination_nr', '.2f')} | "
                      f"{r.get('rattlers', '-')} | {at(r, 'ru_0.9')} | {at(r, 'ru_0.95')} | "
                      f"{at(r, 'da_5pct')} | {at(r, 'large_strain')} | "

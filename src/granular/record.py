@@ -103,6 +103,7 @@ SOLVER_SCALARS = {
 GEM_FIRE_SCALARS = {
     "fire_restarts": ("-", "FIRE restarts (power P <= 0: v zeroed, dt shrunk) in the step", np.int64),
     "fire_dt": ("-", "FIRE's dt averaged over the step's iterations, in release moves", np.float64),
+    "fire_capped": ("-", "FIRE moves of a grain shortened to half the neighbour skin, summed over iterations", np.int64),
 }
 GEM_LANDING_SCALARS = {
     "landed": ("-", "moves of grains without contact shortened to their first touch (landings), summed over iterations", np.int64),

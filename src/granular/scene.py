@@ -253,6 +253,19 @@ class SolverSettings:
     predictor: str = "none"
     coarse: bool = False
 
+    @property
+    def release(self) -> str:
+        """GEM's release in words, for reports: the method and the options it runs with
+        (e.g. "fire, landing, affine start"; "jacobi" alone is the paper's release)."""
+        parts = [self.method]
+        if self.method == "fire" and self.coarse:
+            parts.append("global corrections")
+        if self.landing:
+            parts.append("landing")
+        if self.predictor == "affine":
+            parts.append("affine start")
+        return ", ".join(parts)
+
 
 SOLVERS = ("gem", "dem", "pymunk")
 # GEM's release: the paper's, accelerated by global corrections (gem.twolevel), or FIRE on
