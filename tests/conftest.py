@@ -127,3 +127,28 @@ pressures = [2.5e4, 5e4]
 accuracy = 0.5
 stress_tol = 0.5
 """
+
+
+def full_disk_after_first_step(scene, ref, **kw):
+    """Run `scene` into the run file `ref` (gemlab.api.run; keywords passed on) and return
+    a preexec function for a subprocess whose files may not grow past `ref`'s size after
+    its first step: RLIMIT_FSIZE, with SIGXFSZ ignored, makes the write that grows the file
+    fail, as a full disk would (EFBIG instead of ENOSPC)."""
+    import os
+    import resource
+    import signal
+
+    from gemlab.api import run
+    sizes = []
+
+    def size(done, total, *_):
+        if len(sizes) < done:
+            sizes.append(os.path.getsize(ref))
+    run(scene, ref, progress=False, monitor=size, **kw)
+    assert sizes[-1] > sizes[0]            # the file grows after its first step
+    limit = sizes[0] + 1
+
+    def small_disk():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    return small_disk

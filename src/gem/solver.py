@@ -152,6 +152,8 @@ class GEMSolver:
         """One attempt at the step with the release factor `alpha` (see solve_step_inplace)."""
         t0 = time.perf_counter()
         scene = self.scene
+        # solver.prepare_with = "paper": the consolidation by the paper's release as it stands
+        paper = scene.solver.prepare_with == "paper" and step.friction == "preparation"
         N = state.n
         self._buffers(N)
         law = law_table(scene, step.friction)
@@ -165,7 +167,8 @@ class GEMSolver:
         if state.water is not None:
             drainage_inplace(state, step.undrained)
         size0 = state.box_size() if state.has_walls else None
-        self._apply_boundary_increment_inplace(state, step, law)
+        self._apply_boundary_increment_inplace(state, step, law,
+                                               scene.solver.predictor == "affine" and not paper)
         p = state.pairs = rebuild(state.pairs, state.x, state.r, state.wall_pos, n_walls, skin, law,
                                   state.period)
         rebuilds = 1
@@ -173,14 +176,15 @@ class GEMSolver:
         wall_ref = state.wall_pos.copy()
         Minv = np.linalg.inv(step.M)
         cases = np.zeros(4, np.int64)
-        self._landing = (self.scale, np.zeros(1, np.int64)) if scene.solver.landing else None
+        self._landing = ((self.scale, np.zeros(1, np.int64))
+                         if scene.solver.landing and not paper else None)
         params = self.params.copy()
         params[0] = alpha
         cycles = 0
         total = 0
         cap = scene.solver.max_iter
         two = fire = None
-        method = scene.solver.method
+        method = "jacobi" if paper else scene.solver.method
         if method == "twolevel" or (method == "fire" and scene.solver.coarse):
             boundary, water = step_boundary(state, step)
             two = TwoLevel(self, state, step, law, Minv, boundary, water, 0.5 * skin)
@@ -318,7 +322,8 @@ class GEMSolver:
                               boundary_of(state, step, kind, water, Minv, self.wparams),
                               params, self.fire, stop, work, fire, self.scene.output.energy)
 
-    def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law):
+    def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law,
+                                          affine: bool = False):
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
         contact forces from that motion as from any other."""
         de = step.d_eps
@@ -326,7 +331,7 @@ class GEMSolver:
             return
         # NOTE: solver.predictor = "affine" moves the free grains by the increment's affine
         # map as well (issue 20 part 3); the paper moves the boundary only.
-        dX, dwall = boundary_increment(state, de, self.scene.solver.predictor == "affine")
+        dX, dwall = boundary_increment(state, de, affine)
         p = state.pairs
         K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
                           p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,

@@ -25,7 +25,7 @@ EXAMPLES = {
              "  gemlab paper --seeds 1 --out reports/paper1          # one seed only\n"
              "  gemlab paper --preparation-friction 15 --seeds 1-5 --out reports/prep15\n"
              "  gemlab paper --preparation-friction 17.5,15 --out reports/preps\n"
-             "  gemlab paper --seeds 1 --method twolevel --out reports/paper_tl  # accelerated",
+             "  gemlab paper --seeds 1 --method jacobi --out reports/paper_jacobi  # the paper's release",
     "sweep": "examples:\n  gemlab sweep sweeps/liquefaction_curve.toml      # reports/sweeps/liquefaction_curve\n"
              "  gemlab sweep sweeps/liquefaction_curve.toml --scheduler tcp://head:8786\n"
              "  gemlab report reports/sweeps/liquefaction_curve   # the curve of a finished sweep",
@@ -68,7 +68,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="run with this solver instead of the scene's solver.name")
     p.add_argument("--method", choices=METHODS, default=None,
                    help="GEM's release instead of the scene's solver.method (the run file's "
-                        "scene text says which)")
+                        "scene text says which): jacobi, the paper's release as it stands "
+                        "(landing and affine start off); twolevel; fire, FIRE with the "
+                        "landing, the preparation stages by the paper's release")
     p.add_argument("--from", dest="from_run", metavar="RUN.h5", default=None,
                    help="start from a recorded step of this run file (any solver's) instead "
                         "of the scene's specimen")
@@ -123,8 +125,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="replace the scene's materials.preparation_friction_deg [deg]; a list "
                         "runs every seed of each preparation, side by side in summary.md")
     p.add_argument("--method", choices=METHODS, default=None,
-                   help="GEM's release instead of the scene's solver.method: the paper's "
-                        "Jacobi release, the accelerated twolevel or FIRE on its moves (docs/method.md)")
+                   help="GEM's release (default fire: FIRE on the paper's moves with the "
+                        "landing, the specimen consolidated by the paper's release; "
+                        "docs/performance.md, Defaults); jacobi: the paper's release "
+                        "throughout, as it stands; twolevel")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("sweep", help="many runs of one base scene on Dask: a parameter study",

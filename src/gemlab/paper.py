@@ -76,13 +76,22 @@ def _set_key(text: str, table: str, key: str, value: str, src: str) -> str:
 def variant_text(scene: Scene, seed: int | None = None,
                  preparation_friction: float | None = None, method: str | None = None) -> str:
     """The scene's text with another specimen seed, preparation friction and/or GEM
-    release method (solver.method); the result is parsed back and checked to hold exactly
-    the values asked for."""
+    release method (solver.method; "jacobi" is the paper's release as it stands, so it also
+    turns solver.landing and solver.predictor off; "fire" turns the landing on and
+    consolidates with the paper's release, solver.prepare_with = "paper"); the result is
+    parsed back and checked to hold exactly the values asked for."""
     text, src = scene.text, scene.path or "<scene>"
     if method is not None:
         if re.search(r"(?m)^\[solver\]", text) is None:
             text = text.rstrip("\n") + "\n\n[solver]\n"
         text = _set_key(text, "solver", "method", f'"{method}"', src)
+        if method == "jacobi":  # the paper's release as it stands: none of the departures
+            text = _set_key(text, "solver", "landing", "false", src)
+            text = _set_key(text, "solver", "predictor", '"none"', src)
+            text = _set_key(text, "solver", "prepare_with", '"method"', src)
+        elif method == "fire":  # gemlab paper's default (docs/performance.md, "Defaults")
+            text = _set_key(text, "solver", "landing", "true", src)
+            text = _set_key(text, "solver", "prepare_with", '"paper"', src)
     if seed is not None:
         if scene.specimen.packing is not None:
             raise InputError(f"{src}: the specimen is read from a CSV packing; --seeds needs a "
@@ -156,6 +165,16 @@ def _run_one(text, src, base, out, key, q):
         return key, str(e)
 
 
+# NOTE: gemlab paper's release unless --method says otherwise: FIRE on the paper's moves
+# with the landing, the specimen consolidated by the paper's Jacobi release (solver.
+# prepare_with = "paper"). Measured (docs/performance.md, "Defaults"): over the paper's 160
+# cyclic steps from the same states 4.2 times fewer iterations than the Jacobi release, the
+# pore pressure within 0.0013 sigma_0 up to the first collapse step; FIRE's own
+# consolidation packs other specimens (seeds 1 and 2 then do not liquefy in four cycles),
+# so the preparation stays the paper's. --method jacobi is the paper's release throughout.
+DEFAULT_METHOD = "fire"
+
+
 def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int = 2,
               preparation_friction=None, method: str | None = None,
               progress: bool = True) -> dict:
@@ -165,9 +184,14 @@ def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int 
     other seeds of the first preparation DIR/seeds/seed_<k>.h5, those of further
     preparations DIR/seeds/prep_<deg>_seed_<k>.h5. Returns the report's key numbers plus
     "seeds" (the table rows) and "failed" (run label -> reason). method: GEM's release
-    for every run instead of the scene's solver.method ("jacobi", "twolevel")."""
+    for every run instead of the scene's solver.method: "jacobi", the paper's release as it
+    stands, without the landing or the affine start; "twolevel"; "fire" (None, the
+    default: DEFAULT_METHOD), FIRE with the landing on a specimen consolidated by the
+    paper's release."""
     from gemlab.report import cyclic_report
     scene = load_scene(scene_path)
+    if method is None:
+        method = DEFAULT_METHOD
     if seeds is None:
         seeds = [scene.specimen.seed + k for k in range(5)]
     if jobs < 1:

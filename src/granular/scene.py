@@ -213,6 +213,9 @@ class SolverSettings:
     fire_dt_start, fire_dt_max, fire_dt_min (dt in units of one release move), fire_f_inc,
     fire_f_dec (dt's factors), fire_a_start, fire_f_a (the mixing and its factor) and
     fire_n_delay (iterations of positive power before dt grows); docs/method.md.
+    prepare_with: "method" (every stage with `method`), or "paper": the stages with
+    friction = "preparation" (the consolidation) with the paper's Jacobi release as it
+    stands (no landing, no affine start), so that the specimen is the paper method's.
     coarse: with "fire", the global corrections of "twolevel" between runs of
     coarse_every FIRE iterations, FIRE starting again from rest after each.
     landing: a grain with no contact (case b) or one (case c) moves at most to where it
@@ -252,6 +255,7 @@ class SolverSettings:
     landing: bool = False
     predictor: str = "none"
     coarse: bool = False
+    prepare_with: str = "method"
 
     @property
     def release(self) -> str:
@@ -264,6 +268,8 @@ class SolverSettings:
             parts.append("landing")
         if self.predictor == "affine":
             parts.append("affine start")
+        if self.prepare_with == "paper" and self.method != "jacobi":
+            parts.append("preparation by the paper's release")
         return ", ".join(parts)
 
 
@@ -693,6 +699,9 @@ def _solver(t: _Table | None) -> SolverSettings:
     fire["fire_n_delay"] = t.int_in("fire_n_delay", 0, 1000, d.fire_n_delay)
     landing = t.get("landing", bool, d.landing)
     coarse = t.get("coarse", bool, d.coarse)
+    prepare_with = t.get("prepare_with", str, d.prepare_with)
+    if prepare_with not in ("method", "paper"):
+        t.fail("prepare_with", f"must be \"method\" or \"paper\", got \"{prepare_with}\"")
     if coarse and method != "fire":
         t.fail("coarse", f"applies to method \"fire\" (\"twolevel\" always corrects; "
                f"\"jacobi\" never), got method \"{method}\"")
@@ -702,7 +711,8 @@ def _solver(t: _Table | None) -> SolverSettings:
     t.done()
     return SolverSettings(method=method, name=name, max_iter=mi, skin=skin, cycle_guard=guard,
                           divergence_retries=retries, coarse_every=every, coarse_damping=damping,
-                          landing=landing, predictor=predictor, coarse=coarse, **fire,
+                          landing=landing, predictor=predictor, coarse=coarse,
+                          prepare_with=prepare_with, **fire,
                           **vals)
 
 

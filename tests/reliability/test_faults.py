@@ -3,8 +3,6 @@ during a run. The program says so in one line (exit 1, no traceback), the steps 
 before stay readable and exact, and --resume, once there is room, completes the run as if
 nothing had happened."""
 import os
-import resource
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +12,8 @@ import numpy as np
 from gemlab.api import run
 from granular.errors import RunFileError
 from granular.runfile import open_run
+
+from conftest import full_disk_after_first_step
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).parent
@@ -42,18 +42,7 @@ def test_disk_full_during_a_run_keeps_the_steps_and_resume_completes_it(tmp_path
     full disk would (EFBIG instead of ENOSPC), inside HDF5."""
     scene = cyclic50(tmp_path)
     ref = tmp_path / "ref.h5"
-    sizes = []
-
-    def size(done, total, *_):
-        if len(sizes) < done:
-            sizes.append(os.path.getsize(ref))
-    run(scene, ref, progress=False, solver="dem", monitor=size)
-    assert sizes[-1] > sizes[0]            # the file grows after its first step
-    limit = sizes[0] + 1
-
-    def small_disk():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    small_disk = full_disk_after_first_step(scene, ref, solver="dem")
     out = tmp_path / "full.h5"
     res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(scene), "--solver", "dem",
                           "--out", str(out), "--quiet"], preexec_fn=small_disk,
