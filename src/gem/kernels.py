@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update  # noqa: F401
-from granular.arrays import Boundary, Contacts, Grains
+from granular.arrays import Contacts, Grains
 from granular.contact.kernels import DISSIP, contact_class, list_outdated, move_and_update
 
 CONVERGED = 0
@@ -270,9 +270,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
         landing[1][0] += land_inplace(
             Grains(x, w, r, body, kinematic),
             Contacts(pi, pj, n_pairs, nx, ny, delta, fn, ft, acc, du_t, law),
-            Boundary(0, wall_pos, np.eye(2), np.zeros(2, np.bool_), np.zeros(2), params,
-                     np.zeros(4), period),
-            nc, dX, dwall, params[5], half_skin, landing[0])
+            wall_pos, period, nc, dX, dwall, params[KN_REF], half_skin, landing[0])
     num = 0.0
     den = 0.0
     moved = 0.0
@@ -454,7 +452,7 @@ def _first_touch(dx, dy, mx, my, reach):
 
 
 @njit(cache=True, error_model="numpy")
-def land_inplace(g, c, b, nc, dX, dwall, kn_ref, half_skin, scale):
+def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale):
     """The landing free flight: a grain without contact (case b) moves at most to where it
     first touches a neighbour or a wall along its move, overlapping it then by LANDING_SHARE
     of its own settlement |B| / kn, and at most half the skin in one move.
@@ -473,8 +471,8 @@ def land_inplace(g, c, b, nc, dX, dwall, kn_ref, half_skin, scale):
             m = np.sqrt(dX[a, 0] * dX[a, 0] + dX[a, 1] * dX[a, 1])
             if m > half_skin:
                 scale[a] = half_skin / m
-    Lx = b.period[0]
-    Ly = b.period[1]
+    Lx = period[0]
+    Ly = period[1]
     for k in range(c.n):
         if c.delta[k] > 0.0:  # a contact already made: the grain is on it
             continue
@@ -504,10 +502,10 @@ def land_inplace(g, c, b, nc, dX, dwall, kn_ref, half_skin, scale):
         elif fi:
             w = j - N
             if w < 2:
-                gap = (g.x[i, 0] - b.pos[w]) if w == 0 else (b.pos[w] - g.x[i, 0])
+                gap = (g.x[i, 0] - wall_pos[w]) if w == 0 else (wall_pos[w] - g.x[i, 0])
                 ax = 0
             else:
-                gap = (g.x[i, 1] - b.pos[w]) if w == 2 else (b.pos[w] - g.x[i, 1])
+                gap = (g.x[i, 1] - wall_pos[w]) if w == 2 else (wall_pos[w] - g.x[i, 1])
                 ax = 1
             sgn = -1.0 if w % 2 == 0 else 1.0  # the outward normal seen from the disc
             ov = LANDING_SHARE * np.sqrt(g.body[i, 0] ** 2 + g.body[i, 1] ** 2) / kn_ref
@@ -660,7 +658,7 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
                 wk.dwall[k] *= b.wparams[1] / big
                 vw[k] *= b.wparams[1] / big
         if fp.landing:
-            n_land = land_inplace(g, c, b, wk.nc, dX, wk.dwall, params[KN_REF],
+            n_land = land_inplace(g, c, b.pos, b.period, wk.nc, dX, wk.dwall, params[KN_REF],
                                   stop.half_skin, wk.scale)
             if n_land > 0:
                 ctl[LANDED] += n_land
