@@ -93,6 +93,7 @@ class GEMSolver:
                                 scene.materials.disc_disc.kn])
         self.wparams = np.array([s.wall_alpha, s.wall_step_max, scene.materials.disc_wall.kn])
         self.a2 = s.accuracy ** 2
+        self._landing = None  # the landing's buffers while a step with solver.landing runs
         self.fire = K.FireParams(s.fire_dt_start, s.fire_dt_max, s.fire_dt_min, s.fire_f_inc,
                                  s.fire_f_dec, s.fire_a_start, s.fire_f_a, s.fire_n_delay,
                                  s.landing)
