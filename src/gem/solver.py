@@ -297,12 +297,9 @@ class GEMSolver:
         """FIRE from rest at a loading step's start: v = 0, dt = fire_dt_start, the mixing
         at fire_a_start. Nothing of it outlives the step, so a run resumed from a recorded
         step goes on exactly."""
-        self.v[:] = 0.0
-        self.vwall[:] = 0.0
-        ctl = np.zeros(K.FIRE_SLOTS)
-        ctl[K.DT] = self.fire.dt_start
-        ctl[K.MIX] = self.fire.a_start
-        return K.FireState(self.v, self.vwall, ctl)
+        fire = K.FireState(self.v, self.vwall, np.zeros(K.FIRE_SLOTS))
+        self._fire_rest(fire)
+        return fire
 
     def _fire_rest(self, fire: K.FireState) -> None:
         """FIRE from rest (v = 0, dt and the mixing at their starts), its counts kept."""

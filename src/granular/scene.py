@@ -218,9 +218,8 @@ class SolverSettings:
     stands (no landing, no affine start), so that the specimen is the paper method's.
     coarse: with "fire", the global corrections of "twolevel" between runs of
     coarse_every FIRE iterations, FIRE starting again from rest after each.
-    landing: a grain with no contact (case b) or one (case c) moves at most to where it
-    first touches a new neighbour (gem.kernels.land_inplace; false: the paper's Eqs. 11-12
-    as they stand).
+    landing: a grain without contact (case b) moves at most to where it first touches a
+    neighbour or a wall (gem.kernels.land_inplace; false: the paper's Eq. 11 as it stands).
     predictor: "none", or "affine": a strain-controlled increment moves every free grain
     by the affine map of the increment as well as the boundary (rotations kept).
     name: the solver that runs the scene: "gem", "dem" (dem_reference, settings in [dem])
@@ -681,15 +680,13 @@ def _solver(t: _Table | None) -> SolverSettings:
         t.fail("coarse_every", f"must be between 1 and 100000 iterations, got {every}")
     damping = t.positive("coarse_damping", d.coarse_damping)
     fire = {k: t.positive(k, getattr(d, k)) for k in
-            ("fire_dt_start", "fire_dt_max", "fire_dt_min", "fire_f_inc", "fire_a_start")}
-    for k in ("fire_f_dec", "fire_f_a"):
-        fire[k] = t.positive(k, getattr(d, k))
+            ("fire_dt_start", "fire_dt_max", "fire_dt_min", "fire_f_inc", "fire_f_dec",
+             "fire_a_start", "fire_f_a")}
+    for k in ("fire_f_dec", "fire_a_start", "fire_f_a"):
         if fire[k] >= 1.0:
             t.fail(k, f"must be below 1, got {fire[k]:g}")
     if fire["fire_f_inc"] < 1.0:
         t.fail("fire_f_inc", f"must be at least 1, got {fire['fire_f_inc']:g}")
-    if fire["fire_a_start"] >= 1.0:
-        t.fail("fire_a_start", f"must be below 1, got {fire['fire_a_start']:g}")
     if not fire["fire_dt_min"] <= fire["fire_dt_start"] <= fire["fire_dt_max"]:
         t.fail("fire_dt_start", "must lie between fire_dt_min and fire_dt_max, got "
                f"{fire['fire_dt_min']:g} <= {fire['fire_dt_start']:g} <= {fire['fire_dt_max']:g} false")
