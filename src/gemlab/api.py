@@ -24,6 +24,7 @@ from tqdm import tqdm
 from granular import energy, guards, record
 from granular.errors import GemlabError, InputError, RunFileError
 from granular.protocols import programme, until_met
+from granular.files import RunLock, check_output_file
 from granular.runfile import RunWriter, open_run
 from granular.scene import Scene, load_scene
 from granular.state import initial_state, law_table, restore_state
@@ -106,20 +107,44 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
         scene = load_scene(scene)
     if solver is not None:
         scene = scene.with_solver(solver)
-    out = Path(out)
+    sp = scene.specimen
+    out = check_output_file(out, what="run file", inputs={
+        "the scene file": scene.path, "the scene's packing file": sp.packing,
+        "the run file it starts from (specimen.from_run or --from)": sp.from_run})
     if not out.parent.exists():
         raise InputError(f"{out}: folder {out.parent} does not exist")
     steps = list(programme(scene))
+    # NOTE: one writer per run file: the lock is taken before the file is looked at and
+    # held until the run ends (granular.files.RunLock)
+    with RunLock(out):
+        if resume and out.exists():
+            opened = _reopen(scene, out, steps)
+            if opened is None:  # complete already
+                return out
+        else:
+            if out.exists() and not overwrite and not resume:
+                raise InputError(f"{out}: run file exists (pass --overwrite to replace it, "
+                                 "or --resume to go on with it)")
+            if out.exists():
+                _check_replaceable(out)
+            opened = _create(scene, out, len(steps))
+        return _walk(scene, out, steps, opened, progress, monitor)
+
+
+def _check_replaceable(out: Path) -> None:
+    """--overwrite replaces a gemlab run file only."""
+    try:
+        with open_run(out):
+            pass
+    except InputError as e:
+        why = str(e).removeprefix(f"{out}: ")
+        raise InputError(f"{out}: --overwrite replaces only a gemlab run file, and this file "
+                         f"is not one ({why}); remove it yourself if it should go") from None
+
+
+def _walk(scene, out: Path, steps, opened, progress, monitor) -> Path:
+    """The loading steps not yet done, each solved and appended to the run file."""
     total = len(steps)
-    if resume and out.exists():
-        opened = _reopen(scene, out, steps)
-        if opened is None:  # complete already
-            return out
-    else:
-        if out.exists() and not overwrite and not resume:
-            raise InputError(f"{out}: run file exists (pass --overwrite to replace it, or "
-                             "--resume to go on with it)")
-        opened = _create(scene, out, total)
     writer, state, done, static, solver = opened
     bar = tqdm(total=total, initial=done, unit="step", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, desc=scene.name)
@@ -262,17 +287,15 @@ def _reopen(scene, out: Path, steps):
     was."""
     from granular.runfile import HOST
     with open_run(out) as rf:
-        if rf.status == "complete":
-            sys.stderr.write(f"gemlab: {out}: the run is complete ({rf.n_steps} steps); "
-                             "nothing to resume\n")
-            return None
+        # NOTE: a complete file gets the same identity checks as an unfinished one: a
+        # resume with another scene, solver or versions is refused, never "nothing to do"
         if rf.scene_text != scene.text:
             raise InputError(f"{out}: --resume: the run file was made from another scene "
                              "text than this one (start again with --overwrite)")
         if rf.format_version < 2 or "loading_step" not in rf.fields["scalars"]:
             raise InputError(f"{out}: --resume: the run file was written by an older gemlab "
                              "that did not keep what a run goes on from")
-        if rf.n_steps == 0:  # killed before its first step: started again
+        if rf.n_steps == 0 and rf.status != "complete":  # killed before its first step
             rf.close()
             out.unlink()
             return _create(scene, out, len(steps))
@@ -284,6 +307,10 @@ def _reopen(scene, out: Path, steps):
                              f"({', '.join(changed)}); the resumed run would not be the same "
                              "run (start again with --overwrite)")
         n = rf.n_steps
+        if n == 0:  # complete with no step recorded: nothing to check it against
+            sys.stderr.write(f"gemlab: {out}: the run is complete (0 steps); nothing to "
+                             "resume\n")
+            return None
         last = rf.step(n - 1)
         done = int(last["scalars"]["loading_step"])
         if not 1 <= done <= len(steps):
@@ -301,6 +328,10 @@ def _reopen(scene, out: Path, steps):
             if sorted(rf.fields[g]) != sorted(decl[key]):
                 raise InputError(f"{out}: --resume: its {g} fields are not those this scene "
                                  "records (start again with --overwrite)")
+        if rf.status == "complete":
+            sys.stderr.write(f"gemlab: {out}: the run is complete ({rf.n_steps} steps); "
+                             "nothing to resume\n")
+            return None
         host = dict(rf.host)
         host["resumes"] = int(host.get("resumes", 0)) + 1
         host[f"resumed_{host['resumes']}"] = (f"{_host()['started_utc']} after step {n} "

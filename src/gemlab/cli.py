@@ -306,11 +306,18 @@ def _info(args) -> int:
 
 
 def _pack(args) -> int:
-    from granular.packing import write_csv
+    from granular.files import check_output_file
+    from granular.packing import is_packing_csv, write_csv
     from granular.scene import load_scene
     from granular.state import specimen_packing
-    pk = specimen_packing(load_scene(args.scene))
-    write_csv(args.out, pk)
+    scene = load_scene(args.scene)
+    out = check_output_file(args.out, what="packing file", inputs={
+        "the scene file": args.scene, "the scene's packing file": scene.specimen.packing})
+    if out.exists() and not is_packing_csv(out):
+        raise InputError(f"{out}: exists and is not a gemlab packing file; pack replaces only "
+                         "its own output (remove it yourself if it should go)")
+    pk = specimen_packing(scene)
+    write_csv(out, pk)
     print(f"{args.out}: {pk.n} discs")
     return 0
 
@@ -320,6 +327,9 @@ def _report(args) -> int:
     from gemlab.report import cyclic_report
     from granular.runfile import open_run
     from gemlab.sweep_report import curve_report, is_sweep_dir
+    from granular.files import check_output_dir
+    if args.out is not None:
+        check_output_dir(args.out, what="report folder")
     if is_sweep_dir(args.run):
         if args.seeds:
             raise InputError("--seeds: a sweep's curve takes its seeds from the sweep")
@@ -327,7 +337,8 @@ def _report(args) -> int:
         print(f"{files['figure']}: liquefaction resistance curve written (tables "
               f"{files['table']}, {files['summary']})")
         return 0
-    out = Path(args.out) if args.out else Path(args.run).with_suffix("")
+    out = Path(args.run).with_suffix("") if args.out is None else \
+        check_output_dir(args.out, what="report folder")
     rows = None
     if args.seeds:
         from gemlab.paper import seed_outcome
@@ -356,6 +367,8 @@ def _paper(args) -> int:
     import os
     from pathlib import Path
     from gemlab.paper import parse_seeds, run_paper
+    from granular.files import check_output_dir
+    check_output_dir(args.out, what="report folder")
     scene = Path(args.scene or "scenes/undrained_cyclic_paper.toml")
     if not scene.exists():
         raise InputError(f"{scene}: scene not found (run from the repository root, or pass "
@@ -408,6 +421,8 @@ def _compare(args) -> int:
         res = rewrite_report(args.out)
         print(f"{res['report']}: comparison report written again")
         return 0
+    from granular.files import check_output_dir
+    check_output_dir(args.out, what="comparison folder")
     scene = Path(args.scene) if args.scene else PAPER_SCENE
     if not scene.exists():
         raise InputError(f"{scene}: scene not found (run from the repository root, or pass "
@@ -437,7 +452,9 @@ def _sweep(args) -> int:
         raise InputError(f"--workers: between 1 and 512, got {args.workers}")
     if args.scheduler is not None and args.workers is not None:
         raise InputError("--workers: the workers of an existing --scheduler are its own")
-    out = Path(args.out) if args.out else Path("reports") / "sweeps" / sweep.name
+    from granular.files import check_output_dir
+    out = check_output_dir(args.out, what="sweep folder") if args.out is not None else \
+        Path("reports") / "sweeps" / sweep.name
     table = run_sweep(sweep, out, scheduler=args.scheduler,
                       workers=args.workers or min(os.cpu_count() or 1, len(sweep.runs)),
                       retry_failed=args.retry_failed, progress=not args.quiet)
@@ -450,6 +467,8 @@ def _sweep(args) -> int:
 
 def _export(args) -> int:
     from gemlab.export import export_vtk
+    from granular.files import check_output_dir
+    check_output_dir(args.vtk, option="--vtk", what="VTK folder")
     pvd, n = export_vtk(args.run, args.vtk)
     print(f"{pvd}: {n} steps written as VTK PolyData (grains, contacts, walls); open it in "
           "ParaView")

@@ -24,6 +24,7 @@ import numpy as np
 
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.errors import InputError
+from granular.files import same_file
 from granular.runfile import open_run
 
 __all__ = ["export_vtk"]
@@ -160,18 +161,21 @@ def export_vtk(run_path, out_dir) -> tuple[Path, int]:
                                            "lines", {}, wd)
             for part, text in files.items():
                 f = out / f"{part}_{k:05d}.vtp"
-                _write(f, text)
+                _write(f, text, run_path)
                 entries.append((int(loading[k]), part, f.name))
     pvd = out / f"{name}.pvd"
     body = "".join(f'<DataSet timestep="{t}" group="{part}" part="{n}" file="{f}"/>\n'
                    for t, part, f in entries
                    for n in [("grains", "contacts", "walls").index(part)])
     _write(pvd, '<?xml version="1.0"?>\n<VTKFile type="Collection" version="1.0" '
-                f'byte_order="LittleEndian">\n<Collection>\n{body}</Collection>\n</VTKFile>\n')
+                f'byte_order="LittleEndian">\n<Collection>\n{body}</Collection>\n</VTKFile>\n',
+           run_path)
     return pvd, rf.n_steps
 
 
-def _write(path: Path, text: str) -> None:
+def _write(path: Path, text: str, run_path=None) -> None:
+    if run_path is not None and same_file(path, run_path):
+        raise InputError(f"{path}: is the run file being exported; choose another --vtk")
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(text, encoding="ascii")
     os.replace(tmp, path)

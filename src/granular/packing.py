@@ -714,6 +714,9 @@ def read_csv(path) -> Packing:
     return Packing(x=x, r=r, boundary=boundary, box=box)
 
 
+_MAGIC = b"# gemlab packing"
+
+
 def write_csv(path, packing: Packing) -> None:
     """Write a packing as plain CSV that `read_csv` reads back exactly.
 
@@ -760,11 +763,28 @@ def write_csv(path, packing: Packing) -> None:
     else:
         out.extend(f"{a!r},{c!r},{d!r}" for a, c, d in zip(xl, yl, rl))
     out.append("")
+    # written under a temporary name and renamed when whole: a kill or a full disk never
+    # leaves a cut packing that looks complete
+    tmp = f"{name}.part"
     try:
-        with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
             fh.write("\n".join(out))
+        os.replace(tmp, name)
     except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
         raise InputError(f"{name}: cannot write: {exc.strerror or exc}") from None
+
+
+def is_packing_csv(path) -> bool:
+    """Whether `path` starts as a packing file that `write_csv` writes."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(_MAGIC)) == _MAGIC
+    except OSError:
+        return False
 
 
 # --------------------------------------------------------------------------------------------
