@@ -287,6 +287,7 @@ def _reopen(scene, out: Path, steps):
     was."""
     from granular.runfile import HOST
     with open_run(out) as rf:
+        record.require_record(rf)
         # NOTE: a complete file gets the same identity checks as an unfinished one: a
         # resume with another scene, solver or versions is refused, never "nothing to do"
         if rf.scene_text != scene.text:

@@ -18,7 +18,8 @@ EXAMPLES = {
            "  gemlab run scenes/undrained_cyclic_paper.toml --method twolevel --out cyc.h5\n"
            "  gemlab run scenes/undrained_cyclic_paper.toml --out cyc.h5 --resume  # after a crash",
     "check": "example:\n  gemlab check scenes/isotropic_paper.toml",
-    "info": "example:\n  gemlab info reports/iso.h5",
+    "info": "examples:\n  gemlab info reports/iso.h5\n"
+            "  gemlab info reports/iso.h5 --verify   # read and check every step",
     "pack": "example:\n  gemlab pack scenes/isotropic_paper.toml --out packing.csv",
     "report": "example:\n  gemlab report reports/paper/undrained_cyclic_paper.h5 --out reports/paper",
     "paper": "examples:\n  gemlab paper --out reports/paper\n"
@@ -89,6 +90,12 @@ def _parser() -> argparse.ArgumentParser:
                        "it was made with, its host, its content digest (equal for runs that "
                        "are bit-identical), its last steps and its scene.")
     p.add_argument("run", help="run file (HDF5)")
+    p.add_argument("--verify", action="store_true",
+                   help="read every step of every dataset and check it: the checksums, the "
+                        "attributes against the arrays, every value within what its writer "
+                        "declared (finite, indices within the grains); exit 2 naming the "
+                        "step and dataset of the first damage")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (with --verify)")
 
     p = sub.add_parser("pack", help="write a scene's packing as CSV", epilog=EXAMPLES["pack"],
                        formatter_class=fmt, description="Generate the scene's artificial packing "
@@ -266,8 +273,13 @@ def _check(args) -> int:
 
 
 def _info(args) -> int:
+    from granular.record import require_record
     from granular.runfile import open_run
     with open_run(args.run) as rf:
+        if args.verify:
+            require_record(rf)
+            _verify(rf, args)
+            return 0
         steps = rf.steps
         done = int(steps["loading_step"].iloc[-1]) if rf.n_steps and "loading_step" in steps \
             else rf.n_steps
@@ -305,6 +317,21 @@ def _info(args) -> int:
     return 0
 
 
+def _verify(rf, args) -> None:
+    """gemlab info --verify: read every step of every dataset, checking it."""
+    from tqdm import tqdm
+    with tqdm(total=rf.n_steps, unit="step", disable=args.quiet, file=sys.stderr,
+              desc="verify") as bar:
+        n = rf.verify(progress=lambda k, total: bar.update(1))
+    how = ("every step's checksums (one a field; SHA-256 of the scene and static arrays), "
+           if n["checksums"] else
+           (f"no checksums (a run file of format {rf.format_version}, from before them), "
+            if rf.format_version < 3 else "no checksums (written without them), "))
+    print(f"{args.run}: verified, {rf.status}: {n['steps']} steps, {n['contact_rows']} contact "
+          f"rows, {n['values']:,} values read; {how}the attributes against the arrays, every "
+          f"value within what its writer declared; content digest {rf.digest()}")
+
+
 def _pack(args) -> int:
     from granular.files import check_output_file
     from granular.packing import is_packing_csv, write_csv
@@ -325,6 +352,7 @@ def _pack(args) -> int:
 def _report(args) -> int:
     from pathlib import Path
     from gemlab.report import cyclic_report
+    from granular.record import require_record
     from granular.runfile import open_run
     from gemlab.sweep_report import curve_report, is_sweep_dir
     from granular.files import check_output_dir
@@ -340,11 +368,13 @@ def _report(args) -> int:
     out = Path(args.run).with_suffix("") if args.out is None else \
         check_output_dir(args.out, what="report folder")
     rows = None
+    for f in [args.run, *(args.seeds or [])]:
+        # a missing, unreadable or damaged file: one line, before any output
+        with open_run(f) as rf:
+            require_record(rf)
+            rf.verify()
     if args.seeds:
         from gemlab.paper import seed_outcome
-        for f in [args.run, *args.seeds]:
-            with open_run(f):  # a missing or unreadable file: one line, before any output
-                pass
         rows = [seed_outcome(f) for f in [args.run, *args.seeds]]
     n = cyclic_report(args.run, out, seeds=rows)
     _print_report(out, n)

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import base64
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ import numpy as np
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.errors import InputError
 from granular.files import same_file
+from granular.record import require_record
 from granular.runfile import open_run
 
 __all__ = ["export_vtk"]
@@ -115,54 +118,25 @@ def export_vtk(run_path, out_dir) -> tuple[Path, int]:
     path, steps written). The .pvd is written last: a cut-short export has none."""
     out = Path(out_dir)
     with open_run(run_path) as rf:
+        require_record(rf)
         if rf.n_steps == 0:
             raise InputError(f"{run_path}: the run file has no recorded step to export")
+        made = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
-        static = dict(rf.static)
-        r = np.asarray(static["r"], float)
-        period = np.asarray(static.get("period", np.zeros(2)), float)
-        loading = rf.steps["loading_step"].to_numpy() if "loading_step" in rf.steps \
-            else np.arange(1, rf.n_steps + 1)
-        name = str(rf.attrs.get("scene_name", Path(run_path).stem))
-        x0 = None
-        entries = []
-        for k in range(rf.n_steps):
-            s = rf.step(k)
-            g = s["grains"]
-            x = np.asarray(g["x"], float)
-            x0 = x if x0 is None else x0
-            pd_ = {"radius": (r, 1), "rotation": (np.asarray(g["w"], float), 1),
-                   "id": (np.arange(len(x), dtype=np.int64), 1),
-                   "displacement": (_xyz(x - x0), 3)}
-            if "rattler" in g:
-                pd_["rattler"] = (np.asarray(g["rattler"], bool), 1)
-            if "v" in g:
-                pd_["velocity"] = (_xyz(np.asarray(g["v"], float)), 3)
-            if "om" in g:
-                pd_["angular_velocity"] = (np.asarray(g["om"], float), 1)
-            files = {"grains": _polydata(x, "verts", pd_, {})}
-            c = s["contacts"]
-            if "fn" in c:
-                ends, n = _contact_lines(x, r, c, period)
-                t = np.column_stack([-n[:, 1], n[:, 0]])
-                fn, ft = np.asarray(c["fn"], float), np.asarray(c["ft"], float)
-                cd = {"force": (_xyz(fn[:, None] * n + ft[:, None] * t), 3),
-                      "normal_force": (fn, 1), "tangential_force": (ft, 1)}
-                if "dd" in c:
-                    cd["dissipation"] = (np.asarray(c["dd"], float), 1)
-                if "kind" in c:
-                    cd["kind"] = (np.asarray(c["kind"], np.int8), 1)
-                cd["i"], cd["j"] = (c["i"].astype(np.int64), 1), (c["j"].astype(np.int64), 1)
-                files["contacts"] = _polydata(ends, "lines", {}, cd)
-            w = s.get("walls", {})
-            if "position" in w and np.asarray(w["position"]).shape == (4,):
-                wd = {"force": (np.asarray(w["force"], float), 1)} if "force" in w else {}
-                files["walls"] = _polydata(_wall_lines(np.asarray(w["position"], float)),
-                                           "lines", {}, wd)
-            for part, text in files.items():
-                f = out / f"{part}_{k:05d}.vtp"
-                _write(f, text, run_path)
-                entries.append((int(loading[k]), part, f.name))
+        # NOTE: the steps go to a temporary folder inside `out` and are moved in once every
+        # step has been read (and so checked): damage met on the way leaves `out` as it was
+        tmp = Path(tempfile.mkdtemp(prefix=".export-", dir=out))
+        try:
+            entries = _write_steps(rf, tmp, run_path)
+            for _, _, f in entries:
+                os.replace(tmp / f, out / f)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if made:
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
+    name = str(rf.attrs.get("scene_name", Path(run_path).stem))
     pvd = out / f"{name}.pvd"
     body = "".join(f'<DataSet timestep="{t}" group="{part}" part="{n}" file="{f}"/>\n'
                    for t, part, f in entries
@@ -171,6 +145,57 @@ def export_vtk(run_path, out_dir) -> tuple[Path, int]:
                 f'byte_order="LittleEndian">\n<Collection>\n{body}</Collection>\n</VTKFile>\n',
            run_path)
     return pvd, rf.n_steps
+
+
+def _write_steps(rf, out: Path, run_path) -> list:
+    """Every recorded step's VTK files in `out` (each step read, and so checked, as it
+    goes); returns the .pvd entries (loading step, part, file name)."""
+    static = dict(rf.static)
+    r = np.asarray(static["r"], float)
+    period = np.asarray(static.get("period", np.zeros(2)), float)
+    loading = rf.steps["loading_step"].to_numpy() if "loading_step" in rf.steps \
+        else np.arange(1, rf.n_steps + 1)
+    name = str(rf.attrs.get("scene_name", Path(run_path).stem))
+    x0 = None
+    entries = []
+    for k in range(rf.n_steps):
+        s = rf.step(k)
+        g = s["grains"]
+        x = np.asarray(g["x"], float)
+        x0 = x if x0 is None else x0
+        pd_ = {"radius": (r, 1), "rotation": (np.asarray(g["w"], float), 1),
+               "id": (np.arange(len(x), dtype=np.int64), 1),
+               "displacement": (_xyz(x - x0), 3)}
+        if "rattler" in g:
+            pd_["rattler"] = (np.asarray(g["rattler"], bool), 1)
+        if "v" in g:
+            pd_["velocity"] = (_xyz(np.asarray(g["v"], float)), 3)
+        if "om" in g:
+            pd_["angular_velocity"] = (np.asarray(g["om"], float), 1)
+        files = {"grains": _polydata(x, "verts", pd_, {})}
+        c = s["contacts"]
+        if "fn" in c:
+            ends, n = _contact_lines(x, r, c, period)
+            t = np.column_stack([-n[:, 1], n[:, 0]])
+            fn, ft = np.asarray(c["fn"], float), np.asarray(c["ft"], float)
+            cd = {"force": (_xyz(fn[:, None] * n + ft[:, None] * t), 3),
+                  "normal_force": (fn, 1), "tangential_force": (ft, 1)}
+            if "dd" in c:
+                cd["dissipation"] = (np.asarray(c["dd"], float), 1)
+            if "kind" in c:
+                cd["kind"] = (np.asarray(c["kind"], np.int8), 1)
+            cd["i"], cd["j"] = (c["i"].astype(np.int64), 1), (c["j"].astype(np.int64), 1)
+            files["contacts"] = _polydata(ends, "lines", {}, cd)
+        w = s.get("walls", {})
+        if "position" in w and np.asarray(w["position"]).shape == (4,):
+            wd = {"force": (np.asarray(w["force"], float), 1)} if "force" in w else {}
+            files["walls"] = _polydata(_wall_lines(np.asarray(w["position"], float)),
+                                       "lines", {}, wd)
+        for part, text in files.items():
+            f = out / f"{part}_{k:05d}.vtp"
+            _write(f, text, run_path)
+            entries.append((int(loading[k]), part, f.name))
+    return entries
 
 
 def _write(path: Path, text: str, run_path=None) -> None:

@@ -197,9 +197,13 @@ def fields(scene: Scene, state: State) -> dict:
             walls["velocity"] = ((4,), np.float64)
     static = {"r": state.r, "boundary": state.kinematic.astype(np.int8),
               "centre": state.centre, "box": state.wall_pos.copy(), "period": state.period}
+    # what a reader checks of every value it reads (granular.runfile.RunFile): the floats
+    # finite but for NAN_MEANS, contact members within the grains and the four walls
+    ranges = {"i": (0, state.n), "j": (0, state.n + 4)} if contacts else {}
     return dict(n_grains=state.n, scalar_fields=scalars, grain_fields=grains,
                 contact_fields=contacts, wall_fields=walls, static=static,
-                host_fields={k: np.float64 for k in HOST_SCALARS})
+                host_fields={k: np.float64 for k in HOST_SCALARS},
+                may_be_nan=frozenset(NAN_MEANS), ranges=ranges)
 
 
 def solver_scalars(scene: Scene) -> dict:
@@ -324,3 +328,22 @@ def check_finite(rec: dict, step: int) -> None:
             if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
                 where = "" if a.ndim == 0 else f" (first at index {int(np.flatnonzero(~np.isfinite(a.ravel()))[0])})"
                 raise SolverError(f"loading step {step}: {group} field {name} is not finite{where}")
+
+
+def require_record(rf) -> None:
+    """Refuse a run file (granular.runfile.RunFile) that lacks what every gemlab record
+    holds: the static radii and boundary flags, one per grain, and the positions of every
+    step. RunDamageError (an InputError) names what is missing."""
+    from granular.runfile import RunDamageError
+    n = rf.n_grains
+    for name in ("r", "boundary"):
+        a = rf.static.get(name)
+        if a is None:
+            raise RunDamageError(f"{rf.path}: damaged run file: static/{name} is missing "
+                                 "(every gemlab run file has it)")
+        if np.shape(a) != (n,):
+            raise RunDamageError(f"{rf.path}: damaged run file: static/{name} has shape "
+                                 f"{np.shape(a)}, the run has {n} grains")
+    if "x" not in rf.fields.get("grains", ()):
+        raise RunDamageError(f"{rf.path}: damaged run file: grains/x is missing (every "
+                             "gemlab run file has it)")

@@ -44,6 +44,7 @@ import numpy as np
 import pandas as pd
 
 from granular.errors import InputError
+from granular.kernels import row_hashes, step_hash
 
 __all__ = [
     "FORMAT",
@@ -57,9 +58,11 @@ __all__ = [
 ]
 
 FORMAT = "gemlab-run"
-FORMAT_VERSION = 2
-#: Versions this reader opens: 1 had no ``host`` group (its wall times were scalars).
-READ_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+#: Versions this reader opens: 1 had no ``host`` group (its wall times were scalars); 2 had
+#: no checksums (one per step and field in ``index/checksums``, SHA-256 of the scene and of
+#: the static arrays) and no declared ranges of its values.
+READ_VERSIONS = (1, 2, 3)
 #: The group of what differs between two runs of the same scene on the same machine: wall
 #: times per step (``host/<name>``) and host attributes (machine, start time, resumes).
 #: It is kept apart so that `RunFile.digest` of repeated runs is the same.
@@ -70,7 +73,7 @@ HOST = "host"
 STATUSES = ("running", "complete", "failed", "interrupted")
 
 _GROUPS = ("scalars", "grains", "contacts", "walls")
-_RESERVED_ATTRS = ("format", "format_version", "n_grains")
+_RESERVED_ATTRS = ("format", "format_version", "n_grains", "checksums")
 _STATUS_DTYPE = np.dtype("S16")
 _REASON_BYTES = 1024
 _REASON_DTYPE = np.dtype(f"S{_REASON_BYTES}")
@@ -91,6 +94,29 @@ _SPACE_MARGIN = 4 * 1024 * 1024
 
 class RunIndexError(InputError, IndexError):
     """A step index outside the complete steps of a run file."""
+
+
+class RunDamageError(InputError):
+    """A run file whose data were changed after they were written: a checksum that fails,
+    a value outside what its writer declared (a NaN, an index past the grains), or
+    attributes and arrays that contradict one another. Names the dataset and the step."""
+
+
+def _sha256(arr) -> str:
+    import hashlib
+    a = np.ascontiguousarray(np.asarray(arr))
+    h = hashlib.sha256(f"{a.dtype.str}|{a.shape}|".encode())
+    h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _read_error(exc: BaseException) -> str:
+    """What h5py says of raw data it cannot read, in one short line."""
+    return f"it cannot be read: {' '.join(str(exc).split())[:160]}"
+
+
+#: The checksum of ``index/checksums`` (granular.kernels.step_hash), named in its attribute
+HASH_NAME = "gemlab-h64-1"
 
 
 # --------------------------------------------------------------------------- helpers
@@ -237,6 +263,13 @@ class RunWriter:
         Per step, fixed shape ``tail``, e.g. ``{"force": ((4, 2), np.float64)}``.
     static : dict of str to array_like
         Written once, any shape, e.g. ``{"r": radii}``.
+    may_be_nan : names of float fields whose NaN is a value; every other float field is
+        declared finite, and a reader refuses a non-finite value in it as damage.
+    ranges : dict of field name to (lower, upper): integer fields whose values lie in
+        ``[lower, upper)`` (e.g. contact indices); a reader refuses others as damage.
+    checksums : a checksum of every field of every step (``index/checksums``, written
+        before the step is counted) and the SHA-256 of the scene and of each static
+        array (default). False only for the benchmark of their cost.
 
     Raises
     ------
@@ -267,6 +300,9 @@ class RunWriter:
         static: dict,
         host_fields: dict | None = None,
         host_attrs: dict | None = None,
+        may_be_nan: tuple | set | frozenset = (),
+        ranges: dict | None = None,
+        checksums: bool = True,
     ):
         self.path = Path(path)
         n_grains = operator.index(n_grains)
@@ -300,6 +336,9 @@ class RunWriter:
                 raise ValueError(f"static {name!r}: dtype {arr.dtype} cannot be stored")
             static_arrays[_check_name(name, "static")] = arr
 
+        self._nan_ok = frozenset(may_be_nan)
+        self._ranges = {name: (int(lo), int(hi)) for name, (lo, hi) in dict(ranges or {}).items()}
+        self._checked = bool(checksums)
         self._file = None
         self._broken = False
         self._n_complete = 0
@@ -314,9 +353,13 @@ class RunWriter:
             f.attrs["format"] = FORMAT
             f.attrs["format_version"] = np.int64(FORMAT_VERSION)
             f.attrs["n_grains"] = np.int64(n_grains)
+            f.attrs["checksums"] = self._checked
             for key, value in run_attrs.items():
                 f.attrs[key] = value
-            f.create_dataset("scene", data=scene_text, dtype=h5py.string_dtype("utf-8"))
+            scene = f.create_dataset("scene", data=scene_text, dtype=h5py.string_dtype("utf-8"))
+            if self._checked:
+                scene.attrs["sha256"] = _sha256(np.frombuffer(scene_text.encode("utf-8"),
+                                                              np.uint8))
             # Written now so that their storage exists before SWMR mode.
             self._status = f.create_dataset("status", data=np.array([b"running"], _STATUS_DTYPE))
             self._reason = f.create_dataset("reason", data=np.array([b""], _REASON_DTYPE))
@@ -329,7 +372,9 @@ class RunWriter:
             self._offsets[0] = 0
             group = f.create_group("static")
             for name, arr in static_arrays.items():
-                group.create_dataset(name, data=arr)
+                d = group.create_dataset(name, data=arr)
+                if self._checked:
+                    d.attrs["sha256"] = _sha256(arr)
             self._ds = {g: {} for g in (*_GROUPS, HOST)}
             for g, fields, lead in (
                 ("scalars", self._scalars, ()),
@@ -348,6 +393,7 @@ class RunWriter:
                         name, shape=(0, *row), maxshape=(None, *row),
                         chunks=(rows, *row), dtype=dtype,
                     )
+                    self._declare(self._ds[g][name], name, dtype)
             group = f.create_group("contacts")
             for name, (tail, dtype) in self._contacts.items():
                 rows = _contact_chunk_rows(math.prod(tail) * dtype.itemsize)
@@ -355,6 +401,17 @@ class RunWriter:
                     name, shape=(0, *tail), maxshape=(None, *tail),
                     chunks=(rows, *tail), dtype=dtype,
                 )
+                self._declare(self._ds["contacts"][name], name, dtype)
+            # one checksum per step and field, in the order of the attribute "fields"
+            self._sums = None
+            if self._checked:
+                self._sum_fields = [(g, name) for g in _GROUPS for name in self._ds[g]]
+                cols = max(1, len(self._sum_fields))
+                self._sums = index.create_dataset(
+                    "checksums", shape=(0, cols), maxshape=(None, cols),
+                    chunks=(_step_chunk_rows(8 * cols), cols), dtype=np.uint64)
+                self._sums.attrs["fields"] = " ".join(f"{g}/{n}" for g, n in self._sum_fields)
+                self._sums.attrs["hash"] = HASH_NAME
             f.flush()
             f.swmr_mode = True
             os.replace(part, self.path)
@@ -363,6 +420,15 @@ class RunWriter:
             self._file = None
             part.unlink(missing_ok=True)
             raise
+
+    def _declare(self, ds, name: str, dtype: np.dtype) -> None:
+        """What a reader may expect of the dataset's values: finite, within a range."""
+        if not self._checked:
+            return
+        if dtype.kind in "fc" and name not in self._nan_ok:
+            ds.attrs["finite"] = True
+        if name in self._ranges and dtype.kind in "iu":
+            ds.attrs["lower"], ds.attrs["upper"] = (np.int64(v) for v in self._ranges[name])
 
     # -- properties
 
@@ -448,8 +514,12 @@ class RunWriter:
             )
         self._check_space(data)
         k = self._n_complete
+        sums = None
+        if self._sums is not None:
+            sums = np.array([step_hash(data[g][name])[0] for g, name in self._sum_fields]
+                            or [0], dtype=np.uint64)
         try:
-            return self._write_inplace(k, data)
+            return self._write_inplace(k, data, sums)
         except (OSError, RuntimeError) as exc:
             # HDF5 reports a failed write() (full disk, quota, read-only file system) as
             # RuntimeError or OSError; after it the library cannot be trusted with this
@@ -472,7 +542,7 @@ class RunWriter:
             raise OSError(errno.ENOSPC, f"No space left on device ({free} bytes free, a step "
                                         f"needs about {need})")
 
-    def _write_inplace(self, k: int, data: dict) -> int:
+    def _write_inplace(self, k: int, data: dict, sums=None) -> int:
         n_contacts = next((a.shape[0] for a in data["contacts"].values()), 0)
         # 1. The data, at positions derived from the complete steps only (a write cut
         #    short by an error is overwritten by the next step).  Datasets only grow:
@@ -491,10 +561,15 @@ class RunWriter:
             if n_contacts:
                 ds[start:stop] = arr
         self._file.flush()
-        # 2. The end of the step's contact rows.
+        # 2. The end of the step's contact rows, and the step's checksums.
         if self._offsets.shape[0] < k + 2:
             self._offsets.resize(k + 2, axis=0)
         self._offsets[k + 1] = stop
+        if sums is not None:
+            if self._sums.shape[0] < k + 1:
+                self._sums.resize(k + 1, axis=0)
+            self._sums[k] = sums
+            self._sums.flush()
         self._offsets.flush()
         # 3. Last, the counter that makes the step complete.
         self._counter[0] = k + 1
@@ -759,13 +834,28 @@ class RunFile:
             )
         self.format_version = version
 
+    def _damage(self, where: str, why: str) -> RunDamageError:
+        return RunDamageError(f"{self.path}: damaged run file: {where}: {why}")
+
+    def _get(self, ds, sel, where: str):
+        """ds[sel], a checksum failure named as damage of `where`."""
+        try:
+            return ds[sel]
+        except OSError as exc:
+            raise self._damage(where, _read_error(exc)) from None
+
     def _read(self, clean: bool) -> None:
         f = self._file
         # The counter first: everything it counts was on disk before it was written.
         counter = f["index/n_complete"]
-        n = int(counter[0])
+        n = int(self._get(counter, 0, "index/n_complete"))
         if n < 0:
             raise InputError(f"{self.path}: corrupted run file (n_complete = {n})")
+        self.status = _decode(self._get(f["status"], 0, "status"))
+        # NOTE: only a writer killed while it ran (status running, never closed) may leave
+        # datasets or offsets short of its counter; in any other file that is damage
+        settled = clean or self.status != "running"
+        n_counted = n
         self._ds = {}
         groups = (*_GROUPS, HOST) if HOST in f else _GROUPS
         for g in groups:
@@ -778,10 +868,23 @@ class RunFile:
         offsets_ds = f["index/contact_offsets"]
         if not clean:
             offsets_ds.refresh()
+        self.n_grains = int(np.asarray(f.attrs["n_grains"]).item())
+        for name, ds in self._ds["grains"].items():
+            if ds.ndim < 2 or ds.shape[1] != self.n_grains:
+                held = ds.shape[1] if ds.ndim >= 2 else "no"
+                raise self._damage(f"grains/{name}", f"it holds {held} grains, the attribute "
+                                   f"n_grains says {self.n_grains}")
         for g in ("scalars", "grains", "walls", HOST):
-            for ds in self._ds.get(g, {}).values():
+            for name, ds in self._ds.get(g, {}).items():
+                if settled and ds.shape[0] < n_counted:
+                    raise self._damage(f"{g}/{name}", f"{ds.shape[0]} steps, the index counts "
+                                       f"{n_counted} complete")
                 n = min(n, ds.shape[0])
-        offsets = np.asarray(offsets_ds[: n + 1], dtype=np.int64)
+        offsets = np.asarray(self._get(offsets_ds, slice(0, n + 1), "index/contact_offsets"),
+                             dtype=np.int64)
+        if settled and offsets.shape[0] < n_counted + 1:
+            raise self._damage("index/contact_offsets", f"{offsets.shape[0]} entries, the index "
+                               f"counts {n_counted} complete steps")
         n = min(n, offsets.shape[0] - 1)
         # The longest prefix of steps whose contact rows exist.
         rows = min((ds.shape[0] for ds in self._ds["contacts"].values()), default=None)
@@ -792,8 +895,16 @@ class RunFile:
         if rows is not None:
             good &= offsets <= rows
         bad = np.flatnonzero(~good)
+        if bad.size and settled:
+            k = int(bad[0])
+            raise self._damage("index/contact_offsets", f"entry {k} ({int(offsets[k])}) does "
+                               "not follow from the entries before it and the contact rows "
+                               f"stored (step {max(k - 1, 0)})")
         if bad.size:
             n = min(n, int(bad[0]) - 1)
+        self._sum_col, self._sums, self._last_step_rows = {}, None, None
+        if bool(f.attrs.get("checksums", False)):
+            n = self._read_checksums(n, n_counted, settled, clean)
         if n < 0:
             raise InputError(f"{self.path}: corrupted run file (inconsistent contact offsets)")
         self.n_steps = n
@@ -801,27 +912,75 @@ class RunFile:
         if not clean:
             self._check_data_on_disk()
 
-        self.status = _decode(f["status"][0])
-        self.reason = _decode(f["reason"][0])
+        self.reason = _decode(self._get(f["reason"], 0, "reason"))
         if self.status not in STATUSES:
             raise InputError(f"{self.path}: corrupted run file (status {self.status!r})")
-        self.n_grains = int(np.asarray(f.attrs["n_grains"]).item())
         self.attrs = {
             key: (value.item() if isinstance(value, np.generic) else value)
             for key, value in f.attrs.items()
             if key not in _RESERVED_ATTRS
         }
         self.scene_text = f["scene"].asstr()[()]
-        self.static = {name: ds[()] for name, ds in f["static"].items()}
+        self.checksums = bool(f.attrs.get("checksums", False))
+        if self.checksums:  # format 3: every checksum must be there
+            for where, ds in (("scene", f["scene"]), *((f"static/{k}", d)
+                                                       for k, d in f["static"].items())):
+                if "sha256" not in ds.attrs:
+                    raise self._damage(where, "its SHA-256 is missing")
+        want = f["scene"].attrs.get("sha256")
+        if want is not None and _sha256(np.frombuffer(self.scene_text.encode("utf-8"),
+                                                      np.uint8)) != _decode(want):
+            raise self._damage("scene", "the scene text does not match its SHA-256")
+        self.static = {}
+        for name, ds in f["static"].items():
+            arr = self._get(ds, (), f"static/{name}")
+            want = ds.attrs.get("sha256")
+            if want is not None and _sha256(arr) != _decode(want):
+                raise self._damage(f"static/{name}", "it does not match its SHA-256")
+            self.static[name] = arr
+        # what each dataset's writer declared of its values (files of format 3)
+        self._checks = {}
+        for g, datasets in self._ds.items():
+            for name, ds in datasets.items():
+                a = ds.attrs
+                finite = bool(a.get("finite", False))
+                rng = (int(a["lower"]), int(a["upper"])) if "lower" in a and "upper" in a \
+                    else None
+                if finite or rng:
+                    self._checks[(g, name)] = (finite, rng)
         self.host = ({key: (v.item() if isinstance(v, np.generic) else v)
                       for key, v in f[HOST].attrs.items()} if HOST in f else {})
         self.fields = {g: list(self._ds[g]) for g in self._ds}
         columns = {"step": np.arange(n, dtype=np.int64)}
-        for name, ds in self._ds["scalars"].items():
-            columns[name] = ds[:n]
-        for name, ds in self._ds.get(HOST, {}).items():
-            columns[name] = ds[:n]
+        for g in ("scalars", HOST):
+            for name, ds in self._ds.get(g, {}).items():
+                columns[name] = self._rows(g, name, 0, n)
         self.steps = pd.DataFrame(columns, index=pd.RangeIndex(n))
+
+    def _read_checksums(self, n: int, n_counted: int, settled: bool, clean: bool) -> int:
+        """Read index/checksums (one per complete step and field); returns the steps they
+        cover (n, or fewer for a killed writer's file)."""
+        f = self._file
+        if "index/checksums" not in f:
+            raise self._damage("index/checksums", "missing (the file says it has checksums)")
+        ds = f["index/checksums"]
+        if not clean:
+            ds.refresh()
+        if _decode(ds.attrs.get("hash", b"")) != HASH_NAME:
+            raise self._damage("index/checksums", f"checksums of an unknown kind "
+                               f"{_decode(ds.attrs.get('hash', b''))!r}")
+        names = _decode(ds.attrs.get("fields", b"")).split()
+        self._sum_col = {tuple(name.split("/", 1)): k for k, name in enumerate(names)}
+        for g in _GROUPS:
+            for name in self._ds[g]:
+                if (g, name) not in self._sum_col:
+                    raise self._damage(f"{g}/{name}", "its checksums are missing")
+        if settled and ds.shape[0] < n_counted:
+            raise self._damage("index/checksums", f"{ds.shape[0]} steps, the index counts "
+                               f"{n_counted} complete")
+        n = min(n, ds.shape[0])
+        self._sums = np.asarray(self._get(ds, slice(0, n), "index/checksums"), np.uint64)
+        return n
 
     def _check_data_on_disk(self) -> None:
         """Raise InputError if data of a complete step lies past the end of the file.
@@ -836,6 +995,8 @@ class RunFile:
         f, size = self._file, os.path.getsize(self.path)
         n_rows = int(self.contact_offsets[-1])
         chunked = [("index/contact_offsets", f["index/contact_offsets"], self.n_steps + 1)]
+        chunked += [(where, f[where], 1) for where in ("status", "reason", "index/n_complete")
+                    if f[where].chunks is not None]
         for g, datasets in self._ds.items():
             needed = n_rows if g == "contacts" else self.n_steps
             chunked += [(f"{g}/{name}", ds, needed) for name, ds in datasets.items()]
@@ -900,7 +1061,134 @@ class RunFile:
                 f"{self.path}: step {k_in} out of range (the run has {self.n_steps} complete steps)"
             )
         lo, hi = int(self.contact_offsets[k]), int(self.contact_offsets[k + 1])
-        return _step_data(self._ds, k, lo, hi)
+        out = {}
+        for g in _GROUPS:
+            a, b = (lo, hi) if g == "contacts" else (k, k + 1)
+            out[g] = {name: (v if g == "contacts" else v[0])
+                      for name in self._ds[g] for v in [self._rows(g, name, a, b)]}
+        return out
+
+    def _step_of_row(self, g: str, row: int) -> int:
+        """The step that row `row` of a dataset of group g belongs to."""
+        if g != "contacts":
+            return row
+        return int(np.searchsorted(self.contact_offsets, row, side="right")) - 1
+
+    def _rows(self, g: str, name: str, a: int, b: int) -> np.ndarray:
+        """Rows a:b of dataset g/name, checked: its checksum, and what its writer declared
+        of its values (finite, within a range). Damage raises RunDamageError naming the
+        dataset and the step."""
+        arr = self._read_raw(g, name, a, b)
+        self._check_rows(g, name, arr, a, b)
+        return arr
+
+    def _read_raw(self, g: str, name: str, a: int, b: int) -> np.ndarray:
+        ds = self._ds[g][name]
+        try:
+            return ds[a:b]
+        except OSError as exc:
+            # the rows of the first chunk that fails (of the stored rows), to name its steps
+            stored = int(self.contact_offsets[-1]) if g == "contacts" else self.n_steps
+            lo, hi = a, max(a, b - 1)
+            step = max(1, ds.chunks[0] if ds.chunks else 1)
+            for r0 in range(a - a % step, b, step):
+                try:
+                    ds[max(r0, a):min(r0 + step, b)]
+                except OSError:
+                    lo, hi = r0, max(r0, min(r0 + step, stored) - 1)
+                    break
+            s0, s1 = self._step_of_row(g, lo), self._step_of_row(g, hi)
+            where = f"step {s0}" if s0 == s1 else f"steps {s0} to {s1} (one chunk)"
+            raise self._damage(f"{g}/{name}", f"{where}: {_read_error(exc)}") from None
+
+    def _check_rows(self, g: str, name: str, arr: np.ndarray, a: int, b: int) -> None:
+        finite, rng = self._checks.get((g, name), (False, None))
+        col = self._sum_col.get((g, name))
+        if col is not None:
+            self._check_sums(g, name, arr, a, b, col, finite)
+        elif finite and arr.size and not np.isfinite(np.add.reduce(arr, axis=None)):
+            first = np.argwhere(~np.isfinite(arr))[0]
+            raise self._damage(f"{g}/{name}", f"step {self._step_of_row(g, a + int(first[0]))}"
+                               f": value {arr[tuple(first)].item()!r} is not finite")
+        if rng is not None and arr.size and not (arr.min() >= rng[0] and arr.max() < rng[1]):
+            first = np.argwhere((arr < rng[0]) | (arr >= rng[1]))[0]
+            raise self._damage(f"{g}/{name}", f"step {self._step_of_row(g, a + int(first[0]))}"
+                               f": value {arr[tuple(first)].item()!r} is outside "
+                               f"[{rng[0]}, {rng[1]})")
+
+    def _one_step(self, a: int, b: int) -> int | None:
+        """The step whose contact rows are exactly a:b, if any (the usual read)."""
+        k = self._last_step_rows
+        off = self.contact_offsets
+        if k is None or not (k < len(off) - 1 and off[k] == a and off[k + 1] == b):
+            k = int(np.searchsorted(off, a, side="right")) - 1
+            if not (0 <= k < len(off) - 1 and off[k] == a and off[k + 1] == b):
+                return None
+            self._last_step_rows = k
+        return k
+
+    def _check_sums(self, g, name, arr, a, b, col, finite) -> None:
+        """Each complete step within rows a:b of g/name against its stored checksum, and
+        its floats finite where so declared: RunDamageError naming the step otherwise."""
+        where = f"{g}/{name}"
+        single = g != "contacts" and b == a + 1
+        if single or (g == "contacts" and self._one_step(a, b) is not None):
+            k = a if single else self._one_step(a, b)
+            h, bv = step_hash(arr[0] if single else arr, finite)
+            if h != int(self._sums[k, col]):
+                raise self._damage(where, f"step {k}: the data do not match their checksum "
+                                   "in index/checksums (one of the two was changed after it "
+                                   "was written)")
+            if bv < 0:
+                return
+        if g != "contacts":
+            got, nonfinite = row_hashes(arr, finite)
+            steps = np.arange(a, b)
+            bad = np.flatnonzero(got != self._sums[a:b, col])
+            bad_value = np.flatnonzero(nonfinite)
+        else:
+            off = self.contact_offsets
+            s0 = int(np.searchsorted(off, a, side="left"))
+            s1 = int(np.searchsorted(off, b, side="right")) - 1
+            steps = np.arange(s0, s1)
+            got = np.zeros(len(steps), np.uint64)
+            nonfinite = np.zeros(len(steps), bool)
+            for r, s in enumerate(steps):
+                h, bv = step_hash(arr[off[s] - a:off[s + 1] - a], finite)
+                got[r], nonfinite[r] = h, bv >= 0
+            bad = np.flatnonzero(got != self._sums[s0:s1, col])
+            bad_value = np.flatnonzero(nonfinite)
+        if bad.size:
+            raise self._damage(where, f"step {int(steps[bad[0]])}: the data do not match "
+                               "their checksum in index/checksums (one of the two was "
+                               "changed after it was written)")
+        if bad_value.size:
+            s = int(steps[bad_value[0]])
+            lo, hi = (s - a, s - a + 1) if g != "contacts" else \
+                (int(self.contact_offsets[s]) - a, int(self.contact_offsets[s + 1]) - a)
+            part = arr[lo:hi]
+            first = np.argwhere(~np.isfinite(part))[0]
+            raise self._damage(where, f"step {s}: value {part[tuple(first)].item()!r} is not "
+                               "finite")
+
+    def verify(self, progress=None) -> dict:
+        """Read every complete step of every dataset, checking it (see `_rows`); returns
+        counts: {"steps", "datasets", "values", "checksums"} (checksums: whether the file
+        has them, format 3). Raises RunDamageError at the first damage."""
+        self._require_open()
+        rows = int(self.contact_offsets[-1])
+        values = 0
+        names = [(g, name) for g in self._ds for name in self._ds[g]]
+        for k in range(self.n_steps):
+            data = self.step(k)
+            values += sum(np.size(v) for grp in data.values() for v in grp.values())
+            if progress is not None:
+                progress(k + 1, self.n_steps)
+        for name in self._ds.get(HOST, {}):
+            self._rows(HOST, name, 0, self.n_steps)
+        return {"steps": self.n_steps, "datasets": len(names) + len(self.static) + 4,
+                "values": values, "contact_rows": rows,
+                "checksums": self.checksums}
 
     def field(self, group: str, name: str) -> np.ndarray:
         """One field over all complete steps.
@@ -931,7 +1219,7 @@ class RunFile:
                 f"{self.path}: no {group} field {name!r} (fields: {sorted(self._ds[group])})"
             )
         stop = int(self.contact_offsets[-1]) if group == "contacts" else self.n_steps
-        return self._ds[group][name][:stop]
+        return self._rows(group, name, 0, stop)
 
     def digest(self) -> str:
         """SHA-256 of everything the run file holds outside the ``host`` group, as
@@ -962,7 +1250,7 @@ class RunFile:
         for g in _GROUPS:
             stop = rows if g == "contacts" else self.n_steps
             for name in sorted(self._ds[g]):
-                add(f"{g}/{name}", self._ds[g][name][:stop])
+                add(f"{g}/{name}", self._rows(g, name, 0, stop))
         return "sha256:" + h.hexdigest()
 
     def close(self) -> None:

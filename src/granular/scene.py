@@ -9,6 +9,7 @@ stiffnesses [dyn/cm], 2D stresses [dyn/cm]; compression positive.
 """
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -43,6 +44,11 @@ class _Table:
         self.taken.add(key)
         if key not in self.data:
             if default is _MISSING:
+                # a misspelling of the required key is named as what it is
+                near = difflib.get_close_matches(key, [k for k in self.data
+                                                       if k not in self.taken], 1, 0.75)
+                if near:
+                    self.fail(near[0], f"unknown key (did you mean \"{key}\"?)")
                 self.fail(key, "missing required field")
             return default
         v = self.data[key]
@@ -98,7 +104,9 @@ class _Table:
     def done(self):
         extra = sorted(set(self.data) - self.taken)
         if extra:
-            self.fail(extra[0], "unknown key")
+            near = difflib.get_close_matches(extra[0], sorted(self.taken), 1, 0.6)
+            self.fail(extra[0], "unknown key" + (f" (did you mean \"{near[0]}\"?)" if near
+                                                 else ""))
 
 
 def _show(v):
@@ -404,7 +412,7 @@ def load_scene(path) -> Scene:
     except OSError as e:
         raise InputError(f"{p}: cannot read scene file ({e.strerror})") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # NOTE: a byte-order mark (some editors write one) is read past
     except UnicodeDecodeError as e:
         raise InputError(f"{p}: not UTF-8 text (byte {e.start})") from None
     return parse_scene(text, src=str(p), base=p.parent, path=p)
@@ -413,6 +421,14 @@ def load_scene(path) -> Scene:
 def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
                 path: Path | None = None) -> Scene:
     """Validate scene TOML text; see docs/scene.md for every field."""
+    try:
+        return _parse_scene(text.removeprefix("\ufeff"), src, base, path)
+    except RecursionError:
+        raise InputError(f"{src}: arrays or tables nested too deep to read (a scene's "
+                         "values are numbers, strings, short lists and tables)") from None
+
+
+def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> Scene:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -491,6 +507,7 @@ def _specimen(t: _Table, base) -> Specimen:
         if base is not None and not f.is_absolute():
             f = base / f
         k = t.get("from_step", int, -1)
+        _no_generator(t, "from_run")
         t.done()
         return Specimen(None, from_run=f, from_step=k)
     if t.has("packing"):
@@ -498,6 +515,7 @@ def _specimen(t: _Table, base) -> Specimen:
         if base is not None and not f.is_absolute():
             f = base / f
         bd = t.get("boundary_disc_diameter", float, None)
+        _no_generator(t, "packing")
         t.done()
         return Specimen(None, packing=f, boundary_disc_diameter=bd)
     gen = t.get("generator", str)
@@ -529,6 +547,24 @@ def _specimen(t: _Table, base) -> Specimen:
     return Specimen(gen, n, d, sf, aspect, seed, None, bd, numbering=numbering)
 
 
+def _no_generator(t: _Table, given: str) -> None:
+    """A specimen given by a file takes none of the generator's keys: say so, rather than
+    call them unknown."""
+    if given == "from_run" and t.has("packing"):
+        t.fail("packing", f"the specimen is given by from_run = \"{t.data[given]}\"; give "
+                          "from_run or packing, not both")
+    gen = [k for k in GENERATOR_KEYS if t.has(k)]
+    if gen:
+        one = len(gen) == 1
+        t.fail(gen[0], f"the specimen is given by {given} = \"{t.data[given]}\"; a specimen "
+                       f"is either a file or generated, and {', '.join(gen)} "
+                       f"{'is' if one else 'are'} the generator's (remove "
+                       f"{'it' if one else 'them'}, or {given})")
+
+
+#: the keys of a generated specimen (`_specimen`)
+GENERATOR_KEYS = ("generator", "n_discs", "diameters", "solid_fraction", "aspect", "seed",
+                  "numbering")
 NUMBERINGS = ("placement", "cells")  # of a generated packing's discs (Specimen)
 
 

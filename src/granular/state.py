@@ -279,6 +279,8 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
     except InputError as e:
         raise InputError(f"{src}: specimen.from_run: {e}") from None
     with rf:
+        from granular.record import require_record
+        require_record(rf)
         if rf.n_steps == 0:
             raise InputError(f"{src}: specimen.from_run: {path} has no complete step")
         data = rf.step(k)

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from granular.errors import InputError
-from granular.runfile import FORMAT, FORMAT_VERSION, RunIndexError, RunWriter, open_run
+from granular.runfile import (FORMAT, FORMAT_VERSION, RunDamageError, RunIndexError, RunWriter,
+                              open_run)
 
 # Deterministic content of step k, shared by the in-process tests and the killed writer.
 STEP_SOURCE = textwrap.dedent(
@@ -329,18 +330,21 @@ def test_format_without_datasets(tmp_path):
         open_run(path)
 
 
-def test_counter_beyond_data_is_not_trusted(tmp_path):
+def test_counter_beyond_data_is_damage(tmp_path):
+    """A counter or offsets that contradict the data of a file its writer closed are
+    damage, refused naming the dataset; never a silently shorter run (issue 24). (Only a
+    writer killed while it ran may leave a counter ahead of nothing: it writes it last.)"""
     path = tmp_path / "run.h5"
     write_run(path, 4)
     with h5py.File(path, "a") as f:
         f["index/n_complete"][0] = 10
-    with open_run(path) as run:
-        assert run.n_steps == 4
+    with pytest.raises(RunDamageError, match=r"scalars/\w+: 4 steps, the index counts 10"):
+        open_run(path)
+    write_run(path, 4)
     with h5py.File(path, "a") as f:
         f["index/contact_offsets"][3] = -1  # as if the step-3 entry never reached the disk
-    with open_run(path) as run:
-        assert run.n_steps == 2
-        assert_step_equal(run, 1)
+    with pytest.raises(RunDamageError, match=r"index/contact_offsets: entry 3 \(-1\)"):
+        open_run(path)
 
 
 @pytest.mark.parametrize("fraction", [0.1, 0.5, 0.9, 0.99])

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from gemlab.api import run
-from granular.runfile import open_run
+from granular.runfile import RunDamageError, open_run
 from granular.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -70,5 +70,15 @@ def test_digest_sees_a_change_of_one_bit(tmp_path):
     with h5py.File(a, "a") as h:
         x = h["grains/x"]
         x[1, 3, 0] = np.nextafter(x[1, 3, 0], np.inf)
+    # the step's checksum sees it first (issue 24): refused, naming the dataset and step
+    with pytest.raises(RunDamageError, match=r"grains/x: step 1: the data do not match"):
+        with open_run(a) as ra:
+            ra.step(1)
+    # a change forged with its checksum: the digest still sees it
+    from granular.kernels import step_hash
+    with h5py.File(a, "a") as h:
+        sums = h["index/checksums"]
+        col = sums.attrs["fields"].split().index("grains/x")
+        sums[1, col] = np.uint64(step_hash(h["grains/x"][1])[0])
     with open_run(a) as ra:
         assert ra.digest() != d0

@@ -1,0 +1,166 @@
+"""Run files changed after they were written are refused, naming the dataset and the step:
+a flipped bit in the data or the index, a NaN or an out-of-range index written with h5py,
+attributes that contradict the arrays, a missing static array (issue 24, part 4). Every
+reader refuses with exit 2 and one line, and leaves nothing behind: `info --verify`,
+`export`, `report`, `run --from`.
+
+The damage is made with h5py or by flipping a byte of a dataset's stored chunk, whose
+place in the file h5py gives; the good file passes every reader.
+"""
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from granular.kernels import row_hashes, step_hash
+from granular.runfile import RunDamageError, open_run
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    d = tmp_path_factory.mktemp("damage")
+    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
+    text = text.replace("n_discs = 400 ", "n_discs = 40 ").replace("cycles = 4 }", "cycles = 1 }")
+    scene = d / "c.toml"
+    scene.write_text(text)
+    good = d / "c.h5"
+    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(scene), "--out", str(good),
+                          "--quiet"], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    return scene, good
+
+
+def flip_byte(path: Path, dataset: str, byte: int) -> None:
+    """Flip one bit of the byte at `byte` of the dataset's first stored chunk."""
+    with h5py.File(path, "r") as f:
+        info = f[dataset].id.get_chunk_info(0)
+    assert byte < info.size
+    with open(path, "r+b") as fh:
+        fh.seek(info.byte_offset + byte)
+        b = fh.read(1)
+        fh.seek(info.byte_offset + byte)
+        fh.write(bytes([b[0] ^ 0x10]))
+
+
+def with_h5py(change):
+    def damage(path: Path, n: int):
+        with h5py.File(path, "r+") as f:
+            change(f, n)
+    return damage
+
+
+def row_of(f, step: int) -> int:
+    return int(f["index/contact_offsets"][step]) + 2
+
+
+DAMAGE = {
+    # name: (how, the words the message must hold)
+    "bit in grains/x": (lambda p, n: flip_byte(p, "grains/x", 3 * 16 * n + 8 * 5 + 3),
+                        ["grains/x", "step 3", "checksum"]),
+    "bit in contacts/fn": (lambda p, n: flip_byte(p, "contacts/fn", 8 * 17 + 6),
+                           ["contacts/fn", "step 0", "checksum"]),
+    "bit in scalars/p": (lambda p, n: flip_byte(p, "scalars/p", 8 * 9 + 1),
+                         ["scalars/p", "step 9", "checksum"]),
+    "bit in index/checksums": (lambda p, n: flip_byte(p, "index/checksums", 8 * 3 + 2),
+                               ["step 0", "checksum"]),
+    "bit in index/contact_offsets": (lambda p, n: flip_byte(p, "index/contact_offsets", 8 * 6 + 1),
+                                     ["index/contact_offsets"]),
+    "NaN written in grains/x": (with_h5py(lambda f, n: f["grains/x"].__setitem__((7, 3, 0), np.nan)),
+                                ["grains/x", "step 7"]),
+    "contact index past the grains": (with_h5py(lambda f, n: f["contacts/j"].__setitem__(row_of(f, 2), 10 ** 6)),
+                                      ["contacts/j", "step 2"]),
+    "n_grains contradicts the arrays": (with_h5py(lambda f, n: f.attrs.__setitem__("n_grains", np.int64(n - 1))),
+                                        ["grains/", "n_grains"]),
+    "radius changed": (with_h5py(lambda f, n: f["static/r"].__setitem__(3, f["static/r"][3] * 1.0000001)),
+                       ["static/r", "SHA-256"]),
+    "radii removed": (with_h5py(lambda f, n: f["static"].__delitem__("r")), ["static/r", "missing"]),
+    "counter beyond the data": (with_h5py(lambda f, n: f["index/n_complete"].__setitem__(0, 10 ** 3)),
+                                ["the index counts 1000"]),
+    "offset entry changed": (with_h5py(lambda f, n: f["index/contact_offsets"].__setitem__(4, 10 ** 7)),
+                             ["index/contact_offsets", "entry 4"]),
+}
+
+
+class Res:
+    def __init__(self, code, out, err):
+        self.returncode, self.stdout, self.stderr = code, out, err
+
+
+def gemlab(*args):
+    """The command in this process (the numba cache is warm): exit status and output."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from gemlab.cli import main
+    err, out = io.StringIO(), io.StringIO()
+    with redirect_stderr(err), redirect_stdout(out):
+        code = main([str(a) for a in args])
+    return Res(code, out.getvalue(), err.getvalue())
+
+
+def test_the_good_file_passes_every_reader(made, tmp_path):
+    scene, good = made
+    res = gemlab("info", good, "--verify", "--quiet")
+    assert res.returncode == 0 and "verified, complete" in res.stdout, res.stderr
+    with open_run(good) as rf:
+        n = rf.verify()
+        assert n["checksums"] and n["steps"] == rf.n_steps == 45
+    assert gemlab("export", good, "--vtk", tmp_path / "vtk").returncode == 0
+    assert gemlab("report", good, "--out", tmp_path / "rep").returncode == 0
+    res = gemlab("run", scene, "--from", good, "--out", tmp_path / "from.h5", "--quiet")
+    assert res.returncode == 0, res.stderr
+
+
+@pytest.mark.parametrize("kind", list(DAMAGE))
+def test_damage_is_refused_by_every_reader_naming_it(made, tmp_path, kind):
+    scene, good = made
+    bad = tmp_path / "bad.h5"
+    shutil.copy(good, bad)
+    with open_run(good) as rf:
+        n = rf.n_grains
+    how, words = DAMAGE[kind]
+    how(bad, n)
+    readers = {"info --verify": ["info", bad, "--verify", "--quiet"],
+               "export": ["export", bad, "--vtk", tmp_path / "vtk"],
+               "report": ["report", bad, "--out", tmp_path / "rep"],
+               # --from reads its last step: damage there or in what every step shares
+               "run --from": ["run", scene, "--from", bad, "--out", tmp_path / "from.h5"]}
+    for name, argv in readers.items():
+        res = gemlab(*argv)
+        if name == "run --from" and res.returncode == 0:
+            # the damage is in a step --from does not read: refused by the others
+            assert kind in ("bit in grains/x", "bit in contacts/fn", "bit in scalars/p",
+                            "NaN written in grains/x", "contact index past the grains",
+                            "bit in index/checksums"), kind
+            (tmp_path / "from.h5").unlink()
+            continue
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1, (name, res.stderr)
+        assert "damaged run file" in lines[0], (name, lines[0])
+        for w in words:
+            assert w in lines[0], (name, w, lines[0])
+    assert not (tmp_path / "vtk").exists() and not (tmp_path / "rep").exists()
+    assert not (tmp_path / "from.h5").exists()
+
+
+def test_checksums_see_every_single_bit(made):
+    """The checksum of a step changes for every single flipped bit of its data (each lane
+    of the hash is a chain of bijections), here every bit of 64 random words."""
+    with open_run(made[1]) as rf:
+        x = np.ascontiguousarray(rf.step(5)["grains"]["x"])
+    h0 = step_hash(x)[0]
+    words = x.reshape(-1).view(np.uint64)
+    rng = np.random.default_rng(7)
+    for w in rng.choice(words.size, 64, replace=False):
+        for bit in range(64):
+            y = words.copy()
+            y[w] ^= np.uint64(1) << np.uint64(bit)
+            assert step_hash(y.view(np.float64).reshape(x.shape))[0] != h0
+    rows, _ = row_hashes(np.stack([x, x]))
+    assert int(rows[0]) == int(rows[1]) == h0
