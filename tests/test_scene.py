@@ -4,6 +4,9 @@ import pytest
 from granular.errors import InputError
 from granular.protocols import count_steps, programme
 from granular.scene import load_scene, parse_scene
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
 
 GOOD = """
 [specimen]
@@ -87,3 +90,33 @@ def test_walls_that_overlap_are_rejected(tmp_path):
     pk = Packing(np.array([[0.5, 0.5]]), np.array([0.3]), np.zeros(1, bool), (1.0, 1.0, 0.0, 2.0))
     with pytest.raises(InputError, match="walls overlap"):
         initial_state(s, pk)
+
+
+def _bad(text, tmp_path, raw=None):
+    f = tmp_path / "s.toml"
+    if raw is not None:
+        f.write_bytes(raw)
+    else:
+        f.write_text(text)
+    with pytest.raises(InputError) as e:
+        load_scene(f)
+    return str(e.value)
+
+
+def test_messages_name_the_mistake_as_made(tmp_path):
+    """Issue 24, part 7: a misspelt key is named with the key meant (a required one too,
+    not reported as missing); a packing beside the generator's keys says which is which; a
+    byte-order mark is read past; arrays nested without end are refused in one line."""
+    base = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
+    msg = _bad(base.replace("n_discs =", "n_disc =", 1), tmp_path)
+    assert "specimen.n_disc: unknown key (did you mean \"n_discs\"?)" in msg
+    msg = _bad(base.replace("[output]", "[output]\neveryy = 2", 1) if "[output]" in base
+               else base + "\n[output]\neveryy = 2\n", tmp_path)
+    assert "output.everyy: unknown key (did you mean \"every\"?)" in msg
+    msg = _bad(base.replace("[specimen]", "[specimen]\npacking = \"p.csv\"", 1), tmp_path)
+    assert "is given by packing" in msg and "generator's" in msg and "unknown key" not in msg
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + base.encode())
+    assert load_scene(f).name == "isotropic_paper"
+    msg = _bad(None, tmp_path, raw=("x = " + "[" * 2000 + "]" * 2000 + "\n" + base).encode())
+    assert "nested too deep" in msg

@@ -276,7 +276,25 @@ class GEMSolver:
             raise Diverged(
                 f"loading step {state.step + 1}: the release diverged after {total} "
                 f"iterations: grain {i} overlaps {other} by {share:.3g} of the "
-                f"smaller radius (alpha = {alpha:g}; lower solver.alpha)")
+                f"smaller radius ({self._divergence_advice(state, step, alpha)})")
+
+    def _divergence_advice(self, state: State, step: LoadStep, alpha: float) -> str:
+        """What to change after a divergence, from what was measured.
+
+        NOTE: an equilibrium at a boundary stress sigma [dyn/cm] presses a contact by about
+        sigma d (d the mean diameter: exact for a square lattice of equal discs), an
+        overlap sigma d / kn, which is 2 sigma / kn of a radius. When that alone reaches
+        half of OVERLAP_MAX, no alpha can help: the load is beyond the stiffness."""
+        sigma = float(np.max(np.abs(step.target[step.stress_mode]), initial=0.0))
+        kn = float(law_table(self.scene, step.friction)[0, 0])
+        need = 2.0 * sigma / kn if kn > 0 else np.inf
+        if need >= 0.5 * OVERLAP_MAX:
+            return (f"the load is beyond the stiffness: a boundary stress of {sigma:.4g} "
+                    f"dyn/cm on contacts of kn = {kn:.4g} dyn/cm needs overlaps of about "
+                    f"2 sigma / kn = {need:.3g} of a radius, where {OVERLAP_MAX:g} is the "
+                    "most any equilibrium has; raise kn or lower the load, not alpha")
+        return (f"alpha = {alpha:g}; the stage's boundary stress {sigma:.4g} dyn/cm needs "
+                f"overlaps of only about {need:.2g} of a radius: lower solver.alpha")
 
     def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
                  cases):

@@ -250,15 +250,20 @@ def _append(writer, out, rec, step_no) -> int:
                            "recorded before it stay readable", broken=writer.broken) from None
 
 
-def _os_reason(e: OSError) -> str:
+def _os_reason(e: BaseException) -> str:
     import errno
-    text = " ".join((e.strerror or str(e)).split())
+    import re
+    text = " ".join((getattr(e, "strerror", None) or str(e)).split())
     if len(text) > 200:
         text = text[:197] + "..."
-    if getattr(e, "errno", None) in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
-        return f"the disk is full: {os.strerror(e.errno)}"
-    if getattr(e, "errno", None) in (errno.EROFS, errno.EACCES, errno.EPERM):
-        return f"the file became read-only: {os.strerror(e.errno)}"
+    code = getattr(e, "errno", None)
+    if not code:  # HDF5's own text of a failed write(): "... errno = 27, error message ..."
+        m = re.search(r"errno = (\d+)", str(e))
+        code = int(m.group(1)) if m else None
+    if code in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+        return f"the disk is full: {os.strerror(code)}"
+    if code in (errno.EROFS, errno.EACCES, errno.EPERM):
+        return f"the file became read-only: {os.strerror(code)}"
     return text
 
 
@@ -339,13 +344,27 @@ def _reopen(scene, out: Path, steps):
                                               f"(loading step {done})")
         tmp = out.with_name(out.name + ".resume-tmp")
         decl["static"] = static
-        writer = RunWriter(tmp, scene_text=rf.scene_text, attrs=dict(rf.attrs),
-                           host_attrs=host, **decl)
+
+        def refused(e, broken=False):
+            return RunFileError(f"{out}: --resume cannot copy its {n} complete steps to "
+                                f"{tmp.name} beside it ({_os_reason(e)}); the run file is "
+                                "as it was", broken=broken)
+        try:
+            writer = RunWriter(tmp, scene_text=rf.scene_text, attrs=dict(rf.attrs),
+                               host_attrs=host, **decl)
+        except (OSError, RuntimeError) as e:  # a full disk, inside HDF5: one line of ours
+            tmp.unlink(missing_ok=True)
+            raise refused(e) from None
         try:
             host_fields = {name: rf.field(HOST, name) for name in rf.fields.get(HOST, [])}
             for k in range(n):
                 writer.append_step(**rf.step(k),
                                    host={name: v[k] for name, v in host_fields.items()})
+        except (OSError, RuntimeError) as e:
+            broken = writer.broken
+            writer.close()
+            tmp.unlink(missing_ok=True)
+            raise refused(e, broken) from None
         except BaseException:
             writer.close()
             tmp.unlink(missing_ok=True)

@@ -188,8 +188,15 @@ def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int 
     stands, without the landing or the affine start; "twolevel"; "fire" (None, the
     default: DEFAULT_METHOD), FIRE with the landing on a specimen consolidated by the
     paper's release."""
-    from gemlab.report import cyclic_report
+    from gemlab.report import SHEAR_KINDS, cyclic_report
     scene = load_scene(scene_path)
+    # NOTE: checked before anything runs or is written: the report needs a cyclic stage last
+    last = scene.stages[-1]
+    if last.kind not in SHEAR_KINDS or "cyclic" not in last.values:
+        raise InputError(f"{scene.path or scene.name}: gemlab paper runs the paper's undrained "
+                         f"cyclic test; this scene's last stage is \"{last.kind}\""
+                         f"{'' if last.kind not in SHEAR_KINDS else ' without cyclic'}, and "
+                         f"the report needs a cyclic {' or '.join(SHEAR_KINDS)} stage last")
     if method is None:
         method = DEFAULT_METHOD
     if seeds is None:

@@ -405,7 +405,7 @@ class RunWriter:
             # one checksum per step and field, in the order of the attribute "fields"
             self._sums = None
             if self._checked:
-                self._sum_fields = [(g, name) for g in _GROUPS for name in self._ds[g]]
+                self._sum_fields = [(g, name) for g in (*_GROUPS, HOST) for name in self._ds[g]]
                 cols = max(1, len(self._sum_fields))
                 self._sums = index.create_dataset(
                     "checksums", shape=(0, cols), maxshape=(None, cols),
@@ -971,10 +971,14 @@ class RunFile:
                                f"{_decode(ds.attrs.get('hash', b''))!r}")
         names = _decode(ds.attrs.get("fields", b"")).split()
         self._sum_col = {tuple(name.split("/", 1)): k for k, name in enumerate(names)}
-        for g in _GROUPS:
+        for g in self._ds:
             for name in self._ds[g]:
                 if (g, name) not in self._sum_col:
                     raise self._damage(f"{g}/{name}", "its checksums are missing")
+        for g, name in self._sum_col:
+            if name not in self._ds.get(g, {}):
+                raise self._damage(f"{g}/{name}", "missing (its writer wrote it: "
+                                   "index/checksums lists it)")
         if settled and ds.shape[0] < n_counted:
             raise self._damage("index/checksums", f"{ds.shape[0]} steps, the index counts "
                                f"{n_counted} complete")

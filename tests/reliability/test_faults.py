@@ -108,3 +108,27 @@ def test_a_disk_with_no_room_is_seen_before_the_step_is_written(tmp_path, monkey
     with open_run(out) as rf:
         assert rf.n_steps == 3 and rf.status == "failed"
         assert "No space left on device" in rf.reason
+
+
+def test_resume_on_a_full_disk_says_so_in_one_line_and_keeps_the_file(tmp_path):
+    """--resume copies the complete steps beside the run file first; on a disk with no room
+    for the copy it says so in one line of ours (no HDF5 text), exit 1, and the run file is
+    byte for byte as it was."""
+    scene = cyclic50(tmp_path)
+    ref = tmp_path / "ref.h5"
+    small_disk = full_disk_after_first_step(scene, ref, solver="dem")
+    out = tmp_path / "full.h5"
+    cmd = [sys.executable, "-m", "gemlab", "run", str(scene), "--solver", "dem", "--out",
+           str(out), "--quiet"]
+    res = subprocess.run(cmd, preexec_fn=small_disk, capture_output=True, text=True, cwd=ROOT,
+                         timeout=600)
+    assert res.returncode == 1, res.stderr
+    before = out.read_bytes()
+    res = subprocess.run(cmd + ["--resume"], preexec_fn=small_disk, capture_output=True,
+                         text=True, cwd=ROOT, timeout=600)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 1 and len(lines) == 1, res.stderr
+    assert "--resume cannot copy" in lines[0] and "the disk is full" in lines[0], lines[0]
+    assert "HDF5" not in lines[0] and "errno" not in lines[0], lines[0]
+    assert out.read_bytes() == before
+    assert not out.with_name(out.name + ".resume-tmp").exists()

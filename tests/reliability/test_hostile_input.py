@@ -48,7 +48,19 @@ BAD_VALUES = ["nan", "inf", "-inf", "1e400", "0", "-1", "1e20", "100000000000000
 @st.composite
 def mutated_scene(draw) -> bytes:
     text = BASE
-    kind = draw(st.sampled_from(["value", "truncate", "bytes", "drop_line", "dup_line"]))
+    kind = draw(st.sampled_from(["value", "truncate", "bytes", "drop_line", "dup_line",
+                                 "deep", "bom"]))
+    if kind == "bom":  # a UTF-8 byte-order mark, as some editors write: accepted
+        return b"\xef\xbb\xbf" + text.encode()
+    if kind == "deep":  # arrays or inline tables nested up to 3,000 deep, anywhere
+        depth = draw(st.integers(1, 3000))
+        opening, closing = draw(st.sampled_from([("[", "]"), ("{a = ", "}")]))
+        value = opening * depth + "1" + closing * depth
+        lines = text.split("\n")
+        k = draw(st.integers(0, len(lines)))
+        key = draw(st.sampled_from(["x", "diameters", "n_discs", "pressures"]))
+        lines.insert(k, f"{key} = {value}")
+        return "\n".join(lines).encode()
     if kind == "value":
         import re
         nums = [m.span() for m in re.finditer(r"(?<![\w.])-?\d[\d.e+-]*", text)]
@@ -190,6 +202,90 @@ def test_a_broken_run_file_given_to_report_is_refused_in_one_line(tmp_path, cycl
     assert code == 2, err
     one_clear_line(code, err)
     assert not out.exists()
+
+
+@st.composite
+def changed_run_file(draw, good: Path, tmp: Path) -> Path:
+    """The good run file with one dataset, group or attribute removed or renamed."""
+    f = tmp / "changed.h5"
+    shutil.copy(good, f)
+    with h5py.File(f, "r+") as h:
+        names = []
+        h.visit(names.append)
+        attrs = [("/", a) for a in h.attrs] + [(n, a) for n in names for a in h[n].attrs]
+        what = draw(st.sampled_from(["remove", "rename", "remove_attr"]))
+        if what == "remove_attr":
+            where, a = draw(st.sampled_from(attrs))
+            del h[where].attrs[a]
+        else:
+            name = draw(st.sampled_from(names))
+            if what == "rename":
+                h.move(name, name + "_renamed")
+            else:
+                del h[name]
+    return f
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(data=st.data())
+def test_a_run_file_with_a_part_removed_or_renamed_is_refused_in_one_line(tmp_path, cyclic_run,
+                                                                         data):
+    """report, export, info --verify and run --from: exit 0 (the part was not needed) or 2
+    with one line, never a traceback, and nothing left behind."""
+    TRIED["runs"] += 1
+    f = data.draw(changed_run_file(cyclic_run, tmp_path))
+    scene = cyclic_run.with_suffix(".toml")
+    for argv, made in ((["report", f, "--out", tmp_path / "rep"], tmp_path / "rep"),
+                       (["export", f, "--vtk", tmp_path / "vtk"], tmp_path / "vtk"),
+                       (["info", f, "--verify", "--quiet"], None),
+                       (["run", scene, "--from", f, "--out", tmp_path / "from.h5", "--quiet"],
+                        tmp_path / "from.h5")):
+        code, err = gemlab(*argv)
+        one_clear_line(code, err)
+        if made is not None:
+            if code == 2:
+                assert not made.exists(), (argv, err)
+            elif made.is_dir():
+                shutil.rmtree(made)
+            elif made.exists():
+                made.unlink()
+
+
+ODD_PATHS = ["", ".", "..", "/", "DIR", "DIR/", "FIFO", "SCENE", "missing/folder/x.h5",
+             "x" * 300 + ".h5", "new\nline.h5", " ", "-", "a/../SCENE"]
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(data=st.data())
+def test_odd_output_paths_are_written_or_refused_in_one_line(tmp_path, data):
+    """run, pack, export and report with odd --out paths: written, or refused with exit 2
+    and one line; the scene is never changed, a folder or pipe never replaced."""
+    import os
+    TRIED["paths"] = TRIED.get("paths", 0) + 1
+    scene = tmp_path / "s.toml"
+    if not scene.exists():
+        scene.write_text(BASE)
+        (tmp_path / "DIR").mkdir()
+        os.mkfifo(tmp_path / "FIFO")
+        (tmp_path / "a").mkdir()
+    before = scene.read_bytes()
+    odd = data.draw(st.sampled_from(ODD_PATHS))
+    path = {"SCENE": str(scene), "DIR": str(tmp_path / "DIR"), "DIR/": f"{tmp_path}/DIR/",
+            "FIFO": str(tmp_path / "FIFO"), "a/../SCENE": f"{tmp_path}/a/../s.toml"}.get(
+        odd, str(tmp_path / odd) if odd not in ("", "/", ".", "..") else odd)
+    cmd = data.draw(st.sampled_from(["run", "run --overwrite", "pack", "report", "export"]))
+    argv = {"run": ["run", scene, "--out", path, "--quiet"],
+            "run --overwrite": ["run", scene, "--out", path, "--quiet", "--overwrite"],
+            "pack": ["pack", scene, "--out", path],
+            "report": ["report", tmp_path / "none.h5", "--out", path],
+            "export": ["export", tmp_path / "none.h5", "--vtk", path]}[cmd]
+    code, err = gemlab(*argv)
+    one_clear_line(code, err)
+    assert scene.read_bytes() == before
+    assert (tmp_path / "DIR").is_dir() and (tmp_path / "FIFO").exists()
+    assert not (tmp_path / "FIFO").is_file()
+    if code == 0:
+        Path(path).unlink()
 
 
 def test_report_of_the_good_file_works(cyclic_run, tmp_path):
