@@ -133,8 +133,7 @@ def main() -> None:
                 times[("read (cached)", c)].append(read(f))
                 if cold and drop_caches():
                     times[("read (from disk)", c)].append(read(f))
-                if rep < 2:
-                    times[("export", c)].append(export(f, Path(d) / "vtk"))
+                times[("export", c)].append(export(f, Path(d) / "vtk"))
         size = {c: (Path(d) / f"run_{c}.h5").stat().st_size for c in (True, False)}
     res = {"discs": args.discs, "steps": args.steps, "repeats": args.repeats,
            "bytes": {"checked": size[True], "unchecked": size[False]},
