@@ -152,3 +152,23 @@ def full_disk_after_first_step(scene, ref, **kw):
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     return small_disk
+
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def small_cyclic_run(folder, discs=40, cycles=1):
+    """(scene, run file): the paper's undrained cyclic scene at `discs` discs and `cycles`
+    cycles, run with the gemlab command into `folder`; for tests that read a real run."""
+    import subprocess
+    import sys
+    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
+    text = text.replace("n_discs = 400 ", f"n_discs = {discs} ").replace(
+        "cycles = 4 }", f"cycles = {cycles} }}")
+    scene = folder / "c.toml"
+    scene.write_text(text)
+    out = folder / "c.h5"
+    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(scene), "--out", str(out),
+                          "--quiet"], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    return scene, out

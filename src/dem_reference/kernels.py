@@ -362,6 +362,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
             big = max(big, abs(dwall[k]))
         if big >= wparams[1] * (1.0 - 1e-12) and big > 0.0:
             capped += 1
+        ramping = ramp_left > 0  # this time step makes a move of the ramp
         if ramp_left > 0:  # the ramp: log strain ramp_de a step, from the current box
             hx = 0.5 * (wall_pos[1] - wall_pos[0]) * (1.0 - np.exp(-ramp_de[0]))
             hy = 0.5 * (wall_pos[3] - wall_pos[2]) * (1.0 - np.exp(-ramp_de[1]))
@@ -404,8 +405,11 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
             info[1] = ratio
             info[4] = res
             info[5] = worst
-            if ramp_left == 0 and ratio <= unbalanced_tol and serr <= stress_tol and \
-                    kin <= kinetic_tol * max(elastic, 1e-300):
+            # NOTE: never at a time step that makes a move of the ramp: its move is not
+            # made when the step converges, and the ramp's is part of the increment (it was
+            # lost when the check fell on the ramp's last time step)
+            if not ramping and ramp_left == 0 and ratio <= unbalanced_tol and \
+                    serr <= stress_tol and kin <= kinetic_tol * max(elastic, 1e-300):
                 info[0] = s  # this step's move is not made: the state is the one checked
                 return CONVERGED
         # the walls move; then one pass over the grains (their move) and one over the

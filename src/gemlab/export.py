@@ -155,7 +155,6 @@ def _write_steps(rf, out: Path, run_path) -> list:
     period = np.asarray(static.get("period", np.zeros(2)), float)
     loading = rf.steps["loading_step"].to_numpy() if "loading_step" in rf.steps \
         else np.arange(1, rf.n_steps + 1)
-    name = str(rf.attrs.get("scene_name", Path(run_path).stem))
     x0 = None
     entries = []
     for k in range(rf.n_steps):

@@ -8,32 +8,22 @@ The damage is made with h5py or by flipping a byte of a dataset's stored chunk, 
 place in the file h5py gives; the good file passes every reader.
 """
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
+from conftest import small_cyclic_run
 from granular.kernels import row_hashes, step_hash
-from granular.runfile import RunDamageError, open_run
+from granular.runfile import open_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
-    d = tmp_path_factory.mktemp("damage")
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 40 ").replace("cycles = 4 }", "cycles = 1 }")
-    scene = d / "c.toml"
-    scene.write_text(text)
-    good = d / "c.h5"
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(scene), "--out", str(good),
-                          "--quiet"], capture_output=True, text=True, cwd=ROOT)
-    assert res.returncode == 0, res.stderr
-    return scene, good
+    return small_cyclic_run(tmp_path_factory.mktemp("damage"))
 
 
 def flip_byte(path: Path, dataset: str, byte: int) -> None:

@@ -4,8 +4,6 @@ all) or 2 with one line naming what is wrong: never a traceback, never a hang, n
 output left behind."""
 import io
 import shutil
-import subprocess
-import sys
 from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
@@ -15,6 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import small_cyclic_run
 from gemlab.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -153,16 +152,7 @@ def test_discs_outside_the_walls_and_duplicates_are_named(tmp_path):
 
 @pytest.fixture(scope="module")
 def cyclic_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("hostile")
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 40 ").replace("cycles = 4 }", "cycles = 1 }")
-    scene = d / "c.toml"
-    scene.write_text(text)
-    out = d / "c.h5"
-    res = subprocess.run([sys.executable, "-m", "gemlab", "run", str(scene), "--out", str(out),
-                          "--quiet"], capture_output=True, text=True, cwd=ROOT)
-    assert res.returncode == 0, res.stderr
-    return out
+    return small_cyclic_run(tmp_path_factory.mktemp("hostile"))[1]
 
 
 @st.composite
