@@ -216,7 +216,8 @@ def changed_run_file(draw, good: Path, tmp: Path) -> Path:
     return f
 
 
-@settings(max_examples=60, **SETTINGS)
+# 20 examples: each runs four commands, one of them a 45-step run from the changed file
+@settings(max_examples=20, **SETTINGS)
 @given(data=st.data())
 def test_a_run_file_with_a_part_removed_or_renamed_is_refused_in_one_line(tmp_path, cyclic_run,
                                                                          data):

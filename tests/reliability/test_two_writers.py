@@ -64,8 +64,11 @@ def scenes(tmp_path_factory):
 
 def killed_run(scene: Path, out: Path, steps=3) -> None:
     """A run file killed (SIGKILL) after at least `steps` complete steps; its lock file is
-    left behind, naming the dead process."""
-    pr = gemlab_popen("run", str(scene), "--out", str(out))
+    left behind, naming the dead process. Its writes are slowed (slow_writes.py, 5 ms
+    each, about 1 s a step), so that the kill lands long before the run's end."""
+    pr = subprocess.Popen([sys.executable, str(Path(__file__).with_name("slow_writes.py")),
+                           "0.005", "run", str(scene), "--out", str(out), "--quiet"],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=ROOT)
     while True:
         assert pr.poll() is None, pr.communicate()
         if out.exists():
@@ -75,6 +78,7 @@ def killed_run(scene: Path, out: Path, steps=3) -> None:
         time.sleep(0.02)
     pr.send_signal(signal.SIGKILL)
     pr.wait()
+    assert pr.returncode == -signal.SIGKILL, pr.stderr.read()
     assert out.with_name(out.name + ".lock").exists()
     with open_run(out) as rf:
         assert rf.status == "running"
