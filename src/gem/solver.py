@@ -276,9 +276,9 @@ class GEMSolver:
             raise Diverged(
                 f"loading step {state.step + 1}: the release diverged after {total} "
                 f"iterations: grain {i} overlaps {other} by {share:.3g} of the "
-                f"smaller radius ({self._divergence_advice(state, step, alpha)})")
+                f"smaller radius ({self._divergence_advice(step, alpha)})")
 
-    def _divergence_advice(self, state: State, step: LoadStep, alpha: float) -> str:
+    def _divergence_advice(self, step: LoadStep, alpha: float) -> str:
         """What to change after a divergence, from what was measured.
 
         NOTE: an equilibrium at a boundary stress sigma [dyn/cm] presses a contact by about

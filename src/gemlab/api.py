@@ -314,9 +314,7 @@ def _reopen(scene, out: Path, steps):
                              "run (start again with --overwrite)")
         n = rf.n_steps
         if n == 0:  # complete with no step recorded: nothing to check it against
-            sys.stderr.write(f"gemlab: {out}: the run is complete (0 steps); nothing to "
-                             "resume\n")
-            return None
+            return _nothing_to_resume(out, n)
         last = rf.step(n - 1)
         done = int(last["scalars"]["loading_step"])
         if not 1 <= done <= len(steps):
@@ -335,9 +333,7 @@ def _reopen(scene, out: Path, steps):
                 raise InputError(f"{out}: --resume: its {g} fields are not those this scene "
                                  "records (start again with --overwrite)")
         if rf.status == "complete":
-            sys.stderr.write(f"gemlab: {out}: the run is complete ({rf.n_steps} steps); "
-                             "nothing to resume\n")
-            return None
+            return _nothing_to_resume(out, n)
         host = dict(rf.host)
         host["resumes"] = int(host.get("resumes", 0)) + 1
         host[f"resumed_{host['resumes']}"] = (f"{_host()['started_utc']} after step {n} "
@@ -372,6 +368,10 @@ def _reopen(scene, out: Path, steps):
     os.replace(tmp, out)  # the copy is whole: it becomes the run file
     writer.path = out
     return writer, state, done, static, solver
+
+
+def _nothing_to_resume(out: Path, n: int) -> None:
+    sys.stderr.write(f"gemlab: {out}: the run is complete ({n} steps); nothing to resume\n")
 
 
 def _create(scene, out: Path, total: int):

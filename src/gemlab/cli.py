@@ -365,8 +365,7 @@ def _report(args) -> int:
         print(f"{files['figure']}: liquefaction resistance curve written (tables "
               f"{files['table']}, {files['summary']})")
         return 0
-    out = Path(args.run).with_suffix("") if args.out is None else \
-        check_output_dir(args.out, what="report folder")
+    out = Path(args.out) if args.out is not None else Path(args.run).with_suffix("")
     rows = None
     for f in [args.run, *(args.seeds or [])]:
         # a missing, unreadable or damaged file: one line, before any output

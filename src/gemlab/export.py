@@ -127,7 +127,9 @@ def export_vtk(run_path, out_dir) -> tuple[Path, int]:
         # step has been read (and so checked): damage met on the way leaves `out` as it was
         tmp = Path(tempfile.mkdtemp(prefix=".export-", dir=out))
         try:
-            entries = _write_steps(rf, tmp, run_path)
+            entries = _write_steps(rf, tmp)
+            for _, _, f in entries:
+                _not_the_run(out / f, run_path)
             for _, _, f in entries:
                 os.replace(tmp / f, out / f)
         except BaseException:
@@ -137,17 +139,16 @@ def export_vtk(run_path, out_dir) -> tuple[Path, int]:
             raise
         shutil.rmtree(tmp, ignore_errors=True)
     name = str(rf.attrs.get("scene_name", Path(run_path).stem))
-    pvd = out / f"{name}.pvd"
+    pvd = _not_the_run(out / f"{name}.pvd", run_path)
     body = "".join(f'<DataSet timestep="{t}" group="{part}" part="{n}" file="{f}"/>\n'
                    for t, part, f in entries
                    for n in [("grains", "contacts", "walls").index(part)])
     _write(pvd, '<?xml version="1.0"?>\n<VTKFile type="Collection" version="1.0" '
-                f'byte_order="LittleEndian">\n<Collection>\n{body}</Collection>\n</VTKFile>\n',
-           run_path)
+                f'byte_order="LittleEndian">\n<Collection>\n{body}</Collection>\n</VTKFile>\n')
     return pvd, rf.n_steps
 
 
-def _write_steps(rf, out: Path, run_path) -> list:
+def _write_steps(rf, out: Path) -> list:
     """Every recorded step's VTK files in `out` (each step read, and so checked, as it
     goes); returns the .pvd entries (loading step, part, file name)."""
     static = dict(rf.static)
@@ -192,14 +193,19 @@ def _write_steps(rf, out: Path, run_path) -> list:
                                        "lines", {}, wd)
         for part, text in files.items():
             f = out / f"{part}_{k:05d}.vtp"
-            _write(f, text, run_path)
+            _write(f, text)
             entries.append((int(loading[k]), part, f.name))
     return entries
 
 
-def _write(path: Path, text: str, run_path=None) -> None:
-    if run_path is not None and same_file(path, run_path):
+def _not_the_run(path: Path, run_path) -> Path:
+    """`path`, refused when it is the run file being exported."""
+    if same_file(path, run_path):
         raise InputError(f"{path}: is the run file being exported; choose another --vtk")
+    return path
+
+
+def _write(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(text, encoding="ascii")
     os.replace(tmp, path)

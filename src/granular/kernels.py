@@ -48,12 +48,16 @@ def _hash_words(words, tail, n_bytes, seeds, prime, floats, exp):
     return out, floats and nonfinite != 0
 
 
+def _little(arr) -> np.ndarray:
+    """`arr` as a C-contiguous little-endian array (a copy only when it is not one)."""
+    a = np.ascontiguousarray(arr)
+    return a.astype(a.dtype.newbyteorder("<")) if a.dtype.byteorder == ">" else a
+
+
 def step_hash(arr: np.ndarray, floats: bool = False) -> tuple[int, int]:
     """The checksum of `arr`'s bytes (C order, little-endian) and, when `floats` (a float64
     array), the flat index of its first non-finite value (-1 when all are finite)."""
-    a = np.ascontiguousarray(arr)
-    if a.dtype.byteorder == ">":
-        a = a.astype(a.dtype.newbyteorder("<"))
+    a = _little(arr)
     raw = a.reshape(-1).view(np.uint8)
     n8 = raw.size // 8
     words = raw[: 8 * n8].view(np.uint64)
@@ -76,9 +80,7 @@ def _hash_rows(words, n_bytes, seeds, prime, floats, exp, out, nonfinite):
 def row_hashes(arr: np.ndarray, floats: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """`step_hash` of each row arr[r] (the steps of a per-step dataset), as (m,) uint64, and
     (m,) bool flags of rows with a non-finite float64 when `floats`."""
-    a = np.ascontiguousarray(arr)
-    if a.dtype.byteorder == ">":
-        a = a.astype(a.dtype.newbyteorder("<"))
+    a = _little(arr)
     m = a.shape[0] if a.ndim else 1
     row = a.itemsize * (a.size // m if m else 0)
     out = np.zeros(m, np.uint64)

@@ -17,7 +17,7 @@ from granular import analysis
 from granular.errors import SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
-from granular.state import State
+from granular.state import N_WALLS, State
 
 # name: (unit, meaning)
 SCALARS = {
@@ -199,7 +199,7 @@ def fields(scene: Scene, state: State) -> dict:
               "centre": state.centre, "box": state.wall_pos.copy(), "period": state.period}
     # what a reader checks of every value it reads (granular.runfile.RunFile): the floats
     # finite but for NAN_MEANS, contact members within the grains and the four walls
-    ranges = {"i": (0, state.n), "j": (0, state.n + 4)} if contacts else {}
+    ranges = {"i": (0, state.n), "j": (0, state.n + N_WALLS)} if contacts else {}
     return dict(n_grains=state.n, scalar_fields=scalars, grain_fields=grains,
                 contact_fields=contacts, wall_fields=walls, static=static,
                 host_fields={k: np.float64 for k in HOST_SCALARS},

@@ -838,7 +838,7 @@ class RunFile:
         return RunDamageError(f"{self.path}: damaged run file: {where}: {why}")
 
     def _get(self, ds, sel, where: str):
-        """ds[sel], a checksum failure named as damage of `where`."""
+        """ds[sel], a read that fails named as damage of `where`."""
         try:
             return ds[sel]
         except OSError as exc:
@@ -903,7 +903,8 @@ class RunFile:
         if bad.size:
             n = min(n, int(bad[0]) - 1)
         self._sum_col, self._sums, self._last_step_rows = {}, None, None
-        if bool(f.attrs.get("checksums", False)):
+        self.checksums = bool(f.attrs.get("checksums", False))
+        if self.checksums:
             n = self._read_checksums(n, n_counted, settled, clean)
         if n < 0:
             raise InputError(f"{self.path}: corrupted run file (inconsistent contact offsets)")
@@ -921,7 +922,6 @@ class RunFile:
             if key not in _RESERVED_ATTRS
         }
         self.scene_text = f["scene"].asstr()[()]
-        self.checksums = bool(f.attrs.get("checksums", False))
         if self.checksums:  # format 3: every checksum must be there
             for where, ds in (("scene", f["scene"]), *((f"static/{k}", d)
                                                        for k, d in f["static"].items())):
@@ -999,8 +999,6 @@ class RunFile:
         f, size = self._file, os.path.getsize(self.path)
         n_rows = int(self.contact_offsets[-1])
         chunked = [("index/contact_offsets", f["index/contact_offsets"], self.n_steps + 1)]
-        chunked += [(where, f[where], 1) for where in ("status", "reason", "index/n_complete")
-                    if f[where].chunks is not None]
         for g, datasets in self._ds.items():
             needed = n_rows if g == "contacts" else self.n_steps
             chunked += [(f"{g}/{name}", ds, needed) for name, ds in datasets.items()]
@@ -1112,8 +1110,7 @@ class RunFile:
             self._check_sums(g, name, arr, a, b, col, finite)
         elif finite and arr.size and not np.isfinite(np.add.reduce(arr, axis=None)):
             first = np.argwhere(~np.isfinite(arr))[0]
-            raise self._damage(f"{g}/{name}", f"step {self._step_of_row(g, a + int(first[0]))}"
-                               f": value {arr[tuple(first)].item()!r} is not finite")
+            self._not_finite(f"{g}/{name}", self._step_of_row(g, a + int(first[0])), arr)
         if rng is not None and arr.size and not (arr.min() >= rng[0] and arr.max() < rng[1]):
             first = np.argwhere((arr < rng[0]) | (arr >= rng[1]))[0]
             raise self._damage(f"{g}/{name}", f"step {self._step_of_row(g, a + int(first[0]))}"
@@ -1131,20 +1128,26 @@ class RunFile:
             self._last_step_rows = k
         return k
 
+    def _not_finite(self, where: str, step: int, part: np.ndarray):
+        """Raise the damage of a non-finite value in `part`, the rows of `step`."""
+        first = np.argwhere(~np.isfinite(part))[0]
+        raise self._damage(where, f"step {step}: value {part[tuple(first)].item()!r} is not "
+                           "finite")
+
     def _check_sums(self, g, name, arr, a, b, col, finite) -> None:
         """Each complete step within rows a:b of g/name against its stored checksum, and
         its floats finite where so declared: RunDamageError naming the step otherwise."""
         where = f"{g}/{name}"
-        single = g != "contacts" and b == a + 1
-        if single or (g == "contacts" and self._one_step(a, b) is not None):
-            k = a if single else self._one_step(a, b)
-            h, bv = step_hash(arr[0] if single else arr, finite)
+        k = (a if b == a + 1 else None) if g != "contacts" else self._one_step(a, b)
+        if k is not None:  # the usual read: one step
+            h, bv = step_hash(arr, finite)
             if h != int(self._sums[k, col]):
                 raise self._damage(where, f"step {k}: the data do not match their checksum "
                                    "in index/checksums (one of the two was changed after it "
                                    "was written)")
-            if bv < 0:
-                return
+            if bv >= 0:
+                self._not_finite(where, k, arr)
+            return
         if g != "contacts":
             got, nonfinite = row_hashes(arr, finite)
             steps = np.arange(a, b)
@@ -1170,19 +1173,14 @@ class RunFile:
             s = int(steps[bad_value[0]])
             lo, hi = (s - a, s - a + 1) if g != "contacts" else \
                 (int(self.contact_offsets[s]) - a, int(self.contact_offsets[s + 1]) - a)
-            part = arr[lo:hi]
-            first = np.argwhere(~np.isfinite(part))[0]
-            raise self._damage(where, f"step {s}: value {part[tuple(first)].item()!r} is not "
-                               "finite")
+            self._not_finite(where, s, arr[lo:hi])
 
     def verify(self, progress=None) -> dict:
         """Read every complete step of every dataset, checking it (see `_rows`); returns
-        counts: {"steps", "datasets", "values", "checksums"} (checksums: whether the file
-        has them, format 3). Raises RunDamageError at the first damage."""
+        counts: {"steps", "values", "contact_rows", "checksums"} (checksums: whether the
+        file has them, format 3). Raises RunDamageError at the first damage."""
         self._require_open()
-        rows = int(self.contact_offsets[-1])
         values = 0
-        names = [(g, name) for g in self._ds for name in self._ds[g]]
         for k in range(self.n_steps):
             data = self.step(k)
             values += sum(np.size(v) for grp in data.values() for v in grp.values())
@@ -1190,9 +1188,8 @@ class RunFile:
                 progress(k + 1, self.n_steps)
         for name in self._ds.get(HOST, {}):
             self._rows(HOST, name, 0, self.n_steps)
-        return {"steps": self.n_steps, "datasets": len(names) + len(self.static) + 4,
-                "values": values, "contact_rows": rows,
-                "checksums": self.checksums}
+        return {"steps": self.n_steps, "values": values,
+                "contact_rows": int(self.contact_offsets[-1]), "checksums": self.checksums}
 
     def field(self, group: str, name: str) -> np.ndarray:
         """One field over all complete steps.

@@ -412,7 +412,7 @@ def load_scene(path) -> Scene:
     except OSError as e:
         raise InputError(f"{p}: cannot read scene file ({e.strerror})") from None
     try:
-        text = raw.decode("utf-8-sig")  # NOTE: a byte-order mark (some editors write one) is read past
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise InputError(f"{p}: not UTF-8 text (byte {e.start})") from None
     return parse_scene(text, src=str(p), base=p.parent, path=p)
@@ -421,7 +421,7 @@ def load_scene(path) -> Scene:
 def parse_scene(text: str, src: str = "<scene>", base: Path | None = None,
                 path: Path | None = None) -> Scene:
     """Validate scene TOML text; see docs/scene.md for every field."""
-    try:
+    try:  # NOTE: a byte-order mark (some editors write one) is read past
         return _parse_scene(text.removeprefix("\ufeff"), src, base, path)
     except RecursionError:
         raise InputError(f"{src}: arrays or tables nested too deep to read (a scene's "
