@@ -54,6 +54,25 @@ def gemlab(*args, cwd=None, timeout=600):
                           text=True, cwd=cwd, timeout=timeout)
 
 
+class Ran:
+    """Exit status and output of a command run in this process (`gemlab_here`)."""
+    def __init__(self, code, out, err):
+        self.returncode, self.stdout, self.stderr = code, out, err
+
+
+def gemlab_here(*args):
+    """The `gemlab` command in this process (its numba cache already warm): a Ran with the
+    exit status, stdout and stderr; for tests that run it many times."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from gemlab.cli import main
+    err, out = io.StringIO(), io.StringIO()
+    with redirect_stderr(err), redirect_stdout(out):
+        code = main([str(a) for a in args])
+    return Ran(code, out.getvalue(), err.getvalue())
+
+
 def run_steps(scene, state):
     """Solve every loading step of the scene in place; returns the StepStats list."""
     from gem.solver import GEMSolver

@@ -183,9 +183,30 @@ class PymunkSolver:
             self.wall_force[k] = acc[0] / dt
             self.wall_k[k] = acc[1] * kn
 
-    def _sync_out(self, state: State, law, dt):
-        """Positions, rotations and walls into the state; pymunk's contact forces into its
-        pair list (matched by (i, j); a pair pymunk loads counts as touching)."""
+    def _contact_forces(self, dt, into=None):
+        """pymunk's contact forces of the last time step, impulse / dt on grain i of each
+        pair (i, j) (j >= N: a wall), added into `into` when given; returns the mapping."""
+        N = len(self.bodies)
+        forces = {} if into is None else into
+        for a, b in enumerate(self.bodies):
+            def visit(arb, a=a):
+                s1, s2 = arb.shapes
+                other = s2 if getattr(s1, "grain", None) == a else s1
+                j = getattr(other, "grain", None)
+                j = N + other.wall if j is None else j
+                if j <= a and j < N:
+                    return
+                imp = arb.total_impulse  # on the first shape's body
+                sgn = 1.0 if getattr(s1, "grain", None) == a else -1.0
+                f = forces.get((a, j), (0.0, 0.0))
+                forces[(a, j)] = (f[0] + sgn * imp.x / dt, f[1] + sgn * imp.y / dt)
+            b.each_arbiter(visit)
+        return forces
+
+    def _sync_out(self, state: State, law, forces):
+        """Positions, rotations and walls into the state; the contact forces `forces`
+        ((i, j) -> force on i, from `_contact_forces`) into its pair list (matched by
+        (i, j); a pair pymunk loads counts as touching)."""
         if state.v is None:
             state.v = np.zeros((state.n, 2))
             state.om = np.zeros(state.n)
@@ -200,20 +221,6 @@ class PymunkSolver:
         skin = self.scene.solver.skin or default_skin(state.r)
         # a fresh list: the grains moved by pymunk, the forces come from its impulses
         p = state.pairs = rebuild(None, state.x, state.r, state.wall_pos, N_WALLS, skin, law)
-        forces = {}
-        for a, b in enumerate(self.bodies):
-            def visit(arb, a=a):
-                s1, s2 = arb.shapes
-                other = s2 if getattr(s1, "grain", None) == a else s1
-                j = getattr(other, "grain", None)
-                j = N + other.wall if j is None else j
-                if j <= a and j < N:
-                    return
-                imp = arb.total_impulse  # on the first shape's body
-                f = (imp.x / dt, imp.y / dt) if getattr(s1, "grain", None) == a else \
-                    (-imp.x / dt, -imp.y / dt)
-                forces[(a, j)] = f
-            b.each_arbiter(visit)
         keys = p.i[:p.n] * (N + 4) + p.j[:p.n]
         index = {int(k): c for c, k in enumerate(keys)}
         p.fn[:p.n] = 0.0
@@ -260,8 +267,23 @@ class PymunkSolver:
         serr = 0.0
         mean_speed = np.inf
         kin = 0.0
+        # NOTE: the walls' forces are pymunk's impulses over one time step, which jump with
+        # every impact on a rigid contact; the servo and the stopping test read their
+        # exponential mean over force_window steps (one step: the raw impulses). With the
+        # raw impulses the 400-disc shipped scene never consolidated (docs/dem.md).
+        # The step ends on the mean over a last window of force_window steps: the contact
+        # forces recorded are that window's mean impulses over dt, and the stopping test
+        # is met by them (the window starts again when it is not).
+        keep = 1.0 / ps.force_window
+        mean_force = None
+        window = None      # (time step it ends at, summed contact forces, summed wall forces)
         while True:
             self._wall_forces(dt)
+            if mean_force is None:
+                mean_force = self.wall_force.copy()
+            else:
+                mean_force += keep * (self.wall_force - mean_force)
+            self.wall_force[:] = mean_force
             wpos = np.array([b.position.x if k < 2 else b.position.y
                              for k, b in enumerate(self.walls)])
             serr = boundary_update(boundary, self.wall_force, self.wall_k, wpos, Minv,
@@ -276,19 +298,29 @@ class PymunkSolver:
                 b.velocity = (v * AXIS[k][0], v * AXIS[k][1])
             self.space.step(dt)
             n += 1
-            if n % ps.check_every == 0:
-                v = np.array([(b.velocity.x, b.velocity.y) for b in self.bodies])
-                if not np.all(np.isfinite(v)):
-                    raise SolverError(f"loading step {state.step + 1}: pymunk's velocities "
-                                      f"stopped being finite at time step {n}")
-                speed = np.sqrt((v ** 2).sum(1))
-                mean_speed = float(speed.mean())
-                kin = float(0.5 * np.sum(self.m * speed ** 2))
+            if window is not None:
+                self._contact_forces(dt, into=window[1])
+                self._wall_forces(dt)
+                window[2] += self.wall_force
+                if n == window[0]:
+                    self.wall_force[:] = window[2] / ps.force_window
+                    wpos = np.array([b.position.x if k < 2 else b.position.y
+                                     for k, b in enumerate(self.walls)])
+                    serr = boundary_update(boundary, self.wall_force, self.wall_k, wpos, Minv,
+                                           step.stress_mode, step.target, self.wparams,
+                                           self._no_water, self.sigma, self.err, self.dwall)
+                    mean_speed, kin = self._speed(state, n)
+                    if mean_speed <= ps.speed_tol and serr <= self.scene.solver.stress_tol:
+                        break
+                    window = None
+                    self.wall_force[:] = mean_force
+            if n % ps.check_every == 0 and window is None:
+                mean_speed, kin = self._speed(state, n)
                 if progress is not None:
                     progress(n, mean_speed, serr)
                 if n >= ramp and mean_speed <= ps.speed_tol and serr <= \
                         self.scene.solver.stress_tol:
-                    break
+                    window = [n + ps.force_window, {}, np.zeros(N_WALLS)]
             if n >= ps.max_steps:
                 raise ConvergenceError(
                     f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", "
@@ -297,11 +329,23 @@ class PymunkSolver:
                     f"error {serr:.4g} dyn/cm")
         for b in self.walls:
             b.velocity = (0.0, 0.0)
-        self._sync_out(state, law, dt)
+        forces = {key: (f[0] / ps.force_window, f[1] / ps.force_window)
+                  for key, f in window[1].items()}
+        self._sync_out(state, law, forces)
         ratio, residual, worst = self._unbalance(state, law)
         add_step_strain_inplace(state, size0, de)
         return PymunkStepStats(n, residual, worst, float(serr), 1, time.perf_counter() - t0,
                                dt, n * dt, kin, mean_speed, ratio, capped)
+
+    def _speed(self, state, n):
+        """(mean speed [cm/s], kinetic energy [erg]) of the grains; refuses non-finite
+        velocities."""
+        v = np.array([(b.velocity.x, b.velocity.y) for b in self.bodies])
+        if not np.all(np.isfinite(v)):
+            raise SolverError(f"loading step {state.step + 1}: pymunk's velocities "
+                              f"stopped being finite at time step {n}")
+        speed = np.sqrt((v ** 2).sum(1))
+        return float(speed.mean()), float(0.5 * np.sum(self.m * speed ** 2))
 
     def _unbalance(self, state, law):
         """(unbalanced ratio, max |resultant| [dyn], its grain) of pymunk's last contact

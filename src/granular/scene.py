@@ -332,7 +332,9 @@ class PymunkSettings:
     second (Chipmunk's collision_bias); speed_tol: a loading step ends when the grains' mean
     speed is below it [cm/s] and the stress-controlled modes are within solver.stress_tol;
     max_steps, check_every, ramp_steps, servo_gain, servo_step_max: as in [dem] (the servo
-    uses the scene's kn as the walls' stiffness: rigid contacts have none).
+    uses the scene's kn as the walls' stiffness: rigid contacts have none); force_window:
+    the time steps over which the servo and the stopping test average the walls' forces
+    (an exponential mean), since a rigid contact's force is an impulse over one step.
     """
     dt: float = 1e-4
     damping: float = 1e-3
@@ -343,8 +345,9 @@ class PymunkSettings:
     max_steps: int = 200_000
     check_every: int = 50
     ramp_steps: int = 200
-    servo_gain: float = 0.05
-    servo_step_max: float = 1e-5
+    servo_gain: float = 0.15
+    servo_step_max: float = 3e-5
+    force_window: int = 100
 
 
 @dataclass(frozen=True)
@@ -790,7 +793,7 @@ def _pymunk(t: _Table) -> PymunkSettings:
             t.fail(key, f"must be in (0, 1] (a fraction kept per second), got {x:g}")
         v[key] = x
     for key, hi in (("iterations", 10_000), ("max_steps", 10**9), ("check_every", 10**6),
-                    ("ramp_steps", 10**7)):
+                    ("ramp_steps", 10**7), ("force_window", 10**6)):
         v[key] = t.int_in(key, 1, hi, getattr(d, key))
     g = t.positive("servo_gain", d.servo_gain)
     if g > 1:

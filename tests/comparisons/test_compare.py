@@ -25,6 +25,7 @@ def report(tmp_path_factory):
     return out, res
 
 
+@pytest.mark.slow
 def test_every_section_writes_its_table(report):
     out, res = report
     for f in ("cyclic_steps.csv", "cyclic_summary.csv", "cyclic_differences.csv",
@@ -64,6 +65,7 @@ def test_every_section_writes_its_table(report):
     assert d["largest_stable_dt_factor"] == 0.1 and d["first_unstable_dt_factor"] == 0.9
 
 
+@pytest.mark.slow
 def test_the_report_opens_with_a_verdict_and_the_headline_table(report):
     out, _ = report
     md = (out / "report.md").read_text()
@@ -74,6 +76,7 @@ def test_the_report_opens_with_a_verdict_and_the_headline_table(report):
         assert (out / png).stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_the_html_page_loads_every_figure_in_chromium(report):
     out, _ = report
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -105,6 +108,7 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
     assert h.returncode == 0 and "example" in h.stdout
 
 
+@pytest.mark.slow
 def test_the_report_is_written_again_from_the_results_alone(report):
     out, _ = report
     (out / "report.md").unlink()

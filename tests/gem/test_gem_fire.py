@@ -1,6 +1,7 @@
 """FIRE as a run uses it: the preparation by the paper's release (solver.prepare_with), a
 run stopped and resumed, and the record's own columns."""
 import numpy as np
+import pytest
 
 from conftest import UNDRAINED_BASE, full_disk_after_first_step, gemlab
 from granular.runfile import open_run
@@ -46,6 +47,7 @@ def test_prepare_with_paper_consolidates_exactly_as_the_jacobi_release(tmp_path)
     assert fire.solver.release == "fire, landing, preparation by the paper's release"
 
 
+@pytest.mark.slow
 def test_a_fire_run_stopped_and_resumed_is_the_uninterrupted_run(tmp_path):
     """FIRE keeps nothing from one loading step to the next, so a run stopped after a
     recorded step (here by a file-size limit, as a full disk stops it) and resumed is the

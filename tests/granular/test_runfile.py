@@ -396,6 +396,7 @@ def _wait_for_steps(proc, path, n, timeout=10.0):
     raise AssertionError("writer too slow")
 
 
+@pytest.mark.slow
 def test_sigkill_keeps_complete_steps(tmp_path):
     rng = random.Random(20240611)
     truncated_once = False

@@ -129,6 +129,7 @@ def _workers_with_a_run_open(pid, runs):
     return found
 
 
+@pytest.mark.slow
 def test_sweep_on_a_local_cluster_survives_a_killed_worker_and_a_killed_sweep(tmp_path):
     f = write_sweep(tmp_path, TINY)
     out = tmp_path / "out"
@@ -144,8 +145,12 @@ def test_sweep_on_a_local_cluster_survives_a_killed_worker_and_a_killed_sweep(tm
     while killed_run is None and pr.poll() is None and time.monotonic() < deadline:
         for w, h5 in _workers_with_a_run_open(pr.pid, runs):
             if _steps(h5) >= 8:
-                w.send_signal(signal.SIGKILL)
-                w.wait(timeout=30)
+                import psutil
+                try:
+                    w.send_signal(signal.SIGKILL)
+                    w.wait(timeout=30)
+                except psutil.NoSuchProcess:  # it ended between the look and the kill
+                    break
                 if _status(h5) == "running":
                     killed_run = h5
                 break
@@ -226,6 +231,7 @@ def _status(h5):
         return "?"
 
 
+@pytest.mark.slow
 def test_the_same_sweep_runs_on_an_existing_cluster(tmp_path):
     """A scheduler and a worker started as a user starts them on a cluster (the dask
     command), and the sweep pointed at it with --scheduler: no change to the sweep."""

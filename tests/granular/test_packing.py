@@ -332,7 +332,7 @@ def test_scene_numbering_cells_gives_the_same_packing_and_forces_renumbered():
     from granular import analysis
     from granular.scene import parse_scene
     from granular.state import initial_state
-    text = (Path(__file__).resolve().parents[1] / "scenes" / "isotropic_paper.toml").read_text()
+    text = (Path(__file__).resolve().parents[2] / "scenes" / "isotropic_paper.toml").read_text()
     text = text.replace("n_discs = 400 ", "n_discs = 200 ")
     plain = parse_scene(text)
     cells = parse_scene(text.replace("seed = 1", "seed = 1\nnumbering = \"cells\""))
@@ -360,6 +360,6 @@ def test_scene_numbering_unknown_is_refused():
     from pathlib import Path
 
     from granular.scene import parse_scene
-    text = (Path(__file__).resolve().parents[1] / "scenes" / "isotropic_paper.toml").read_text()
+    text = (Path(__file__).resolve().parents[2] / "scenes" / "isotropic_paper.toml").read_text()
     with pytest.raises(InputError, match="specimen.numbering: unknown numbering \"hilbert\""):
         parse_scene(text.replace("seed = 1", "seed = 1\nnumbering = \"hilbert\""))

@@ -28,7 +28,7 @@ def test_kt_zero_scene_declares_no_rotations_and_no_body_force():
 
 def test_every_recorded_scalar_is_documented():
     from pathlib import Path
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "runfile.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "runfile.md").read_text()
     every = {**record.SCALARS, **record.WATER_SCALARS, **record.ENERGY_SCALARS,
              **record.ENERGY_WATER_SCALARS}
     missing = [k for k in every if f"| `{k}` |" not in doc]

@@ -1,7 +1,7 @@
 """Run the gemlab command with the run file's writes failing from the N-th dataset write on,
 as on a file system that became read-only during the run:
 
-    python tests/reliability/fail_writes.py N run SCENE --out RUN.h5 ...
+    python tests/gemlab/reliability/fail_writes.py N run SCENE --out RUN.h5 ...
 
 Only the test uses this; nothing in gemlab knows about it.
 """

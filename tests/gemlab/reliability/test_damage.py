@@ -14,11 +14,11 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import small_cyclic_run
+from conftest import gemlab_here, small_cyclic_run
 from granular.kernels import row_hashes, step_hash
 from granular.runfile import open_run
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
@@ -77,21 +77,7 @@ DAMAGE = {
 }
 
 
-class Res:
-    def __init__(self, code, out, err):
-        self.returncode, self.stdout, self.stderr = code, out, err
-
-
-def gemlab(*args):
-    """The command in this process (the numba cache is warm): exit status and output."""
-    import io
-    from contextlib import redirect_stderr, redirect_stdout
-
-    from gemlab.cli import main
-    err, out = io.StringIO(), io.StringIO()
-    with redirect_stderr(err), redirect_stdout(out):
-        code = main([str(a) for a in args])
-    return Res(code, out.getvalue(), err.getvalue())
+gemlab = gemlab_here
 
 
 def test_the_good_file_passes_every_reader(made, tmp_path):

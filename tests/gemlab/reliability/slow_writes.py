@@ -1,7 +1,7 @@
 """Run the gemlab command with every HDF5 dataset write slowed and marked, so that a test
 that kills the process lands kills inside writes and can tell that it did.
 
-    python tests/reliability/slow_writes.py SECONDS run SCENE --out RUN.h5 ...
+    python tests/gemlab/reliability/slow_writes.py SECONDS run SCENE --out RUN.h5 ...
 
 Before each write "W" and after it "w" go to stdout (unbuffered): a kill that leaves a
 "W" last on the pipe landed during a write. Only the test uses this; nothing in gemlab

@@ -19,7 +19,7 @@ from granular.runfile import open_run
 
 from test_resume import small_cyclic
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def gemlab_popen(*args):
@@ -94,7 +94,14 @@ COMBINATIONS = {
 }
 
 
-@pytest.mark.parametrize("combination", list(COMBINATIONS))
+# run/run and run/resume in the default run; the three that restart a killed or finished
+# run (20 to 40 s each) in the slow one
+SLOW_COMBINATIONS = ("resume/resume", "run/overwrite", "overwrite/run")
+
+
+@pytest.mark.parametrize("combination", [
+    pytest.param(c, marks=pytest.mark.slow) if c in SLOW_COMBINATIONS else c
+    for c in COMBINATIONS])
 def test_a_second_writer_is_refused_and_the_first_ends_as_the_uninterrupted_run(
         tmp_path, scenes, combination):
     scene, other, digest = scenes

@@ -18,7 +18,7 @@ import pytest
 
 from granular.runfile import open_run
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DRIVER = Path(__file__).with_name("slow_writes.py")
 
 
@@ -176,9 +176,12 @@ def check_kill_series(tmp_path, solver, kills, seed, delay, **scene_kw):
 # inside a write (before and after the write proper); pymunk's is wider since its steps
 # take about 15 times GEM's (0.6 s at 30 discs against 0.04 s at 50), and it runs 30 discs
 # so that its series stays within the suite's budget. Six kills a solver (half of them
-# aimed inside a write), 12 to 16 s each kill with its restart; the long series (-m slow,
+# aimed inside a write), 12 to 16 s each kill with its restart; the long series (-m soak,
 # LONG_SERIES: solver, kills, write delay) makes 60, 60 and 48 on a larger packing.
-SERIES = [("gem", 6, 1, 0.001, 50), ("dem", 6, 2, 0.001, 50), ("pymunk", 6, 3, 0.004, 30)]
+SERIES = [pytest.param("gem", 6, 1, 0.001, 50, marks=pytest.mark.slow),
+          pytest.param("dem", 6, 2, 0.001, 50, marks=pytest.mark.slow),
+          pytest.param("pymunk", 6, 3, 0.004, 30, marks=pytest.mark.slow),
+          ("gem", 2, 4, 0.001, 30)]  # the small twin: one kill by time, one inside a write
 LONG_SERIES = [("gem", 60, 0.001), ("dem", 60, 0.001), ("pymunk", 48, 0.004)]
 
 
@@ -188,10 +191,10 @@ def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_run(
     check_kill_series(tmp_path, solver, kills, seed, delay, discs=discs)
 
 
-@pytest.mark.slow
+@pytest.mark.soak
 @pytest.mark.parametrize("solver, kills, seed, delay",
                          [(s, k, 10 + i, d) for i, (s, k, d) in enumerate(LONG_SERIES)])
 def test_long_sigkill_series_on_a_larger_packing(tmp_path, solver, kills, seed, delay):
-    """The long version (python -m pytest -m slow): 100 discs, two cycles, 60, 60 and 48
+    """The long version (python -m pytest -m soak, about an hour): 100 discs, two cycles, 60, 60 and 48
     kills."""
     check_kill_series(tmp_path, solver, kills, seed, delay, discs=100, cycles=2)

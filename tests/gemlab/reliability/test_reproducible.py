@@ -8,7 +8,7 @@ from gemlab.api import run
 from granular.runfile import RunDamageError, open_run
 from granular.scene import load_scene
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def isotropic(tmp_path, n=30, extra="") -> Path:
@@ -25,7 +25,8 @@ class Stop(KeyboardInterrupt):
 
 
 @pytest.mark.parametrize("solver, method", [("gem", "jacobi"), ("gem", "twolevel"),
-                                            ("dem", None), ("pymunk", None)])
+                                            ("dem", None),
+                                            pytest.param("pymunk", None, marks=pytest.mark.slow)])
 def test_repeated_runs_are_identical_and_an_interrupted_run_resumes_to_the_same(
         tmp_path, solver, method):
     f = isotropic(tmp_path)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from gemlab.api import run
 from granular.errors import RunFileError
@@ -15,7 +16,7 @@ from granular.runfile import open_run
 
 from conftest import full_disk_after_first_step
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 HERE = Path(__file__).parent
 
 
@@ -36,6 +37,7 @@ def same_steps(a, b, n):
                 np.testing.assert_array_equal(sa[g][name], sb[g][name], err_msg=f"{g}/{name}")
 
 
+@pytest.mark.slow
 def test_disk_full_during_a_run_keeps_the_steps_and_resume_completes_it(tmp_path):
     """A real failed write(): the file size limit (RLIMIT_FSIZE, with SIGXFSZ ignored)
     makes the kernel refuse the write that grows the file past the first step's size, as a
@@ -110,6 +112,7 @@ def test_a_disk_with_no_room_is_seen_before_the_step_is_written(tmp_path, monkey
         assert "No space left on device" in rf.reason
 
 
+@pytest.mark.slow
 def test_resume_on_a_full_disk_says_so_in_one_line_and_keeps_the_file(tmp_path):
     """--resume copies the complete steps beside the run file first; on a disk with no room
     for the copy it says so in one line of ours (no HDF5 text), exit 1, and the run file is

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from conftest import small_cyclic_run
 from gemlab.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 BASE = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
     "n_discs = 400 ", "n_discs = 20 ")
 TRIED = {"scenes": 0, "csv": 0, "runs": 0}
@@ -216,13 +216,27 @@ def changed_run_file(draw, good: Path, tmp: Path) -> Path:
     return f
 
 
-# 20 examples: each runs four commands, one of them a 45-step run from the changed file
-@settings(max_examples=20, **SETTINGS)
+# each example runs four commands, one of them a 45-step run from the changed file: 20
+# examples in the slow run, 2 in the default one
+@pytest.mark.slow
+@settings(max_examples=20, **{**SETTINGS, "deadline": None})
 @given(data=st.data())
 def test_a_run_file_with_a_part_removed_or_renamed_is_refused_in_one_line(tmp_path, cyclic_run,
                                                                          data):
     """report, export, info --verify and run --from: exit 0 (the part was not needed) or 2
     with one line, never a traceback, and nothing left behind."""
+    removed_or_renamed(tmp_path, cyclic_run, data)
+
+
+@settings(max_examples=2, **{**SETTINGS, "deadline": None})
+@given(data=st.data())
+def test_a_run_file_with_a_part_removed_or_renamed_is_refused_a_few_times(tmp_path, cyclic_run,
+                                                                         data):
+    """The small twin of the test above."""
+    removed_or_renamed(tmp_path, cyclic_run, data)
+
+
+def removed_or_renamed(tmp_path, cyclic_run, data):
     TRIED["runs"] += 1
     f = data.draw(changed_run_file(cyclic_run, tmp_path))
     scene = cyclic_run.with_suffix(".toml")

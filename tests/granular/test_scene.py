@@ -6,7 +6,7 @@ from granular.protocols import count_steps, programme
 from granular.scene import load_scene, parse_scene
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 GOOD = """
 [specimen]

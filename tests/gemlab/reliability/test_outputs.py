@@ -13,7 +13,7 @@ import pytest
 from gemlab.cli import main
 from granular.runfile import open_run
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
 
 

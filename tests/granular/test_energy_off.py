@@ -11,7 +11,7 @@ from granular import record
 from granular.runfile import open_run
 from granular.scene import load_scene, parse_scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ENERGY_COLUMNS = {*record.ENERGY_SCALARS, *record.ENERGY_WATER_SCALARS, "e_damping"}
 
 

@@ -6,7 +6,7 @@ from granular.record import (ENERGY_SCALARS, ENERGY_WATER_SCALARS, SCALARS, SOLV
 
 
 def test_every_recorded_scalar_is_documented():
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "runfile.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "runfile.md").read_text()
     names = set(SCALARS) | set(ENERGY_SCALARS) | set(ENERGY_WATER_SCALARS) | set(WATER_SCALARS)
     for fields in SOLVER_SCALARS.values():
         names |= set(fields)

@@ -8,7 +8,7 @@ import pytest
 from granular.runfile import open_run
 from conftest import gemlab
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
 
 

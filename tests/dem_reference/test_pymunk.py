@@ -111,3 +111,23 @@ def test_pymunk_constant_volume_cycle_and_its_report(tmp_path):
     res = gemlab("report", str(out), "--out", str(tmp_path / "rep"), timeout=300)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "rep" / "fig6_stress_path.png").exists()
+
+
+@pytest.mark.slow
+def test_pymunk_consolidates_the_shipped_scene_at_its_own_size(tmp_path):
+    """The README's example, `gemlab run scenes/isotropic_paper.toml --solver pymunk`, at
+    the scene's 400 discs: with the raw impulses as the walls' forces it never reached the
+    first target in 200,000 time steps (issue 21); averaged over force_window steps, every
+    target is met and the contacts carry the wall stress."""
+    from granular.runfile import open_run
+    out = tmp_path / "pm.h5"
+    res = gemlab("run", str(ROOT / "scenes" / "isotropic_paper.toml"), "--solver", "pymunk",
+                 "--out", str(out), "--quiet", timeout=1800)
+    assert res.returncode == 0, res.stderr
+    with open_run(out) as rf:
+        st = rf.steps
+        assert rf.attrs["n_grains"] == 400
+        np.testing.assert_allclose(st["p"], [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5], atol=25.0)
+        pc = 0.5 * (st["sigma_c_xx"] + st["sigma_c_yy"] + st["sigma_b_xx"] + st["sigma_b_yy"])
+        np.testing.assert_allclose(pc, st["p"], rtol=0.01)
+        assert (st["mean_speed"] <= 1e-3).all()

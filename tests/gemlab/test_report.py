@@ -2,11 +2,33 @@
 from pathlib import Path
 
 import pandas as pd
-from conftest import gemlab
+import pytest
+from conftest import gemlab, gemlab_here
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
+def test_paper_command_on_one_small_seed_writes_its_figures(tmp_path):
+    """The small twin of the test below: one seed of 30 discs, one cycle."""
+    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
+    text = text.replace("n_discs = 400 ", "n_discs = 30 ").replace(
+        "cyclic = { increment = 2.5e3, amplitude = 2.5e4, cycles = 4 }",
+        "cyclic = { increment = 2.5e3, amplitude = 1e4, cycles = 1 }")
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(text)
+    out = tmp_path / "paper"
+    res = gemlab("paper", "--scene", str(scene), "--out", str(out), "--quiet", "--seeds", "1")
+    assert res.returncode == 0, res.stderr
+    seeds = pd.read_csv(out / "seeds.csv")
+    assert list(seeds["seed"]) == [1] and (seeds["status"] == "complete").all()
+    steps = pd.read_csv(out / "steps.csv")
+    assert len(steps) == 16 and (abs(steps["p_total"] - 1.5e5) <= 25.0).all()
+    for f in ("fig6_stress_path.png", "fig7_stress_strain.png", "fig9_energy.png"):
+        assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
+    assert "the paper says" in (out / "summary.md").read_text()
+
+
+@pytest.mark.slow
 def test_paper_command_writes_every_part(tmp_path):
     text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
     text = text.replace("n_discs = 400 ", "n_discs = 60 ").replace(
@@ -75,13 +97,14 @@ def test_scene_variants_hold_exactly_the_values_asked_for():
     assert parse_seeds("1-3,7") == [1, 2, 3, 7]
 
 
-def test_paper_refuses_bad_seeds_and_friction(tmp_path):
+def test_paper_refuses_bad_seeds_and_friction(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
     for args, word in ((["--seeds", "3-1"], "--seeds"), (["--seeds", "1,1"], "twice"),
                        (["--seeds", "x"], "--seeds"),
                        (["--preparation-friction", "95"], "--preparation-friction"),
                        (["--preparation-friction", "15,x"], "--preparation-friction"),
                        (["--preparation-friction", "15,15"], "twice"),
                        (["--jobs", "0"], "--jobs")):
-        res = gemlab("paper", "--out", str(tmp_path / "p"), *args, cwd=ROOT, timeout=120)
+        res = gemlab_here("paper", "--out", str(tmp_path / "p"), *args)
         assert res.returncode == 2 and word in res.stderr and "Traceback" not in res.stderr
         assert not (tmp_path / "p").exists()
