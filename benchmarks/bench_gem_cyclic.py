@@ -26,29 +26,28 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import re
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from bench_gem_methods import from_run, method_text
+from bench_gem_methods import from_run, method_changes
 from gem.solver import GEMSolver
 from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import state_from_run
+from granular.variant import scene_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA_0 = 1.5e5
 
 
 def scene_for(state_file: Path, method: str, from_step: int = -1):
-    text = from_run((ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text(), state_file,
-                    from_step)
-    text = re.sub(r'\[\[stages\]\]\nkind = "isotropic".*?\[\[stages\]\]', "[[stages]]", text,
-                  flags=re.S)
-    text = text.replace('method = "jacobi"', method_text(method))
-    return parse_scene(text)
+    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
+    stages = [s for s in tomllib.loads(text)["stages"] if s["kind"] != "isotropic"]
+    return parse_scene(scene_variant(text, {**from_run(state_file, from_step), "stages": stages,
+                                            **method_changes(method)}))
 
 
 def run(state_file: Path, method: str, steps: int, from_step: int = -1,

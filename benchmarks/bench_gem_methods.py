@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import time
 from pathlib import Path
 
@@ -29,34 +28,35 @@ from gem.solver import GEMSolver
 from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import state_from_run
+from granular.variant import scene_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 STATES = ROOT / "benchmarks" / "states"
 
 
-def from_run(text: str, state_file: Path, from_step: int = -1) -> str:
-    """A scene text whose [specimen] is recorded step `from_step` of `state_file`."""
-    return re.sub(r"\[specimen\].*?\n\[materials\]",
-                  f'[specimen]\nfrom_run = "{state_file}"\nfrom_step = {from_step}\n\n'
-                  '[materials]', text, flags=re.S)
+def from_run(state_file: Path, from_step: int = -1) -> dict:
+    """The scene changes (granular.variant) whose [specimen] is recorded step `from_step`
+    of `state_file`."""
+    return {"specimen": {"from_run": str(state_file), "from_step": from_step}}
 
 
-def method_text(method: str) -> str:
-    """The [solver] lines of a method name: "jacobi", "twolevel" or "fire", with "+landing",
+def method_changes(method: str) -> dict:
+    """The [solver] keys of a method name: "jacobi", "twolevel" or "fire", with "+landing",
     "+affine" (the predictor) or "+coarse" (FIRE's global corrections) after it."""
     base, *opts = method.split("+")
-    lines = [f'method = "{base}"']
+    out = {"solver.method": base}
     for o in opts:
-        lines.append({"landing": "landing = true", "affine": 'predictor = "affine"',
-                      "coarse": "coarse = true"}[o])
-    return "\n".join(lines)
+        out.update({"landing": {"solver.landing": True},
+                    "affine": {"solver.predictor": "affine"},
+                    "coarse": {"solver.coarse": True}}[o])
+    return out
 
 
 def scene_text(state_file: Path, method: str, pressure: float = 1.65e5) -> str:
     """The paper's isotropic scene from the stored state, one pressure step, GEM's method."""
-    text = from_run((ROOT / "scenes" / "isotropic_paper.toml").read_text(), state_file)
-    text = re.sub(r"pressures = \[[^\]]*\]", f"pressures = [{pressure}]", text)
-    return text.replace('method = "jacobi"', method_text(method))
+    return scene_variant((ROOT / "scenes" / "isotropic_paper.toml").read_text(),
+                         {**from_run(state_file), "stages.0.pressures": [pressure],
+                          **method_changes(method)}, header=f"bench_gem_methods: {method}")
 
 
 def scene_for(state_file: Path, method: str, pressure: float = 1.65e5):

@@ -18,19 +18,16 @@ import sys
 import tempfile
 from pathlib import Path
 
+from granular.variant import scene_variant
+
 ROOT = Path(__file__).resolve().parents[1]
-CAPS = {"gem": ("[solver]", "max_iter = 5000000", "max_iter = 300"),
-        "dem": ("[dem]", None, "max_steps = 300"),
-        "pymunk": ("[pymunk]", None, "max_steps = 30")}
+CAPS = {"gem": {"solver.max_iter": 300}, "dem": {"dem.max_steps": 300},
+        "pymunk": {"pymunk.max_steps": 30}}
 
 
 def scene_text(n: int, solver: str) -> str:
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", f"n_discs = {n} ")
-    table, old, new = CAPS[solver]
-    if old:
-        return text.replace(old, new)
-    return text + f"\n{table}\n{new}\n"
+    return scene_variant((ROOT / "scenes" / "isotropic_paper.toml").read_text(),
+                         {"specimen.n_discs": n, **CAPS[solver]})
 
 
 def peak_rss(n: int, solver: str, d: Path) -> int:

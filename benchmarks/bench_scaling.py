@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import time
 from pathlib import Path
 
@@ -40,6 +39,7 @@ from gem.solver import GEMSolver
 from granular.errors import ConvergenceError
 from granular.protocols import programme
 from granular.scene import parse_scene
+from granular.variant import scene_variant
 from granular.state import law_table, state_from_run
 
 SOLVERS = ("jacobi", "twolevel", "dem")
@@ -48,12 +48,12 @@ SOLVERS = ("jacobi", "twolevel", "dem")
 def solver_scene_text(state_file: Path, solver: str, cap: int, ratio: float = 1e-3) -> str:
     """bench_gem_methods' scene of the step, capped at `cap` iterations (time steps); the
     DEM's with its unbalanced-force ratio."""
-    text = re.sub(r"max_iter = \d+", f"max_iter = {cap}",
-                  scene_text(state_file, "jacobi" if solver == "dem" else solver))
+    changes = {"solver.max_iter": cap}
     if solver == "dem":
-        text = text.replace('method = "jacobi"', 'name = "dem"')
-        text += f"\n[dem]\nunbalanced_tol = {ratio!r}\nmax_steps = {cap}\n"
-    return text
+        changes.update({"solver.method": None, "solver.name": "dem",
+                        "dem": {"unbalanced_tol": ratio, "max_steps": cap}})
+    return scene_variant(scene_text(state_file, "jacobi" if solver == "dem" else solver),
+                         changes)
 
 
 def run(state_file: Path, solver: str, cap: int, ratio: float = 1e-3):

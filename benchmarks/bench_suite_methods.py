@@ -18,16 +18,18 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_gem_methods import method_text
+from bench_gem_methods import method_changes
 from comparisons import suite as S
 from gemlab.api import load_scene, open_run, run
 from granular.errors import GemlabError
+from granular.variant import scene_variant
 
 
 def with_method(path: Path, method: str) -> Path:
     """A copy of the case's scene file whose [solver] runs `method` (bench_gem_methods's
     names: fire, fire+landing, ...)."""
-    text = path.read_text().replace("[solver]\n", "[solver]\n" + method_text(method) + "\n", 1)
+    text = scene_variant(path.read_text(), method_changes(method), base=path.parent,
+                         header=f"{path.name} with the release {method}")
     out = path.with_name(f"{path.stem}_{method.replace('+', '_')}.toml")
     out.write_text(text)
     return out

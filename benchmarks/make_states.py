@@ -28,13 +28,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import time
 from pathlib import Path
 
 from gemlab import api
 from granular.packing import Packing, polydisperse, write_csv
 from granular.scene import parse_scene
+from granular.variant import scene_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
@@ -51,18 +51,16 @@ def squeezed_packing(n: int, path: Path) -> None:
 
 
 def paper_scene(n: int, solver: str, from_run: str | None = None, packing: str | None = None,
-                pressures="[1.5e5]") -> str:
-    text = PAPER.replace('method = "jacobi"', 'method = "twolevel"')
-    spec = f'from_run = "{from_run}"' if from_run is not None else f'packing = "{packing}"'
-    text = re.sub(r"\[specimen\].*?\n\[materials\]", f'[specimen]\n{spec}\n\n[materials]',
-                  text, flags=re.S)
+                pressures=(1.5e5,)) -> str:
+    changes = {"specimen": {"from_run": from_run} if from_run is not None else
+               {"packing": packing},
+               "solver.name": solver, "solver.method": "twolevel"}
     if pressures is not None:
-        text = re.sub(r"pressures = \[[^\]]*\]", f"pressures = {pressures}", text)
-    text = text.replace("[solver]", f'[solver]\nname = "{solver}"')
+        changes["stages.0.pressures"] = list(pressures)
     if solver == "dem":
-        text += ("\n[dem]\nmass_scale = 100.0\nunbalanced_tol = 1e-4\nmax_steps = 20000000\n"
-                 "servo_step_max = 1e-4\n")
-    return text
+        changes["dem"] = {"mass_scale": 100.0, "unbalanced_tol": 1e-4, "max_steps": 20000000,
+                          "servo_step_max": 1e-4}
+    return scene_variant(PAPER, changes, header=f"make_states: {n} discs, {solver}")
 
 
 def make(n: int, out: Path) -> Path:

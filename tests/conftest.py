@@ -176,14 +176,22 @@ def full_disk_after_first_step(scene, ref, **kw):
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
+def shipped(name, changes=None, **kw) -> str:
+    """The text of the shipped scene scenes/<name>.toml with the dotted keys of `changes`
+    set (granular.variant.scene_variant; None removes a key): the one way the tests make a
+    variant of a shipped scene, e.g. shipped("isotropic_paper", {"specimen.n_discs": 40})."""
+    from granular.variant import scene_variant
+    text = (ROOT / "scenes" / f"{name}.toml").read_text()
+    return scene_variant(text, changes or {}, header=f"test variant of {name}: {changes}", **kw)
+
+
 def small_cyclic_run(folder, discs=40, cycles=1):
     """(scene, run file): the paper's undrained cyclic scene at `discs` discs and `cycles`
     cycles, run with the gemlab command into `folder`; for tests that read a real run."""
     import subprocess
     import sys
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", f"n_discs = {discs} ").replace(
-        "cycles = 4 }", f"cycles = {cycles} }}")
+    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": discs,
+                                              "stages.-1.cyclic.cycles": cycles})
     scene = folder / "c.toml"
     scene.write_text(text)
     out = folder / "c.h5"

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from granular.packing import Packing, polydisperse, write_csv
+from granular.variant import write_scene
 
 __all__ = ["Case", "CASES", "SIGMA0", "write_case", "packing_for"]
 
@@ -153,57 +154,43 @@ def packing_for(case: Case, seed: int = 1) -> Packing:
     raise ValueError(f"unknown packing {case.packing!r}")
 
 
+def _g(x) -> float:
+    """x to 6 significant digits, as the suite's scenes have always written their values."""
+    return float(f"{x:g}")
+
+
 def scene_text(case: Case, packing_file: str | None, base_run=None) -> str:
-    """The case's scene (TOML): from the packing CSV, or from the last step of `base_run`
-    (the consolidated base case) when the case says so."""
+    """The case's scene (TOML, granular.variant.write_scene): from the packing CSV, or from
+    the last step of `base_run` (the consolidated base case) when the case says so."""
     kn = case.kn_over_s0 * SIGMA0
     kt = case.kt_over_kn * kn
     prep = case.preparation_deg if case.preparation_deg is not None else case.friction_deg
-    water = f"[pore_water]\nbulk_modulus = {case.kw:g}\n" if case.shear == "undrained" else ""
-    shear = ""
+    stages = [{"kind": "isotropic", "friction": "preparation",
+               "pressures": [_g(SIGMA0 / 2), _g(SIGMA0)]}]
     if case.shear == "undrained":
-        shear = (f'[[stages]]\nkind = "undrained_shear"\np = {SIGMA0:g}\n'
-                 "q = [2.5e3, 5e3]\n")
+        stages.append({"kind": "undrained_shear", "p": _g(SIGMA0), "q": [2.5e3, 5e3]})
     elif case.shear == "constant_volume":
-        shear = '[[stages]]\nkind = "constant_volume_shear"\nq = [2.5e3, 5e3]\n'
-    specimen = (f'from_run = "{Path(base_run).resolve()}"' if case.consolidated
-                else f'packing = "{packing_file}"')
-    return f"""# suite case {case.name}: {case.vary} (comparisons.suite)
-[scene]
-name = "suite_{case.name}"
-description = "{case.vary}"
-
-[specimen]
-{specimen}
-
-[materials]
-disc_disc = {{ kn = {kn:g}, kt = {kt:g}, friction_deg = {case.friction_deg:g} }}
-disc_wall = {{ kn = {kn:g}, kt = {kt if case.wall_kt else 0.0:g}, friction_deg = 0.0 }}
-preparation_friction_deg = {prep:g}
-density = 2.53
-
-[body_force]
-weight_per_area = 1.5e3
-
-[boundary]
-kind = "walls"
-{water}
-[[stages]]
-kind = "isotropic"
-friction = "preparation"
-pressures = [{SIGMA0 / 2:g}, {SIGMA0:g}]
-{shear}
-[solver]
-accuracy = 100.0
-stress_tol = 25.0
-max_iter = {GEM_MAX_ITER}
-
-[dem]
-max_steps = 10000000
-
-[pymunk]
-max_steps = 400000
-"""
+        stages.append({"kind": "constant_volume_shear", "q": [2.5e3, 5e3]})
+    data = {
+        "scene": {"name": f"suite_{case.name}", "description": case.vary},
+        "specimen": ({"from_run": str(Path(base_run).resolve())} if case.consolidated
+                     else {"packing": packing_file}),
+        "materials": {
+            "disc_disc": {"kn": _g(kn), "kt": _g(kt), "friction_deg": _g(case.friction_deg)},
+            "disc_wall": {"kn": _g(kn), "kt": _g(kt if case.wall_kt else 0.0),
+                          "friction_deg": 0.0},
+            "preparation_friction_deg": _g(prep),
+            "density": 2.53},
+        "body_force": {"weight_per_area": 1.5e3},
+        "boundary": {"kind": "walls"},
+    }
+    if case.shear == "undrained":
+        data["pore_water"] = {"bulk_modulus": _g(case.kw)}
+    data["stages"] = stages
+    data["solver"] = {"accuracy": 100.0, "stress_tol": 25.0, "max_iter": GEM_MAX_ITER}
+    data["dem"] = {"max_steps": 10_000_000}
+    data["pymunk"] = {"max_steps": 400_000}
+    return write_scene(data, header=f"suite case {case.name}: {case.vary} (comparisons.suite)")
 
 
 def write_case(case: Case, folder, seed: int = 1, base_run=None) -> Path:

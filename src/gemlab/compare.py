@@ -41,6 +41,7 @@ from granular.errors import GemlabError, InputError
 from granular.protocols import programme
 from granular.runfile import open_run
 from granular.scene import Scene, load_scene, parse_scene
+from granular.variant import write_scene
 from granular.state import law_table, state_from_run
 
 PAPER_SCENE = Path("scenes/undrained_cyclic_paper.toml")
@@ -80,35 +81,30 @@ QUICK = Plan(discs=40, cycles=1, sweep_steps=6,
 
 # ---------------------------------------------------------------------------- scenes
 
-def _materials(sc: Scene) -> str:
+def _materials(sc: Scene) -> dict:
     m = sc.materials
 
     def law(x):
-        return (f"{{ kn = {x.kn!r}, kt = {x.kt!r}, friction_deg = {x.friction_deg!r}, "
-                f"cohesion = {x.cohesion!r} }}")
-    prep = (f"preparation_friction_deg = {m.preparation_friction_deg!r}\n"
-            if m.preparation_friction_deg is not None else "")
-    body = (f"[body_force]\nweight_per_area = {sc.body_force.weight_per_area!r}\n"
-            if sc.body_force is not None else "")
-    return (f"[materials]\ndisc_disc = {law(m.disc_disc)}\ndisc_wall = {law(m.disc_wall)}\n"
-            f"{prep}density = {m.density!r}\n\n{body}\n[boundary]\nkind = \"walls\"\n")
+        return dict(kn=x.kn, kt=x.kt, friction_deg=x.friction_deg, cohesion=x.cohesion)
+    out = dict(disc_disc=law(m.disc_disc), disc_wall=law(m.disc_wall))
+    if m.preparation_friction_deg is not None:
+        out["preparation_friction_deg"] = m.preparation_friction_deg
+    out["density"] = m.density
+    return out
 
 
-def _solver(sc: Scene, **over) -> str:
+def _solver(sc: Scene, **over) -> dict:
     s = sc.solver
     v = dict(alpha=s.alpha, alpha1=s.alpha1, beta=s.beta, beta1=s.beta1, accuracy=s.accuracy,
              stress_tol=s.stress_tol, max_iter=s.max_iter, wall_alpha=s.wall_alpha,
              wall_step_max=s.wall_step_max)
     v.update(over)
-    return "[solver]\n" + "".join(f"{k} = {val!r}\n" for k, val in v.items())
-
-
-def _dem(**v) -> str:
-    return "[dem]\n" + "".join(f"{k} = {val!r}\n" for k, val in v.items()) if v else ""
+    return v
 
 
 class Scenes:
-    """The comparison's scenes, all made from the paper scene's material and programme."""
+    """The comparison's scenes, all made from the paper scene's material and programme
+    (scene data written by granular.variant.write_scene)."""
 
     def __init__(self, paper: Scene, plan: Plan, folder: Path):
         self.paper, self.plan, self.folder = paper, plan, folder
@@ -119,37 +115,46 @@ class Scenes:
                            cycles=plan.cycles)
         self.kw = paper.pore_water.bulk_modulus
 
-    def text(self, name, specimen, stages, water=False, solver=None, dem=None):
+    def text(self, name, specimen: dict, stages: dict, water=False, solver=None, dem=None):
+        """A scene's text: `specimen` the [specimen] table, `stages` its one stage."""
         sc = self.paper
-        return (f"# made by gemlab compare from {sc.path or sc.name}\n[scene]\nname = \"{name}\"\n"
-                f"\n[specimen]\n{specimen}\n{_materials(sc)}"
-                + (f"\n[pore_water]\nbulk_modulus = {self.kw!r}\n" if water else "")
-                + f"\n{stages}\n{_solver(sc, **(solver or {}))}\n{_dem(**(dem or {}))}")
+        data = {"scene": {"name": name}, "specimen": specimen, "materials": _materials(sc)}
+        if sc.body_force is not None:
+            data["body_force"] = {"weight_per_area": sc.body_force.weight_per_area}
+        data["boundary"] = {"kind": "walls"}
+        if water:
+            data["pore_water"] = {"bulk_modulus": self.kw}
+        data["stages"] = [stages]
+        data["solver"] = _solver(sc, **(solver or {}))
+        if dem:
+            data["dem"] = dict(dem)
+        return write_scene(data, header=f"made by gemlab compare from {sc.path or sc.name}")
 
     def base(self) -> str:
         sp = self.paper.specimen
         iso = [s for s in self.paper.stages if s.kind == "isotropic"][0].values["pressures"]
-        spec = (f"generator = \"polydisperse\"\nn_discs = {self.plan.discs}\n"
-                f"diameters = {list(sp.diameters)!r}\nsolid_fraction = {sp.solid_fraction!r}\n"
-                f"aspect = {sp.aspect!r}\nseed = {self.plan.seed}\n")
-        st = (f"[[stages]]\nkind = \"isotropic\"\nfriction = \"preparation\"\n"
-              f"pressures = {list(iso)!r}\n")
+        spec = dict(generator="polydisperse", n_discs=self.plan.discs,
+                    diameters=list(sp.diameters), solid_fraction=sp.solid_fraction,
+                    aspect=sp.aspect, seed=self.plan.seed)
+        st = dict(kind="isotropic", friction="preparation", pressures=list(iso))
         return self.text("compare_base", spec, st)
 
-    def from_run(self, run, step=-1) -> str:
-        return f"from_run = \"{Path(run).resolve()}\"\nfrom_step = {step}\n"
+    def from_run(self, run, step=-1) -> dict:
+        return {"from_run": str(Path(run).resolve()), "from_step": step}
 
-    def cyclic_stage(self, kind, steps=None):
+    def cyclic_stage(self, kind, steps=None) -> dict:
         c = self.cyclic
+        st = {"kind": kind}
+        if kind == "undrained_shear":
+            st["p"] = self.sigma0
         if steps is not None:
             from granular.protocols import cyclic_targets
-            q = cyclic_targets(c["increment"], c["amplitude"], c["cycles"])[:steps]
-            prog = f"q = {q!r}\n"
+            st["q"] = [float(q) for q in
+                       cyclic_targets(c["increment"], c["amplitude"], c["cycles"])[:steps]]
         else:
-            prog = (f"cyclic = {{ increment = {c['increment']!r}, amplitude = "
-                    f"{c['amplitude']!r}, cycles = {c['cycles']} }}\n")
-        p = f"p = {self.sigma0!r}\n" if kind == "undrained_shear" else ""
-        return f"[[stages]]\nkind = \"{kind}\"\n{p}{prog}"
+            st["cyclic"] = {"increment": c["increment"], "amplitude": c["amplitude"],
+                            "cycles": c["cycles"]}
+        return st
 
     def parse(self, text, name) -> Scene:
         f = self.folder / f"{name}.toml"
@@ -352,8 +357,8 @@ def directions(sc: Scenes, states: list, progress) -> tuple:
     per_grain, summ, networks = [], [], []
     de_a = np.array([-0.5, 0.5]) * D_GAMMA_TRIAL
     de_b = np.array([-0.5, 0.5]) * D_GAMMA_STEP
-    stage = (f"[[stages]]\nkind = \"strain\"\nd_eps_x = {float(de_b[0])!r}\n"
-             f"d_eps_y = {float(de_b[1])!r}\nsteps = 1\n")
+    stage = {"kind": "strain", "d_eps_x": float(de_b[0]), "d_eps_y": float(de_b[1]),
+             "steps": 1}
     for label, run, k in _bar(states, progress, "directions"):
         scene = sc.parse(sc.text("compare_increment", sc.from_run(run, k), stage,
                                  dem={"unbalanced_tol": 1e-5, "kinetic_tol": 1e-10}),

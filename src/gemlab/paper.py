@@ -10,16 +10,15 @@ seed gives a row of the seed table in summary.md (`seeds.csv`).
     >>> run_paper("scenes/undrained_cyclic_paper.toml", "reports/paper", seeds=[1, 2, 3])
 
 A seed whose run stops (no convergence within `solver.max_iter`) keeps its completed steps;
-its row says where it stopped and what it reached before. Variants of the scene are made by
-editing `seed = ` and `preparation_friction_deg = ` in its text, so each run file holds the
-exact scene it ran.
+its row says where it stopped and what it reached before. Variants of the scene (seed,
+preparation friction, release) are made by granular.variant.scene_variant, so each run file
+holds the exact scene it ran.
 """
 from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
 import queue as _queue
-import re
 import sys
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import pandas as pd
 from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
 from granular.scene import Scene, load_scene, parse_scene
+from granular.variant import scene_variant
 
 __all__ = ["variant_text", "seed_outcome", "run_paper", "parse_seeds"]
 
@@ -57,60 +57,37 @@ def parse_seeds(text: str) -> list[int]:
     return out
 
 
-def _set_key(text: str, table: str, key: str, value: str, src: str) -> str:
-    """Replace `key = ...` inside [table] of a TOML text (or add it at the table's top)."""
-    head = re.search(rf"(?m)^\[{re.escape(table)}\][ \t]*(#.*)?$", text)
-    if head is None:
-        raise InputError(f"{src}: no [{table}] table to set {table}.{key} in")
-    end = re.search(r"(?m)^\[", text[head.end():])
-    stop = head.end() + (end.start() if end else len(text[head.end():]))
-    body = text[head.end():stop]
-    line = re.compile(rf"(?m)^([ \t]*{re.escape(key)}[ \t]*=[ \t]*)([^#\n]*?)([ \t]*(#.*)?)$")
-    if line.search(body):
-        body = line.sub(lambda m: m.group(1) + value + m.group(3), body, count=1)
-    else:
-        body = f"\n{key} = {value}" + body
-    return text[:head.end()] + body + text[stop:]
-
-
 def variant_text(scene: Scene, seed: int | None = None,
                  preparation_friction: float | None = None, method: str | None = None) -> str:
     """The scene's text with another specimen seed, preparation friction and/or GEM
     release method (solver.method; "jacobi" is the paper's release as it stands, so it also
     turns solver.landing and solver.predictor off; "fire" turns the landing on and
-    consolidates with the paper's release, solver.prepare_with = "paper"); the result is
-    parsed back and checked to hold exactly the values asked for."""
-    text, src = scene.text, scene.path or "<scene>"
+    consolidates with the paper's release, solver.prepare_with = "paper"), made by
+    granular.variant.scene_variant (written with tomli-w and parsed back)."""
+    src = scene.path or "<scene>"
+    changes, said = {}, []
     if method is not None:
-        if re.search(r"(?m)^\[solver\]", text) is None:
-            text = text.rstrip("\n") + "\n\n[solver]\n"
-        text = _set_key(text, "solver", "method", f'"{method}"', src)
+        changes["solver.method"] = method
         if method == "jacobi":  # the paper's release as it stands: none of the departures
-            text = _set_key(text, "solver", "landing", "false", src)
-            text = _set_key(text, "solver", "predictor", '"none"', src)
-            text = _set_key(text, "solver", "prepare_with", '"method"', src)
+            changes.update({"solver.landing": False, "solver.predictor": "none",
+                            "solver.prepare_with": "method"})
         elif method == "fire":  # gemlab paper's default (docs/performance.md, "Defaults")
-            text = _set_key(text, "solver", "landing", "true", src)
-            text = _set_key(text, "solver", "prepare_with", '"paper"', src)
+            changes.update({"solver.landing": True, "solver.prepare_with": "paper"})
+        said.append(f"release {method}")
     if seed is not None:
         if scene.specimen.packing is not None:
             raise InputError(f"{src}: the specimen is read from a CSV packing; --seeds needs a "
                              "generated specimen")
-        text = _set_key(text, "specimen", "seed", str(int(seed)), src)
+        changes["specimen.seed"] = int(seed)
+        said.append(f"seed {int(seed)}")
     if preparation_friction is not None:
-        text = _set_key(text, "materials", "preparation_friction_deg",
-                        repr(float(preparation_friction)), src)
+        changes["materials.preparation_friction_deg"] = float(preparation_friction)
+        said.append(f"preparation friction {float(preparation_friction):g} deg")
+    if not changes:
+        return scene.text
     base = Path(scene.path).parent if scene.path else None
-    v = parse_scene(text, src=src, base=base)
-    if seed is not None and v.specimen.seed != seed:
-        raise InputError(f"{src}: could not set specimen.seed (write it as `seed = N` in "
-                         "[specimen])")
-    if preparation_friction is not None and \
-            v.materials.preparation_friction_deg != float(preparation_friction):
-        raise InputError(f"{src}: could not set materials.preparation_friction_deg")
-    if method is not None and v.solver.method != method:
-        raise InputError(f"{src}: could not set solver.method")
-    return text
+    return scene_variant(scene.text, changes, src=src, base=base,
+                         header=f"gemlab paper: {src} with {', '.join(said)}")
 
 
 def seed_outcome(path) -> dict:

@@ -40,6 +40,7 @@ import pandas as pd
 from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
 from granular.scene import SOLVERS, parse_scene
+from granular.variant import set_values, write_scene
 
 __all__ = ["PARAMETERS", "Run", "Sweep", "load_sweep", "run_outcome", "run_sweep", "scene_text"]
 
@@ -173,31 +174,6 @@ def run_id(params: dict) -> str:
     return "_".join(parts)[:150] or "run"
 
 
-def _walk(data, path: str, src):
-    """The container and key that a dotted path (numbers index lists) names in data."""
-    keys = path.split(".")
-    node = data
-    for n, key in enumerate(keys[:-1]):
-        where = ".".join(keys[:n + 1])
-        if isinstance(node, list):
-            if not key.isdigit() or int(key) >= len(node):
-                _fail(src, f"{path}: {where}: no such entry (the list has {len(node)})")
-            node = node[int(key)]
-        elif isinstance(node, dict):
-            if key not in node:
-                _fail(src, f"{path}: the base scene has no {where}")
-            node = node[key]
-        else:
-            _fail(src, f"{path}: {where} is a value, not a table")
-    if isinstance(node, list):
-        if not keys[-1].isdigit() or int(keys[-1]) >= len(node):
-            _fail(src, f"{path}: no such list entry")
-        return node, int(keys[-1])
-    if not isinstance(node, dict):
-        _fail(src, f"{path}: {'.'.join(keys[:-1])} is a value, not a table")
-    return node, keys[-1]
-
-
 def _shear_stage(data, src) -> dict:
     stages = [s for s in data.get("stages", [])
               if s.get("kind") in ("undrained_shear", "constant_volume_shear")]
@@ -234,58 +210,18 @@ def scene_text(base_text: str, params: dict, src="<sweep>", base: Path | None = 
         elif name == "initial_void_ratio":
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
                 _fail(src, f"initial_void_ratio: expected a positive number, got {value!r}")
-            _walk(data, "specimen.solid_fraction", src)[0]["solid_fraction"] = 1.0 / (1.0 + value)
+            set_values(data, {"specimen.solid_fraction": 1.0 / (1.0 + value)}, src=src,
+                       what="the base scene")
         elif name in PARAMETERS or "." in name:
             path = PARAMETERS[name][0] if name in PARAMETERS else name
-            node, key = _walk(data, path, src)
-            node[key] = value
+            set_values(data, {path: value}, src=src, what="the base scene")
         else:
             _fail(src, f"unknown parameter {name!r} (known: {', '.join(PARAMETERS)}, or a "
                        "dotted scene path such as materials.disc_disc.kt)")
-    text = "# made by gemlab sweep from the base scene and the run's parameters:\n# " + \
-        ", ".join(f"{k} = {v!r}" for k, v in params.items()) + "\n" + dump_toml(data)
+    text = write_scene(data, header="made by gemlab sweep from the base scene and the run's "
+                       "parameters:\n" + ", ".join(f"{k} = {v!r}" for k, v in params.items()))
     parse_scene(text, src=src, base=base)
     return text, solver
-
-
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        if math.isfinite(v):
-            return repr(v)
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(e) for e in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(e)}" for k, e in v.items()) + " }"
-    raise InputError(f"cannot write {type(v).__name__} values in a scene")
-
-
-def _key(k: str) -> str:
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _value(k)
-
-
-def dump_toml(data: dict, prefix: str = "") -> str:
-    """TOML text of a table read by tomllib (scalars first, then sub-tables, then arrays
-    of tables), in the order given: the same data give the same text."""
-    lines, tables = [], []
-    for k, v in data.items():
-        if isinstance(v, dict):
-            tables.append(("table", k, v))
-        elif isinstance(v, list) and v and all(isinstance(e, dict) for e in v):
-            tables.append(("array", k, v))
-        else:
-            lines.append(f"{_key(k)} = {_value(v)}")
-    out = "\n".join(lines) + ("\n" if lines else "")
-    for kind, k, v in tables:
-        name = f"{prefix}{_key(k)}"
-        for e in (v if kind == "array" else [v]):
-            head = f"[[{name}]]" if kind == "array" else f"[{name}]"
-            out += f"\n{head}\n" + dump_toml(e, prefix=f"{name}.")
-    return out
 
 
 def run_outcome(path) -> dict:

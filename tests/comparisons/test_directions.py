@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from comparisons.directions import angle_deg, increment, summary, trial_directions, unbalanced
-from conftest import solve_all
+from conftest import shipped, solve_all
 from dem_reference.solver import DEMSolver
 from gem import kernels as GK
 from granular.scene import parse_scene
@@ -21,9 +21,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def consolidated():
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
-        "n_discs = 400 ", "n_discs = 60 ").replace(
-        "pressures = [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5]", "pressures = [1.5e4, 3e4]")
+    text = shipped("isotropic_paper", {"specimen.n_discs": 60,
+                                       "stages.0.pressures": [1.5e4, 3e4]})
     scene = parse_scene(text)
     return scene, solve_all(scene)
 

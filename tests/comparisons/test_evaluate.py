@@ -6,7 +6,7 @@ import pytest
 
 from comparisons.evaluate import evaluate_run
 from granular.runfile import open_run
-from conftest import gemlab
+from conftest import gemlab, shipped
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -14,8 +14,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("eval")
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
-        "n_discs = 400 ", "n_discs = 40 ")
+    text = shipped("isotropic_paper", {"specimen.n_discs": 40})
     f = tmp / "s.toml"
     f.write_text(text)
     out = {}

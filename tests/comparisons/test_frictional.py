@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import solve_all
+from conftest import shipped, solve_all
 from dem_reference.solver import DEMSolver
 from gem.solver import GEMSolver
 from granular import analysis
@@ -22,11 +22,9 @@ D_GAMMA = 2e-4
 
 @pytest.fixture(scope="module")
 def consolidated():
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
-        "n_discs = 400 ", "n_discs = 40 ").replace(
-        "[solver]", "[dem]\nunbalanced_tol = 1e-5\nkinetic_tol = 1e-10\n\n[solver]")
-    text = text.replace("accuracy = 100.0 ", "accuracy = 1.0 ").replace(
-        "stress_tol = 25.0 ", "stress_tol = 1.0 ")
+    text = shipped("isotropic_paper", {
+        "specimen.n_discs": 40, "dem": {"unbalanced_tol": 1e-5, "kinetic_tol": 1e-10},
+        "solver.accuracy": 1.0, "solver.stress_tol": 1.0})
     scene = parse_scene(text)
     return scene, solve_all(scene)
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import gemlab, make
+from conftest import gemlab, make, shipped
 
 ROOT = Path(__file__).resolve().parents[2]
 HOLD = "[[stages]]\nkind = \"strain\"\nd_eps_x = 0.0\nd_eps_y = 0.0\nsteps = 1\n"
@@ -61,8 +61,7 @@ def test_friction_of_each_contact_class_is_the_scenes():
 
 def test_pymunk_consolidation_meets_every_target_and_contact_stress_agrees(tmp_path):
     from granular.runfile import open_run
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
-        "n_discs = 400 ", "n_discs = 30 ")
+    text = shipped("isotropic_paper", {"specimen.n_discs": 30})
     f = tmp_path / "s.toml"
     f.write_text(text)
     out = tmp_path / "pm.h5"
@@ -91,12 +90,9 @@ def test_pymunk_constant_volume_cycle_and_its_report(tmp_path):
     """The cyclic test's Kw -> infinity limit with pymunk on a small packing: volume held,
     q reached at every step, and `gemlab report` reads the run as it reads GEM's."""
     from granular.runfile import open_run
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 30 ").replace(
-        'kind = "undrained_shear"\np = 1.5e5', 'kind = "constant_volume_shear"').replace(
-        "cyclic = { increment = 2.5e3, amplitude = 2.5e4, cycles = 4 }",
-        "cyclic = { increment = 2.5e3, amplitude = 5e3, cycles = 1 }")
-    text = text.replace("[pore_water]\nbulk_modulus = 1e10", "")
+    text = shipped("undrained_cyclic_paper", {
+        "specimen.n_discs": 30, "stages.-1.kind": "constant_volume_shear", "stages.-1.p": None,
+        "stages.-1.cyclic.amplitude": 5e3, "stages.-1.cyclic.cycles": 1, "pore_water": None})
     f = tmp_path / "cv.toml"
     f.write_text(text)
     out = tmp_path / "cv.h5"

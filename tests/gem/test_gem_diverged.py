@@ -12,12 +12,13 @@ from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import initial_state
 
+from conftest import shipped
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_diverging_release_stops_with_a_solver_error():
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
-        "n_discs = 400 ", "n_discs = 24 ")
+    text = shipped("isotropic_paper", {"specimen.n_discs": 24})
     scene = parse_scene(text)
     scene = replace(scene, solver=replace(scene.solver, alpha=4.0, max_iter=200_000))
     st = initial_state(scene)
@@ -29,16 +30,15 @@ def test_the_divergence_message_says_what_was_measured():
     """At alpha far above its range the message advises a lower alpha; at a load whose
     equilibrium needs overlaps of 2 sigma / kn = 2.0 radii (sigma = kn = 1e8: beyond any
     equilibrium, OVERLAP_MAX = 0.5) it says the load is beyond the stiffness instead."""
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
-        "n_discs = 400 ", "n_discs = 24 ")
+    text = shipped("isotropic_paper", {"specimen.n_discs": 24})
     scene = parse_scene(text)
     scene = replace(scene, solver=replace(scene.solver, alpha=4.0, max_iter=200_000,
                                           divergence_retries=0))
     with pytest.raises(SolverError, match="lower solver.alpha") as e:
         GEMSolver(scene).solve_step_inplace(initial_state(scene), next(iter(programme(scene))))
     assert "beyond the stiffness" not in str(e.value)
-    assert "pressures = [1.875e4, " in text
-    heavy = parse_scene(text.replace("pressures = [1.875e4, ", "pressures = [1e8, "))
+    heavy = parse_scene(shipped("isotropic_paper", {
+        "specimen.n_discs": 24, "stages.0.pressures": [1e8, 3.75e4, 7.5e4, 1.125e5, 1.5e5]}))
     heavy = replace(heavy, solver=replace(heavy.solver, max_iter=200_000,
                                           divergence_retries=0))
     with pytest.raises(SolverError, match=r"beyond the stiffness.*2 sigma / kn = 2 of a "

@@ -3,7 +3,7 @@ run stopped and resumed, and the record's own columns."""
 import numpy as np
 import pytest
 
-from conftest import UNDRAINED_BASE, full_disk_after_first_step, gemlab
+from conftest import UNDRAINED_BASE, full_disk_after_first_step, gemlab, shipped
 from granular.runfile import open_run
 from granular.scene import parse_scene
 
@@ -54,11 +54,9 @@ def test_a_fire_run_stopped_and_resumed_is_the_uninterrupted_run(tmp_path):
     uninterrupted run, bit for bit (content digest)."""
     import subprocess
     import sys
-    from pathlib import Path
-    root = Path(__file__).resolve().parents[2]
-    text = (root / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 50 ").replace(
-        'method = "jacobi"', 'method = "fire"\nlanding = true\nprepare_with = "paper"')
+    text = shipped("undrained_cyclic_paper", {
+        "specimen.n_discs": 50, "solver.method": "fire", "solver.landing": True,
+        "solver.prepare_with": "paper"})
     f = tmp_path / "s.toml"
     f.write_text(text)
     ref = tmp_path / "ref.h5"

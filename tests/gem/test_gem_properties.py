@@ -143,6 +143,9 @@ def test_a_steady_free_fall_is_not_a_cycle():
     assert stats.cycles == 0 and stats.alpha == 0.75
 
 
+# in the slow run, which runs one test at a time: a process compiling beside it (the
+# default run's other worker) adds its own cache entries between the two looks
+@pytest.mark.slow
 def test_numba_cache_is_reused_across_processes():
     """A second process loads the compiled iteration from numba's cache instead of adding a
     new entry (kernels that take jitted functions as arguments recompile in every process)."""

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from granular.runfile import open_run
-from conftest import gemlab
+from conftest import gemlab, shipped
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
@@ -16,7 +16,7 @@ PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
 def small(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli")
     scene = d / "small.toml"
-    scene.write_text(PAPER.replace("n_discs = 400 ", "n_discs = 40 "))
+    scene.write_text(shipped("isotropic_paper", {"specimen.n_discs": 40}))
     out = d / "small.h5"
     res = gemlab("run", scene, "--out", out, "--quiet")
     return scene, out, res
@@ -100,9 +100,7 @@ def test_pack_round_trip(small, tmp_path):
     scene, _, _ = small
     csv = tmp_path / "p.csv"
     assert gemlab("pack", scene, "--out", csv).returncode == 0
-    text = PAPER.replace('generator = "polydisperse"', f'packing = "{csv}"')
-    for key in ("n_discs", "diameters", "solid_fraction", "aspect", "seed"):
-        text = "\n".join(l for l in text.splitlines() if not l.startswith(key))
+    text = shipped("isotropic_paper", {"specimen": {"packing": str(csv)}})
     s2 = tmp_path / "from_csv.toml"
     s2.write_text(text)
     res = gemlab("check", s2)
@@ -144,11 +142,8 @@ def test_unconverged_step_fails_clearly_and_keeps_completed_steps(small, tmp_pat
     wall = last["walls"]["position"]
     csv = tmp_path / "consolidated.csv"
     write_csv(csv, Packing(last["grains"]["x"], r, np.zeros(len(r), bool), tuple(wall)))
-    text = PAPER.replace("pressures = [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5]",
-                         "pressures = [1.5e5, 6e5]").replace(
-        'generator = "polydisperse"', f'packing = "{csv}"')
-    for key in ("n_discs", "diameters", "solid_fraction", "aspect", "seed"):
-        text = "\n".join(l for l in text.splitlines() if not l.startswith(key))
+    changes = {"stages.0.pressures": [1.5e5, 6e5], "specimen": {"packing": str(csv)}}
+    text = shipped("isotropic_paper", changes)
     scene = tmp_path / "capped.toml"
     scene.write_text(text)
     out = tmp_path / "capped.h5"
@@ -157,7 +152,7 @@ def test_unconverged_step_fails_clearly_and_keeps_completed_steps(small, tmp_pat
         its = list(rf.steps["iterations"])
     assert its[1] > its[0] + 10, its          # the premise of this test
     cap = (its[0] + its[1]) // 2
-    scene.write_text(text.replace("max_iter = 5000000", f"max_iter = {cap}"))
+    scene.write_text(shipped("isotropic_paper", {**changes, "solver.max_iter": cap}))
     res = gemlab("run", scene, "--out", out, "--quiet", "--overwrite")
     assert res.returncode == 1
     assert "loading step 2" in res.stderr and f"not converged after {cap} iterations" in res.stderr

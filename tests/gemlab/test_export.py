@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import gemlab
+from conftest import gemlab, shipped
 
 from granular.runfile import open_run
 
@@ -32,9 +32,8 @@ def arr(data, name):
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     d = tmp_path_factory.mktemp("export")
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 40 ").replace(
-        "cycles = 4 }", "cycles = 1 }")
+    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": 40,
+                                              "stages.-1.cyclic.cycles": 1})
     scene = d / "c.toml"
     scene.write_text(text)
     run = d / "c.h5"

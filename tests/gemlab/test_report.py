@@ -3,17 +3,16 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from conftest import gemlab, gemlab_here
+from conftest import gemlab, gemlab_here, shipped
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_paper_command_on_one_small_seed_writes_its_figures(tmp_path):
     """The small twin of the test below: one seed of 30 discs, one cycle."""
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 30 ").replace(
-        "cyclic = { increment = 2.5e3, amplitude = 2.5e4, cycles = 4 }",
-        "cyclic = { increment = 2.5e3, amplitude = 1e4, cycles = 1 }")
+    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": 30,
+                                              "stages.-1.cyclic.amplitude": 1e4,
+                                              "stages.-1.cyclic.cycles": 1})
     scene = tmp_path / "tiny.toml"
     scene.write_text(text)
     out = tmp_path / "paper"
@@ -30,10 +29,9 @@ def test_paper_command_on_one_small_seed_writes_its_figures(tmp_path):
 
 @pytest.mark.slow
 def test_paper_command_writes_every_part(tmp_path):
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 60 ").replace(
-        "cyclic = { increment = 2.5e3, amplitude = 2.5e4, cycles = 4 }",
-        "cyclic = { increment = 2.5e3, amplitude = 1e4, cycles = 2 }")
+    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": 60,
+                                              "stages.-1.cyclic.amplitude": 1e4,
+                                              "stages.-1.cyclic.cycles": 2})
     scene = tmp_path / "small_cyclic.toml"
     scene.write_text(text)
     out = tmp_path / "paper"

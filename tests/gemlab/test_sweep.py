@@ -7,7 +7,6 @@ import socket
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ import pytest
 from conftest import gemlab
 
 from gemlab.api import run
-from gemlab.sweep import dump_toml, load_sweep, scene_text
+from gemlab.sweep import load_sweep, scene_text
 from granular.protocols import count_steps
 from granular.runfile import open_run
 from granular.scene import parse_scene
@@ -29,12 +28,6 @@ def write_sweep(tmp_path, body, name="tiny") -> Path:
     f = tmp_path / f"{name}.toml"
     f.write_text(f'[sweep]\nname = "{name}"\nscene = "{CYCLIC}"\n' + body)
     return f
-
-
-@pytest.mark.parametrize("scene", ["isotropic_paper.toml", "undrained_cyclic_paper.toml"])
-def test_scene_tables_written_out_read_back_the_same(scene):
-    data = tomllib.loads((ROOT / "scenes" / scene).read_text())
-    assert tomllib.loads(dump_toml(data)) == data
 
 
 def test_parameters_set_what_they_name(tmp_path):

@@ -11,14 +11,15 @@ from granular import record
 from granular.runfile import open_run
 from granular.scene import load_scene, parse_scene
 
+from conftest import shipped
+
 ROOT = Path(__file__).resolve().parents[2]
 ENERGY_COLUMNS = {*record.ENERGY_SCALARS, *record.ENERGY_WATER_SCALARS, "e_damping"}
 
 
 def isotropic(tmp_path, name, energy: bool, n=30) -> Path:
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", f"n_discs = {n} ")
-    assert f"n_discs = {n} " in text and "[output]" not in text
+    text = shipped("isotropic_paper", {"specimen.n_discs": n})
+    assert "[output]" not in text
     f = tmp_path / f"{name}.toml"
     f.write_text(text + f"\n[output]\nenergy = {'true' if energy else 'false'}\n")
     return f
@@ -59,11 +60,9 @@ def test_energy_is_a_boolean():
 
 def test_cyclic_report_of_a_run_without_energy_leaves_out_only_the_energy_parts(tmp_path):
     from gemlab.report import cyclic_report
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 30 ").replace(
-        "cyclic = { increment = 2.5e3, amplitude = 2.5e4, cycles = 4 }",
-        "cyclic = { increment = 2.5e3, amplitude = 5e3, cycles = 1 }")
-    assert "n_discs = 30 " in text and "cycles = 1 }" in text
+    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": 30,
+                                              "stages.-1.cyclic.amplitude": 5e3,
+                                              "stages.-1.cyclic.cycles": 1})
     f = tmp_path / "cyc.toml"
     f.write_text(text + "\n[output]\nenergy = false\n")
     rf = tmp_path / "cyc.h5"

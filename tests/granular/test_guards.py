@@ -61,14 +61,13 @@ def test_energy_made_from_nothing_beyond_the_bound_stops_the_run():
 
 def test_a_guard_stops_a_run_and_keeps_the_steps_before(tmp_path, monkeypatch):
     """End to end: the guard's error stops gemlab.api.run, which records "failed" with it."""
-    from pathlib import Path
 
     from gemlab import api
     from granular import guards
     from granular.runfile import open_run
-    root = Path(__file__).resolve().parents[2]
-    text = (root / "scenes" / "isotropic_paper.toml").read_text().replace(
-        "n_discs = 400 ", "n_discs = 20 ")
+
+    from conftest import shipped
+    text = shipped("isotropic_paper", {"specimen.n_discs": 20})
     f = tmp_path / "s.toml"
     f.write_text(text)
     real = guards.check_state

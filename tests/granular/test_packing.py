@@ -327,15 +327,13 @@ def test_cell_order_renumbers_the_same_discs_row_by_row():
 
 
 def test_scene_numbering_cells_gives_the_same_packing_and_forces_renumbered():
-    from pathlib import Path
-
     from granular import analysis
     from granular.scene import parse_scene
     from granular.state import initial_state
-    text = (Path(__file__).resolve().parents[2] / "scenes" / "isotropic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 200 ")
-    plain = parse_scene(text)
-    cells = parse_scene(text.replace("seed = 1", "seed = 1\nnumbering = \"cells\""))
+    from conftest import shipped
+    plain = parse_scene(shipped("isotropic_paper", {"specimen.n_discs": 200}))
+    cells = parse_scene(shipped("isotropic_paper", {"specimen.n_discs": 200,
+                                                    "specimen.numbering": "cells"}))
     assert plain.specimen.numbering == "placement" and cells.specimen.numbering == "cells"
     s0, s1 = initial_state(plain), initial_state(cells)
     # disc k of the cells numbering is disc perm[k] of the placement one

@@ -14,16 +14,15 @@ from gemlab.api import run
 from granular.errors import RunFileError
 from granular.runfile import open_run
 
-from conftest import full_disk_after_first_step
+from conftest import full_disk_after_first_step, shipped
 
 ROOT = Path(__file__).resolve().parents[3]
 HERE = Path(__file__).parent
 
 
 def cyclic50(tmp_path, cycles=4) -> Path:
-    text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", "n_discs = 50 ").replace(
-        "cycles = 4 }", f"cycles = {cycles} }}")
+    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": 50,
+                                              "stages.-1.cyclic.cycles": cycles})
     f = tmp_path / "c.toml"
     f.write_text(text)
     return f

@@ -13,12 +13,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import small_cyclic_run
+from conftest import shipped, small_cyclic_run
 from gemlab.cli import main
 
 ROOT = Path(__file__).resolve().parents[3]
-BASE = (ROOT / "scenes" / "isotropic_paper.toml").read_text().replace(
-    "n_discs = 400 ", "n_discs = 20 ")
+BASE = shipped("isotropic_paper", {"specimen.n_discs": 20})
 TRIED = {"scenes": 0, "csv": 0, "runs": 0}
 SETTINGS = dict(deadline=20_000, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                         HealthCheck.too_slow])
@@ -122,9 +121,7 @@ def packing_csv(draw) -> bytes:
 
 
 def csv_scene(tmp_path, csv: Path) -> Path:
-    text = BASE.replace('generator = "polydisperse"', f'packing = "{csv}"')
-    for key in ("n_discs", "diameters", "solid_fraction", "aspect", "seed"):
-        text = "\n".join(line for line in text.splitlines() if not line.startswith(key))
+    text = shipped("isotropic_paper", {"specimen": {"packing": str(csv)}})
     f = tmp_path / "from_csv.toml"
     f.write_text(text)
     return f

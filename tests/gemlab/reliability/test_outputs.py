@@ -12,16 +12,18 @@ import pytest
 
 from gemlab.cli import main
 from granular.runfile import open_run
+from granular.variant import scene_variant
+
+from conftest import shipped
 
 ROOT = Path(__file__).resolve().parents[3]
-PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
 
 
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
     d = tmp_path_factory.mktemp("outputs")
     scene = d / "s.toml"
-    scene.write_text(PAPER.replace("n_discs = 400 ", "n_discs = 30 "))
+    scene.write_text(shipped("isotropic_paper", {"specimen.n_discs": 30}))
     run = d / "s.h5"
     assert main(["run", str(scene), "--out", str(run), "--quiet"]) == 0
     packing = d / "p.csv"
@@ -109,7 +111,7 @@ def test_overwrite_replaces_only_a_run_file(made, capsys, tmp_path):
 def test_resume_of_a_complete_file_checks_what_it_is(made, capsys, tmp_path):
     d, scene, run, _, _ = made
     other = tmp_path / "other.toml"
-    other.write_text(scene.read_text().replace("seed = 1", "seed = 2"))
+    other.write_text(scene_variant(scene.read_text(), {"specimen.seed": 2}))
     line = refused(capsys, ["run", other, "--out", run, "--resume"], run)
     assert "another scene" in line
     line = refused(capsys, ["run", scene, "--out", run, "--resume", "--solver", "dem"], run)

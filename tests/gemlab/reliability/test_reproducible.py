@@ -7,14 +7,15 @@ import pytest
 from gemlab.api import run
 from granular.runfile import RunDamageError, open_run
 from granular.scene import load_scene
+from granular.variant import scene_variant
+
+from conftest import shipped
 
 ROOT = Path(__file__).resolve().parents[3]
 
 
 def isotropic(tmp_path, n=30, extra="") -> Path:
-    text = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
-    text = text.replace("n_discs = 400 ", f"n_discs = {n} ")
-    assert f"n_discs = {n} " in text
+    text = shipped("isotropic_paper", {"specimen.n_discs": n})
     f = tmp_path / "iso.toml"
     f.write_text(text + extra)
     return f
@@ -32,9 +33,7 @@ def test_repeated_runs_are_identical_and_an_interrupted_run_resumes_to_the_same(
     f = isotropic(tmp_path)
     text = f.read_text()
     if method == "twolevel":  # the scene's own [solver] table takes the method
-        text = text.replace('method = "jacobi"', f'method = "{method}"')
-        assert f'method = "{method}"' in text
-        f.write_text(text)
+        f.write_text(scene_variant(text, {"solver.method": method}))
     scene = load_scene(f)
     a, b, c = (tmp_path / f"{k}.h5" for k in "abc")
     run(scene, a, progress=False, solver=solver)

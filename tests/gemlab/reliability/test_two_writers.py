@@ -16,6 +16,7 @@ import pytest
 
 from granular.files import RunLock
 from granular.runfile import open_run
+from granular.variant import scene_variant
 
 from test_resume import small_cyclic
 
@@ -52,7 +53,7 @@ def scenes(tmp_path_factory):
     d = tmp_path_factory.mktemp("writers")
     scene = small_cyclic(d)
     other = d / "other.toml"  # another scene on the same run file
-    other.write_text(scene.read_text().replace("seed = 1", "seed = 2"))
+    other.write_text(scene_variant(scene.read_text(), {"specimen.seed": 2}))
     assert other.read_text() != scene.read_text()
     ref = d / "reference.h5"
     res = gemlab_run("run", str(scene), "--out", str(ref))
