@@ -121,3 +121,35 @@ def test_the_report_is_written_again_from_the_results_alone(report):
     assert (acc[acc["solver"] == "gem"]["max_residual"] <= 100.0 + 1e-6).all()
     r = gemlab("compare", "--report-only", "--out", str(out / "nothing"))
     assert r.returncode == 2 and "results.pkl" in r.stderr
+
+
+def test_the_comparison_scenes_carry_the_papers_material_and_programme(tmp_path):
+    """The small twin of the end-to-end report above: every scene the comparison runs
+    (consolidation, the two cyclic modes, the error-against-time problem) holds the paper
+    scene's materials, body force and stopping test, and its own stage and specimen."""
+    from gemlab.compare import Scenes
+    from granular.scene import load_scene
+    paper = load_scene(ROOT / "scenes" / "undrained_cyclic_paper.toml")
+    sc = Scenes(paper, TINY, tmp_path)
+    run = tmp_path / "base.h5"
+    scenes = {"base": sc.parse(sc.base(), "base"),
+              "undrained": sc.parse(sc.text("u", sc.from_run(run), sc.cyclic_stage(
+                  "undrained_shear"), water=True), "u"),
+              "cv": sc.parse(sc.text("c", sc.from_run(run, 3), sc.cyclic_stage(
+                  "constant_volume_shear")), "c"),
+              "sweep": sc.parse(sc.text("s", sc.from_run(run), sc.cyclic_stage(
+                  "undrained_shear", steps=3), water=True, solver={"accuracy": 30.0},
+                  dem={"safety": 0.1}), "s")}
+    for name, s in scenes.items():
+        assert s.materials == paper.materials, name
+        assert s.body_force == paper.body_force, name
+        assert s.solver.stress_tol == paper.solver.stress_tol, name
+    assert scenes["base"].specimen.n_discs == TINY.discs
+    assert scenes["base"].stages[0].values["pressures"] == paper.stages[0].values["pressures"]
+    u = scenes["undrained"]
+    assert u.pore_water == paper.pore_water and u.specimen.from_run == run.resolve()
+    assert u.stages[0].values["cyclic"]["cycles"] == TINY.cycles
+    assert scenes["cv"].pore_water is None and scenes["cv"].specimen.from_step == 3
+    sw = scenes["sweep"]
+    assert len(sw.stages[0].values["q"]) == 3 and sw.solver.accuracy == 30.0
+    assert sw.dem.safety == 0.1
