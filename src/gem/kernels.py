@@ -270,7 +270,8 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
         landing[1][0] += land_inplace(
             Grains(x, w, r, body, kinematic),
             Contacts(pi, pj, n_pairs, nx, ny, delta, fn, ft, acc, du_t, law),
-            wall_pos, period, nc, dX, dwall, params[KN_REF], half_skin, landing[0])
+            wall_pos, period, nc, dX, dwall, params[KN_REF], half_skin, landing[0],
+            JACOBI_LANDS, np.zeros(N, np.int64))
     num = 0.0
     den = 0.0
     moved = 0.0
@@ -434,6 +435,16 @@ def wall_power(pos, Minv, err, vwall):
 # weight: small, so that the contacts it lands on start near zero force and the release
 # (case a or c) loads them along its own path, not along the line of fall
 LANDING_SHARE = 1e-3
+# the grains that land, by their number of contacts: the Jacobi release lands grains in
+# case b (no contact); FIRE lands those in case c (one contact) as well, whose rolling move
+# its velocity would otherwise carry on into the next neighbour (docs/method.md)
+JACOBI_LANDS = 0
+FIRE_LANDS = 1
+# landings of one grain in case c within one call of fire_iterate (a block of iterations
+# between pair-list rebuilds): past it the grain rolls on unclipped, which breaks a cycle in
+# which a grain lands, is pushed off and lands again (measured on a 40-disc specimen at
+# 80 deg, whose stage stalled at max |F| = 460 dyn without it); 8 lost most of the gain
+ROLL_BUDGET = 1000
 
 
 @njit(cache=True, error_model="numpy")
@@ -452,17 +463,24 @@ def _first_touch(dx, dy, mx, my, reach):
 
 
 @njit(cache=True, error_model="numpy")
-def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale):
-    """The landing free flight: a grain without contact (case b) moves at most to where it
-    first touches a neighbour or a wall along its move, overlapping it then by LANDING_SHARE
-    of its own settlement |B| / kn, and at most half the skin in one move.
+def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale,
+                 lands, rolled):
+    """The landing free flight: a grain with at most `lands` contacts (0: case b, no
+    contact; 1: case c too) moves at most to where it first touches a new neighbour or a
+    wall along its move, overlapping it then by LANDING_SHARE of its own settlement
+    |B| / kn; a grain without contact moves at most half the skin in one move.
 
     NOTE: departure from the paper's Eq. 11, which carries such a grain by beta B / kn
     whatever lies in its way: at beta = 20 a resting grain lands about 40 times deeper than
     it settles, and the unloading leaves tangential forces that statics does not have
-    (docs/method.md). Candidates are the pair list's; a neighbour outside the skin cannot
-    be reached within half of it. Writes scale[a] (1: the whole move) and scales dX;
-    returns the number of grains that landed.
+    (docs/method.md). NOTE: under FIRE a grain in case c lands too: its rolling move of
+    beta' b.t / kn (Eq. 12) is carried on by FIRE's velocity into the next neighbour, deep,
+    and the back-off of a restart unloads it along another path (a disc rolling onto its
+    second support ended 55% off the exact forces; with the landing within 6e-5).
+    A grain in case c lands at most ROLL_BUDGET times in one call (`rolled` counts them).
+    Candidates are the pair list's; a neighbour outside the skin cannot be reached within
+    half of it. Writes scale[a] (1: the whole move) and scales dX; returns the number of
+    grains that landed.
     """
     N = g.x.shape[0]
     for a in range(N):
@@ -478,9 +496,9 @@ def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale
             continue
         i = c.i[k]
         j = c.j[k]
-        fi = nc[i] == 0 and not g.kinematic[i]
+        fi = nc[i] <= lands and not g.kinematic[i] and not (nc[i] == 1 and rolled[i] >= ROLL_BUDGET)
         if j < N:
-            fj = nc[j] == 0 and not g.kinematic[j]
+            fj = nc[j] <= lands and not g.kinematic[j] and not (nc[j] == 1 and rolled[j] >= ROLL_BUDGET)
             if not (fi or fj):
                 continue
             dx = g.x[i, 0] - g.x[j, 0]
@@ -516,6 +534,8 @@ def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale
     landed = 0
     for a in range(N):
         if scale[a] < 1.0:
+            if nc[a] == 1:
+                rolled[a] += 1
             dX[a, 0] *= scale[a]
             dX[a, 1] *= scale[a]
             dX[a, 2] *= scale[a]
@@ -550,6 +570,7 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
     N = g.x.shape[0]
     v = fs.v
     vw = fs.vwall
+    rolled = np.zeros(N, np.int64)  # landings in case c of each grain in this call
     ctl = fs.ctl
     dX = wk.dX
     it = 0
@@ -659,7 +680,7 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
                 vw[k] *= b.wparams[1] / big
         if fp.landing:
             n_land = land_inplace(g, c, b.pos, b.period, wk.nc, dX, wk.dwall, params[KN_REF],
-                                  stop.half_skin, wk.scale)
+                                  stop.half_skin, wk.scale, FIRE_LANDS, rolled)
             if n_land > 0:
                 ctl[LANDED] += n_land
                 for a in range(N):

@@ -226,8 +226,9 @@ class SolverSettings:
     stands (no landing, no affine start), so that the specimen is the paper method's.
     coarse: with "fire", the global corrections of "twolevel" between runs of
     coarse_every FIRE iterations, FIRE starting again from rest after each.
-    landing: a grain without contact (case b) moves at most to where it first touches a
-    neighbour or a wall (gem.kernels.land_inplace; false: the paper's Eq. 11 as it stands).
+    landing: a grain without contact (case b), and under FIRE one with a single contact
+    (case c) too, moves at most to where it first touches a new neighbour or a wall
+    (gem.kernels.land_inplace; false: the paper's Eqs. 11 and 12 as they stand).
     predictor: "none", or "affine": a strain-controlled increment moves every free grain
     by the affine map of the increment as well as the boundary (rotations kept).
     name: the solver that runs the scene: "gem", "dem" (dem_reference, settings in [dem])

@@ -122,7 +122,7 @@ def test_pymunk_consolidates_the_shipped_scene_at_its_own_size(tmp_path):
     assert res.returncode == 0, res.stderr
     with open_run(out) as rf:
         st = rf.steps
-        assert rf.attrs["n_grains"] == 400
+        assert rf.static["r"].shape == (400,)
         np.testing.assert_allclose(st["p"], [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5], atol=25.0)
         pc = 0.5 * (st["sigma_c_xx"] + st["sigma_c_yy"] + st["sigma_b_xx"] + st["sigma_b_yy"])
         np.testing.assert_allclose(pc, st["p"], rtol=0.01)

@@ -17,9 +17,10 @@
    forces (shown below); the landing free flight (solver.landing) sets it down where it
    first touches, and the release then loads both contacts along its own path: the exact
    answer. Where the disc touches one support first and rolls onto the other (case c),
-   the Jacobi release is exact and FIRE is not (its inertia carries the disc on: a known
-   failure, marked). The DEM, which sets the disc down through its damped dynamics, finds
-   the exact answer too on the symmetric support.
+   the Jacobi release is exact; FIRE's velocity would carry the rolling disc on into the
+   second support, and its landing sets it down there as well (case c lands under FIRE).
+   The DEM, which sets the disc down through its damped dynamics, finds the exact answer
+   too on the symmetric support.
 """
 import math
 
@@ -231,18 +232,18 @@ def test_a_landing_disc_gets_the_exact_support_forces(method, angles):
 
 
 @pytest.mark.parametrize("angles", ROLLING, ids=["10-20", "15-25"])
-@pytest.mark.parametrize("method", [
-    "jacobi",
-    pytest.param("fire", marks=pytest.mark.xfail(strict=True, reason=(
-        "known: FIRE carries a disc rolling on its first support (case c) on into the "
-        "second under its inertia: 55% (10-20) and 5% (15-25) off; docs/method.md")))])
+@pytest.mark.parametrize("method", ["jacobi", "fire"])
 def test_a_disc_rolling_onto_its_second_support_gets_the_exact_forces(method, angles):
     """The paper's case c rolls the disc on its first support (p_t = 0 there) by
     beta' b.t / kn a move until it meets the second: the Jacobi release ends within 1e-3 of
-    the exact answer (2.5e-4 and 1.0e-3 measured), the landing not needed."""
+    the exact answer (2.5e-4 and 1.0e-3 measured), the landing not needed; FIRE, whose
+    velocity carried the disc on into the second support (55% and 5% off), lands it there
+    (5.7e-5 and 2.1e-5 measured)."""
     err, stats = support_error(angles, f'method = "{method}"\nlanding = true\n')
     assert stats[-1].cases[2] >= 1
-    assert err < 2e-3
+    assert err < (2e-3 if method == "jacobi" else 2e-4)
+    if method == "fire":
+        assert stats[-1].landed >= 1
 
 
 @pytest.mark.parametrize("method, angles", [("jacobi", (20, 30)), ("jacobi", (30, 30))]
