@@ -215,8 +215,7 @@ class PymunkSolver:
             state.w[a] = b.angle
             state.v[a, 0], state.v[a, 1] = b.velocity.x, b.velocity.y
             state.om[a] = b.angular_velocity
-        for k, b in enumerate(self.walls):
-            state.wall_pos[k] = b.position.x if k < 2 else b.position.y
+        state.wall_pos[:] = self._wall_positions()
         N = state.n
         skin = self.scene.solver.skin or default_skin(state.r)
         # a fresh list: the grains moved by pymunk, the forces come from its impulses
@@ -284,8 +283,7 @@ class PymunkSolver:
             else:
                 mean_force += keep * (self.wall_force - mean_force)
             self.wall_force[:] = mean_force
-            wpos = np.array([b.position.x if k < 2 else b.position.y
-                             for k, b in enumerate(self.walls)])
+            wpos = self._wall_positions()
             serr = boundary_update(boundary, self.wall_force, self.wall_k, wpos, Minv,
                                    step.stress_mode, step.target, self.wparams,
                                    self._no_water, self.sigma, self.err, self.dwall)
@@ -304,16 +302,14 @@ class PymunkSolver:
                 window[2] += self.wall_force
                 if n == window[0]:
                     self.wall_force[:] = window[2] / ps.force_window
-                    wpos = np.array([b.position.x if k < 2 else b.position.y
-                                     for k, b in enumerate(self.walls)])
+                    wpos = self._wall_positions()
                     serr = boundary_update(boundary, self.wall_force, self.wall_k, wpos, Minv,
                                            step.stress_mode, step.target, self.wparams,
                                            self._no_water, self.sigma, self.err, self.dwall)
                     mean_speed, kin = self._speed(state, n)
                     if mean_speed <= ps.speed_tol and serr <= self.scene.solver.stress_tol:
                         break
-                    window = None
-                    self.wall_force[:] = mean_force
+                    window = None  # the loop's next pass reads the walls afresh
             if n % ps.check_every == 0 and window is None:
                 mean_speed, kin = self._speed(state, n)
                 if progress is not None:
@@ -336,6 +332,11 @@ class PymunkSolver:
         add_step_strain_inplace(state, size0, de)
         return PymunkStepStats(n, residual, worst, float(serr), 1, time.perf_counter() - t0,
                                dt, n * dt, kin, mean_speed, ratio, capped)
+
+    def _wall_positions(self):
+        """The walls' inside-face coordinates [x_left, x_right, y_bottom, y_top] [cm]."""
+        return np.array([b.position.x if k < 2 else b.position.y
+                         for k, b in enumerate(self.walls)])
 
     def _speed(self, state, n):
         """(mean speed [cm/s], kinetic energy [erg]) of the grains; refuses non-finite

@@ -260,7 +260,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
     sum |dX_k + dX_k-1| / sum |dX_k| over the grains with two or more contacts, small when
     the release goes back and forth (`dX_prev` keeps the last moves); moved is sum |dX_k|
     over all grains, the signature in which a limit cycle repeats. landing: None (the
-    paper's Eq. 11), or (scale (N,), count (1,)): grains without contact land
+    paper's Eq. 11), or (scale (N,), count (1,), rolled (N,)): grains without contact land
     (`land_inplace`), count adds the landings.
     """
     N = x.shape[0]
@@ -271,7 +271,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
             Grains(x, w, r, body, kinematic),
             Contacts(pi, pj, n_pairs, nx, ny, delta, fn, ft, acc, du_t, law),
             wall_pos, period, nc, dX, dwall, params[KN_REF], half_skin, landing[0],
-            JACOBI_LANDS, np.zeros(N, np.int64))
+            JACOBI_LANDS, landing[2])
     num = 0.0
     den = 0.0
     moved = 0.0
@@ -463,6 +463,15 @@ def _first_touch(dx, dy, mx, my, reach):
 
 
 @njit(cache=True, error_model="numpy")
+def _may_land(a, nc, kinematic, lands, rolled):
+    """Whether grain a's move may be shortened: free, at most `lands` contacts, and in
+    case c with landings left (ROLL_BUDGET)."""
+    if kinematic[a] or nc[a] > lands:
+        return False
+    return nc[a] == 0 or rolled[a] < ROLL_BUDGET
+
+
+@njit(cache=True, error_model="numpy")
 def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale,
                  lands, rolled):
     """The landing free flight: a grain with at most `lands` contacts (0: case b, no
@@ -496,9 +505,9 @@ def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale
             continue
         i = c.i[k]
         j = c.j[k]
-        fi = nc[i] <= lands and not g.kinematic[i] and not (nc[i] == 1 and rolled[i] >= ROLL_BUDGET)
+        fi = _may_land(i, nc, g.kinematic, lands, rolled)
         if j < N:
-            fj = nc[j] <= lands and not g.kinematic[j] and not (nc[j] == 1 and rolled[j] >= ROLL_BUDGET)
+            fj = _may_land(j, nc, g.kinematic, lands, rolled)
             if not (fi or fj):
                 continue
             dx = g.x[i, 0] - g.x[j, 0]

@@ -177,7 +177,8 @@ class GEMSolver:
         wall_ref = state.wall_pos.copy()
         Minv = np.linalg.inv(step.M)
         cases = np.zeros(4, np.int64)
-        self._landing = ((self.scale, np.zeros(1, np.int64))
+        self._landing = ((self.scale, np.zeros(1, np.int64),
+                          np.zeros(len(self.scale), np.int64))
                          if scene.solver.landing and not paper else None)
         params = self.params.copy()
         params[0] = alpha

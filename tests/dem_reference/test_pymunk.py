@@ -60,16 +60,22 @@ def test_friction_of_each_contact_class_is_the_scenes():
 
 
 def test_pymunk_consolidation_meets_every_target_and_contact_stress_agrees(tmp_path):
-    from granular.runfile import open_run
     text = shipped("isotropic_paper", {"specimen.n_discs": 30})
     f = tmp_path / "s.toml"
     f.write_text(text)
     out = tmp_path / "pm.h5"
     res = gemlab("run", str(f), "--solver", "pymunk", "--out", str(out), "--quiet")
     assert res.returncode == 0, res.stderr
+    assert_consolidated(out, 30)
+
+
+def assert_consolidated(out, discs):
+    """The pymunk run file `out` of the shipped isotropic scene meets its five targets
+    within stress_tol, at rest, and its contacts carry the wall stress."""
+    from granular.runfile import open_run
     with open_run(out) as rf:
         st = rf.steps
-        assert rf.attrs["solver"] == "pymunk"
+        assert rf.attrs["solver"] == "pymunk" and rf.static["r"].shape == (discs,)
         np.testing.assert_allclose(st["p"], [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5], atol=25.0)
         # pymunk's impulses averaged over the contacts (Love-Weber) give the wall stress
         pc = 0.5 * (st["sigma_c_xx"] + st["sigma_c_yy"] + st["sigma_b_xx"] + st["sigma_b_yy"])
@@ -115,15 +121,8 @@ def test_pymunk_consolidates_the_shipped_scene_at_its_own_size(tmp_path):
     the scene's 400 discs: with the raw impulses as the walls' forces it never reached the
     first target in 200,000 time steps (issue 21); averaged over force_window steps, every
     target is met and the contacts carry the wall stress."""
-    from granular.runfile import open_run
     out = tmp_path / "pm.h5"
     res = gemlab("run", str(ROOT / "scenes" / "isotropic_paper.toml"), "--solver", "pymunk",
                  "--out", str(out), "--quiet", timeout=1800)
     assert res.returncode == 0, res.stderr
-    with open_run(out) as rf:
-        st = rf.steps
-        assert rf.static["r"].shape == (400,)
-        np.testing.assert_allclose(st["p"], [1.875e4, 3.75e4, 7.5e4, 1.125e5, 1.5e5], atol=25.0)
-        pc = 0.5 * (st["sigma_c_xx"] + st["sigma_c_yy"] + st["sigma_b_xx"] + st["sigma_b_yy"])
-        np.testing.assert_allclose(pc, st["p"], rtol=0.01)
-        assert (st["mean_speed"] <= 1e-3).all()
+    assert_consolidated(out, 400)

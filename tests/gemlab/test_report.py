@@ -8,13 +8,18 @@ from conftest import gemlab, gemlab_here, shipped
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def small_cyclic(path, discs, cycles):
+    """The paper's cyclic scene at `discs` discs and `cycles` cycles of amplitude 1e4
+    dyn/cm, written to `path`; returns the path."""
+    path.write_text(shipped("undrained_cyclic_paper", {"specimen.n_discs": discs,
+                                                       "stages.-1.cyclic.amplitude": 1e4,
+                                                       "stages.-1.cyclic.cycles": cycles}))
+    return path
+
+
 def test_paper_command_on_one_small_seed_writes_its_figures(tmp_path):
     """The small twin of the test below: one seed of 30 discs, one cycle."""
-    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": 30,
-                                              "stages.-1.cyclic.amplitude": 1e4,
-                                              "stages.-1.cyclic.cycles": 1})
-    scene = tmp_path / "tiny.toml"
-    scene.write_text(text)
+    scene = small_cyclic(tmp_path / "tiny.toml", 30, 1)
     out = tmp_path / "paper"
     res = gemlab("paper", "--scene", str(scene), "--out", str(out), "--quiet", "--seeds", "1")
     assert res.returncode == 0, res.stderr
@@ -29,11 +34,7 @@ def test_paper_command_on_one_small_seed_writes_its_figures(tmp_path):
 
 @pytest.mark.slow
 def test_paper_command_writes_every_part(tmp_path):
-    text = shipped("undrained_cyclic_paper", {"specimen.n_discs": 60,
-                                              "stages.-1.cyclic.amplitude": 1e4,
-                                              "stages.-1.cyclic.cycles": 2})
-    scene = tmp_path / "small_cyclic.toml"
-    scene.write_text(text)
+    scene = small_cyclic(tmp_path / "small_cyclic.toml", 60, 2)
     out = tmp_path / "paper"
     res = gemlab("paper", "--scene", str(scene), "--out", str(out), "--quiet", "--seeds", "1,4",
                  "--jobs", "2", "--preparation-friction", "17.5,20")
