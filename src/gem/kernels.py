@@ -270,7 +270,7 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
         landing[1][0] += land_inplace(
             Grains(x, w, r, body, kinematic),
             Contacts(pi, pj, n_pairs, nx, ny, delta, fn, ft, acc, du_t, law),
-            wall_pos, period, nc, dX, dwall, params[KN_REF], half_skin, landing[0],
+            wall_pos, period, nc, S, dX, dwall, params[KN_REF], half_skin, landing[0],
             JACOBI_LANDS, landing[2])
     num = 0.0
     den = 0.0
@@ -463,16 +463,23 @@ def _first_touch(dx, dy, mx, my, reach):
 
 
 @njit(cache=True, error_model="numpy")
-def _may_land(a, nc, kinematic, lands, rolled):
-    """Whether grain a's move may be shortened: free, at most `lands` contacts, and in
-    case c with landings left (ROLL_BUDGET)."""
-    if kinematic[a] or nc[a] > lands:
+def _may_land(a, nc, kinematic, lands, rolled, S):
+    """Whether grain a's move may be shortened: free, and either with at most `lands`
+    contacts or with two or more contacts none of which has tangential stiffness (S[a, 5]
+    = sum kt = 0: the singular S of case d, whose move runs along directions that no
+    contact resists, a free flight like case b's); in cases c and d only with landings
+    left (ROLL_BUDGET)."""
+    if kinematic[a]:
         return False
-    return nc[a] == 0 or rolled[a] < ROLL_BUDGET
+    if nc[a] == 0:
+        return lands >= 0
+    if nc[a] > lands and not (nc[a] >= 2 and S[a, 5] == 0.0):
+        return False
+    return rolled[a] < ROLL_BUDGET
 
 
 @njit(cache=True, error_model="numpy")
-def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale,
+def land_inplace(g, c, wall_pos, period, nc, S, dX, dwall, kn_ref, half_skin, scale,
                  lands, rolled):
     """The landing free flight: a grain with at most `lands` contacts (0: case b, no
     contact; 1: case c too) moves at most to where it first touches a new neighbour or a
@@ -486,7 +493,14 @@ def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale
     beta' b.t / kn (Eq. 12) is carried on by FIRE's velocity into the next neighbour, deep,
     and the back-off of a restart unloads it along another path (a disc rolling onto its
     second support ended 55% off the exact forces; with the landing within 6e-5).
-    A grain in case c lands at most ROLL_BUDGET times in one call (`rolled` counts them).
+    NOTE: a grain in case d whose contacts all have kt = 0 lands too, under either
+    release: its move along the free direction is carried by the body force as case b's
+    (`release`), and without the landing a frictionless disc between two side contacts
+    fell into the support below and out again in a cycle (FIRE; the comparison suite's
+    kt = 0 case stopped after 2e7 iterations) or did not settle (Jacobi); with it both
+    are within 1e-6 of the statics (tests/gem/test_exact_release.py).
+    A grain in case c or d lands at most ROLL_BUDGET times in one call (`rolled` counts
+    them).
     Candidates are the pair list's; a neighbour outside the skin cannot be reached within
     half of it. Writes scale[a] (1: the whole move) and scales dX; returns the number of
     grains that landed.
@@ -505,9 +519,9 @@ def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale
             continue
         i = c.i[k]
         j = c.j[k]
-        fi = _may_land(i, nc, g.kinematic, lands, rolled)
+        fi = _may_land(i, nc, g.kinematic, lands, rolled, S)
         if j < N:
-            fj = _may_land(j, nc, g.kinematic, lands, rolled)
+            fj = _may_land(j, nc, g.kinematic, lands, rolled, S)
             if not (fi or fj):
                 continue
             dx = g.x[i, 0] - g.x[j, 0]
@@ -543,7 +557,7 @@ def land_inplace(g, c, wall_pos, period, nc, dX, dwall, kn_ref, half_skin, scale
     landed = 0
     for a in range(N):
         if scale[a] < 1.0:
-            if nc[a] == 1:
+            if nc[a] >= 1:
                 rolled[a] += 1
             dX[a, 0] *= scale[a]
             dX[a, 1] *= scale[a]
@@ -688,8 +702,8 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
                 wk.dwall[k] *= b.wparams[1] / big
                 vw[k] *= b.wparams[1] / big
         if fp.landing:
-            n_land = land_inplace(g, c, b.pos, b.period, wk.nc, dX, wk.dwall, params[KN_REF],
-                                  stop.half_skin, wk.scale, FIRE_LANDS, rolled)
+            n_land = land_inplace(g, c, b.pos, b.period, wk.nc, wk.S, dX, wk.dwall,
+                                  params[KN_REF], stop.half_skin, wk.scale, FIRE_LANDS, rolled)
             if n_land > 0:
                 ctl[LANDED] += n_land
                 for a in range(N):

@@ -265,3 +265,73 @@ def test_dem_gets_the_exact_symmetric_support_forces():
     symmetric support."""
     err, _ = support_error((30, 30), "", dem=True)
     assert err < 2e-3
+
+
+# --------------------------------------------- a frictionless disc falling between two sides
+D_SIDE = 1e-4  # the side contacts' overlap [cm] at the start
+
+
+def wedge(gap, solver, weight=1.5e3):
+    """A disc of radius R at the origin pressed between two fixed discs of radius RS on its
+    left and right (normals horizontal, overlap D_SIDE each), a third fixed disc straight
+    below at `gap`, kt = 0 at every contact: S is singular (case d), its 2x2 part of rank
+    one, and the disc's move along the free vertical is a free flight like case b's."""
+    d = R + RS - D_SIDE
+    x = [[0.0, 0.0], [-d, 0.0], [0.0, -(R + RS + gap)], [d, 0.0], [3.0, 4.0], [-3.0, 4.0]]
+    return make(strain_stage(), x, [R, RS, RS, RS, R, R], boundary=[0, 1, 1, 1, 1, 1],
+                boundary_kind="discs", kn=KN, kt=0.0, phi=PHI, weight=weight,
+                solver="accuracy = 1e-3\nmax_iter = 200000\n" + solver)
+
+
+def exact_wedge(gap, weight=1.5e3):
+    """The statics of the frictionless disc, exact in the geometry (not linearised): by
+    symmetry it moves down only, to the uy where the three normal forces kn * overlap along
+    the centre lines carry its weight; returns uy and the three p_n (left, below, right)."""
+    from scipy.optimize import brentq
+    w = weight * math.pi * R ** 2
+    d = R + RS - D_SIDE
+    centres = [np.array([-d, 0.0]), np.array([0.0, -(R + RS + gap)]), np.array([d, 0.0])]
+
+    def pn(uy):
+        c = np.array([0.0, uy])
+        return [KN * max(R + RS - np.linalg.norm(c - s), 0.0) for s in centres]
+
+    def fy(uy):
+        c = np.array([0.0, uy])
+        return -w + sum(p * (c - s)[1] / np.linalg.norm(c - s)
+                        for p, s in zip(pn(uy), centres))
+
+    uy = brentq(fy, -gap - 1e-2, 0.0, xtol=1e-16)
+    return uy, pn(uy)
+
+
+@pytest.mark.parametrize("gap", [1e-5, 1e-3])
+@pytest.mark.parametrize("method", ["jacobi", "fire"])
+def test_a_frictionless_disc_in_case_d_lands_on_its_support(method, gap):
+    """Under the landing, a grain whose contacts all lack tangential stiffness (case d)
+    lands as well: it stops where it first touches the support below, which then carries
+    it. Exact: within 1e-5 of the statics' forces (1e-6 measured, in 12 to 39 iterations).
+    Without it FIRE's velocity carries the disc into the support and out again in a cycle
+    (max |F| = 1e6 dyn after 200,000 iterations), and the paper's release, falling
+    beta B / kn an iteration, does not settle at gap 1e-3 (below)."""
+    uy, exact = exact_wedge(gap)
+    scene, st = wedge(gap, f'method = "{method}"\nlanding = true\n')
+    stats = solve(scene, st)
+    assert stats[-1].landed >= 1
+    p = st.pairs
+    a = p.active()
+    a = a[p.i[a] == 0]
+    a = a[np.argsort(p.j[a])]
+    assert len(a) == 3
+    assert np.max(np.abs(p.fn[a] - exact) / exact) < 1e-5
+    assert abs(st.x[0, 1] - uy) < 1e-3 * abs(uy)
+
+
+@pytest.mark.parametrize("method, gap", [("fire", 1e-5), ("fire", 1e-3), ("jacobi", 1e-3)])
+def test_without_landing_the_frictionless_disc_does_not_settle(method, gap):
+    """Shown, not wanted: the releases without the landing stop unconverged on the wedge
+    (ConvergenceError at max_iter), where the statics has one answer."""
+    from granular.errors import ConvergenceError
+    scene, st = wedge(gap, f'method = "{method}"\n')
+    with pytest.raises(ConvergenceError):
+        solve(scene, st)
