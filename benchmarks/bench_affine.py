@@ -13,8 +13,6 @@ without the affine start, in turn, in this process.
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 from gem.solver import GEMSolver
 from granular.analysis import boundary_stress
@@ -22,6 +20,7 @@ from granular.contact.kernels import SLIP
 from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import initial_state
+import results_io
 
 SCENE = """
 [scene]
@@ -81,7 +80,7 @@ def main(argv=None):
                   f"the others {sum(its[1:]):,}); slip {sum(slip):.4g} cm (the others "
                   f"{sum(slip[1:]):.4g}); sigma {sig[0]:.4g} {sig[1]:.4g} dyn/cm", flush=True)
     if a.json:
-        Path(a.json).write_text(json.dumps(rows, indent=2))
+        results_io.save(a.json, "affine", rows)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,6 @@ Needs the `lmp` executable (Debian: apt-get install lammps); without it, prints 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import shutil
@@ -46,6 +45,7 @@ from granular import analysis
 from granular.packing import Packing, polydisperse
 from granular.scene import parse_scene
 from granular.state import initial_state
+import results_io
 
 R, DELTA, RHO, KN, ZETA, V_RMS = 0.3, 1e-3, 2.53, 1e8, 0.1, 5.0
 R_BIG = 0.42                       # the jammed packing's large discs [cm]
@@ -265,7 +265,7 @@ def main():
                           for k, ke, p, z in rows_o]
         out.append(row)
     if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1))
+        results_io.save(a.json, "dem_vs_lammps", out)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import time
 import tomllib
 from pathlib import Path
@@ -38,6 +37,7 @@ from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import state_from_run
 from granular.variant import scene_variant
+import results_io
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA_0 = 1.5e5
@@ -115,6 +115,16 @@ def same_start(state_file: Path, steps: int, from_step: int = -1, other: str = "
     return rows
 
 
+def describe(src: Path) -> str:
+    """What the start file is, for the JSON's note: its scene's name, size and seed."""
+    from granular.runfile import open_run
+    with open_run(src) as rf:
+        sp = tomllib.loads(rf.scene_text).get("specimen", {})
+        name = tomllib.loads(rf.scene_text).get("scene", {}).get("name", "?")
+    return (f"{src.name}: scene {name}, {sp.get('n_discs', '?')} discs, seed "
+            f"{sp.get('seed', '?')}, its last recorded step the start.")
+
+
 def slower(tj, tt) -> str:
     """The steps where twolevel's seconds tt exceed Jacobi's tj by more than 10%: how many,
     the worst and the seconds they cost."""
@@ -174,7 +184,8 @@ def main(argv=None):
               + (f" (worst {np.max(it[more] / ij[more]):.2f}x at step "
                  f"{int(more[np.argmax(it[more] / ij[more])]) + 1})" if len(more) else ""))
         if a.json:
-            Path(a.json).write_text(json.dumps(rows, indent=2))
+            results_io.save(a.json, "gem_cyclic_same_start", {"against": a.against, "rows": rows},
+                            note=describe(a.src))
         return
     out = {m: run(a.src, m, a.steps, a.from_step, a.until_onset) for m in a.methods}
     for m, rows in out.items():
@@ -196,7 +207,7 @@ def main(argv=None):
               f"{slower(tj[:n], tt[:n])}; pore pressures first more than 2% of sigma_0 apart at step "
               f"{int(apart[0]) + 1 if apart.size else 'none'}")
     if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=2))
+        results_io.save(a.json, "gem_cyclic_paths", out, note=describe(a.src))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,6 @@ the number of discs.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import state_from_run
 from granular.variant import scene_variant
+import results_io
 
 ROOT = Path(__file__).resolve().parents[1]
 STATES = ROOT / "benchmarks" / "states"
@@ -135,8 +135,8 @@ def main(argv=None):
             print(f"{m}: cost per step ~ N^{fits[m]['seconds']:.2f} "
                   f"(iterations ~ N^{fits[m]['iterations']:.2f}), fitted over {a.sizes}")
     if a.json:
-        Path(a.json).write_text(json.dumps({"cold_s": cold, "rows": rows, "exponents": fits},
-                                           indent=2))
+        results_io.save(a.json, "gem_methods", {"cold_s": cold, "rows": rows,
+                                                "exponents": fits})
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ pair list with its capacity, work buffers) per disc.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 
@@ -28,6 +27,7 @@ from granular.packing import Packing, polydisperse
 from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.state import initial_state
+import results_io
 
 SCENE = """
 [specimen]
@@ -110,8 +110,7 @@ def main():
     print("contact-iterations/s relative to the smallest size: "
           + ", ".join(f"{r['n_discs']}: {r['contact_iterations_per_s'] / base:.2f}" for r in rows))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"first_call_s": first, "rows": rows}, f, indent=2)
+        results_io.save(args.json, "iteration_cost", {"first_call_s": first, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -12,13 +12,13 @@ JSON. Each run is its own process (its peak is its own).
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 from granular.variant import scene_variant
+import results_io
 
 ROOT = Path(__file__).resolve().parents[1]
 CAPS = {"gem": {"solver.max_iter": 300}, "dem": {"dem.max_steps": 300},
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
             rows.append(dict(solver=s, n1=n1, n2=n2, rss1=r1, rss2=r2, bytes_per_disc=per))
             print(f"{s:8} {r1 / 2**20:15.1f} MiB {r2 / 2**20:15.1f} MiB {per:15.0f}")
     if a.json:
-        Path(a.json).write_text(json.dumps(rows, indent=2))
+        results_io.save(a.json, "memory", rows)
     return 0
 
 

@@ -15,7 +15,6 @@ variants alternate, `--repeats` times each; the ratio is of medians.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import tempfile
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from granular.runfile import RunWriter, open_run
+import results_io
 
 SCALARS = [f"s{k}" for k in range(40)]
 CONTACT_FLOATS = ["fn", "ft", "slip", "du_e", "du_t", "du_d", "dd", "dd_iter", "overlap",
@@ -149,8 +149,7 @@ def main() -> None:
         print(f"{op}: {on:.3f} s checked, {off:.3f} s without checks (medians of "
               f"{len(times[(op, True)])}), ratio {on / off:.3f}")
     print(f"file: {size[True]:,} bytes checked, {size[False]:,} without")
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(res, indent=2) + "\n")
+    results_io.save(args.json, "runfile_checks", res)
     print(f"{args.json}: written")
 
 

@@ -26,7 +26,6 @@ apart.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.variant import scene_variant
 from granular.state import law_table, state_from_run
+import results_io
 
 SOLVERS = ("jacobi", "twolevel", "dem")
 
@@ -131,8 +131,8 @@ def main(argv=None):
                   f"N^{fits[s]['seconds_per_iteration']:.2f}), over "
                   f"{[x['discs'] for x in r]}")
     if a.json:
-        Path(a.json).write_text(json.dumps({"cold_s": cold, "budget_s": a.budget,
-                                            "rows": rows, "exponents": fits}, indent=2))
+        results_io.save(a.json, "scaling", {"cold_s": cold, "budget_s": a.budget,
+                                            "rows": rows, "exponents": fits})
 
 
 if __name__ == "__main__":

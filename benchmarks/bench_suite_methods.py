@@ -13,7 +13,6 @@ seconds of all its steps, and whether the stop was listed beforehand (Case.expec
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -23,6 +22,7 @@ from comparisons import suite as S
 from gemlab.api import load_scene, open_run, run
 from granular.errors import GemlabError
 from granular.variant import scene_variant
+import results_io
 
 
 def with_method(path: Path, method: str) -> Path:
@@ -77,7 +77,7 @@ def main(argv=None):
                 print(f"{case.name:>16} {m:>14} {steps:2d} steps {its:11,d} it "
                       f"{secs:8.1f} s  {end[:90]}{flag}", flush=True)
     if a.json:
-        Path(a.json).write_text(json.dumps(rows, indent=2))
+        results_io.save(a.json, "suite_methods", rows)
 
 
 if __name__ == "__main__":
