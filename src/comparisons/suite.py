@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from granular.packing import Packing, polydisperse, write_csv
+from granular.scene import release_keys
 from granular.variant import write_scene
 
 __all__ = ["Case", "CASES", "SIGMA0", "write_case", "packing_for"]
@@ -159,9 +160,12 @@ def _g(x) -> float:
     return float(f"{x:g}")
 
 
-def scene_text(case: Case, packing_file: str | None, base_run=None) -> str:
+def scene_text(case: Case, packing_file: str | None, base_run=None,
+               method: str | None = None) -> str:
     """The case's scene (TOML, granular.variant.write_scene): from the packing CSV, or from
-    the last step of `base_run` (the consolidated base case) when the case says so."""
+    the last step of `base_run` (the consolidated base case) when the case says so; GEM's
+    release `method` throughout (granular.scene.release_keys, the cases being preparation
+    stages: no preparation by the paper's release), the scene's default when None."""
     kn = case.kn_over_s0 * SIGMA0
     kt = case.kt_over_kn * kn
     prep = case.preparation_deg if case.preparation_deg is not None else case.friction_deg
@@ -188,12 +192,15 @@ def scene_text(case: Case, packing_file: str | None, base_run=None) -> str:
         data["pore_water"] = {"bulk_modulus": _g(case.kw)}
     data["stages"] = stages
     data["solver"] = {"accuracy": 100.0, "stress_tol": 25.0, "max_iter": GEM_MAX_ITER}
+    if method is not None:
+        data["solver"].update(release_keys(method, preparation_by_paper=False))
     data["dem"] = {"max_steps": 10_000_000}
     data["pymunk"] = {"max_steps": 400_000}
     return write_scene(data, header=f"suite case {case.name}: {case.vary} (comparisons.suite)")
 
 
-def write_case(case: Case, folder, seed: int = 1, base_run=None) -> Path:
+def write_case(case: Case, folder, seed: int = 1, base_run=None,
+               method: str | None = None) -> Path:
     """Write the case's packing CSV (or, for a consolidated case, refer to `base_run`, the
     base case's run file) and scene file into `folder`; returns the scene path."""
     folder = Path(folder)
@@ -201,10 +208,10 @@ def write_case(case: Case, folder, seed: int = 1, base_run=None) -> Path:
     if case.consolidated:
         if base_run is None:
             raise ValueError(f"case {case.name}: needs the consolidated base case's run file")
-        text = scene_text(case, None, base_run)
+        text = scene_text(case, None, base_run, method)
     else:
         write_csv(folder / f"{case.name}.csv", packing_for(case, seed))
-        text = scene_text(case, f"{case.name}.csv")
+        text = scene_text(case, f"{case.name}.csv", method=method)
     path = folder / f"{case.name}.toml"
     path.write_text(text)
     return path

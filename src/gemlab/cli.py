@@ -35,6 +35,7 @@ EXAMPLES = {
     "compare": "examples:\n  gemlab compare                         # reports/comparison\n"
                "  gemlab compare --quick --out /tmp/cmp  # a small instance, about 5 min\n"
                "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400\n"
+               "  gemlab compare --method fire --out reports/comparison_fire  # FIRE's GEM\n"
                "  gemlab compare --report-only --out reports/comparison  # the report again",
 }
 
@@ -181,6 +182,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cycles", type=int, default=None,
                    help="cycles of the paper's programme (default 2)")
     p.add_argument("--seed", type=int, default=None, help="packing seed (default 1)")
+    p.add_argument("--method", choices=METHODS, default=None,
+                   help="GEM's release (default jacobi, the paper's): fire is FIRE with the "
+                        "landing on the paper's specimen, and FIRE throughout the suite")
     p.add_argument("--quick", action="store_true",
                    help="a small instance (40 discs, 1 cycle, short sweeps, 5 suite cases)")
     p.add_argument("--report-only", action="store_true",
@@ -463,6 +467,8 @@ def _compare(args) -> int:
             if not lo <= v <= hi:
                 raise InputError(f"--{key}: must be in [{lo}, {hi}], got {v}")
             plan = replace(plan, **{key: v})
+    if args.method is not None:
+        plan = replace(plan, method=args.method)
     res = run_compare(args.out, plan, scene_path=scene, progress=not args.quiet)
     print(f"{res['report']}: comparison written ({res['total_seconds'] / 60:.1f} min); "
           f"also {Path(args.out) / 'report.html'}")

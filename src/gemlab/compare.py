@@ -40,7 +40,7 @@ from granular.contact.kernels import reset_forces
 from granular.errors import GemlabError, InputError
 from granular.protocols import programme
 from granular.runfile import open_run
-from granular.scene import Scene, load_scene, parse_scene
+from granular.scene import Scene, load_scene, parse_scene, release_keys
 from granular.variant import write_scene
 from granular.state import law_table, state_from_run
 
@@ -56,7 +56,9 @@ class Plan:
     """What `gemlab compare` runs. discs: packing size; cycles: of the paper's cyclic
     programme; seed: of the packing; sweep_steps: the longest short cyclic run of the
     sweeps; gem_sweep, dem_sweep: the settings swept; suite: case names (None: all);
-    scans: the cases that get stability scans (None: all)."""
+    scans: the cases that get stability scans (None: all); method: GEM's release
+    (granular.scene.release_keys: "jacobi" the paper's, "fire" FIRE with the landing on the
+    paper's specimen, and FIRE throughout the suite's cases)."""
     discs: int = 150
     cycles: int = 2
     seed: int = 1
@@ -70,6 +72,7 @@ class Plan:
     gem_alphas: tuple = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
     dem_factors: tuple = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6)
     quick: bool = False
+    method: str = "jacobi"
 
 
 QUICK = Plan(discs=40, cycles=1, sweep_steps=6,
@@ -125,7 +128,7 @@ class Scenes:
         if water:
             data["pore_water"] = {"bulk_modulus": self.kw}
         data["stages"] = [stages]
-        data["solver"] = _solver(sc, **(solver or {}))
+        data["solver"] = _solver(sc, **release_keys(self.plan.method), **(solver or {}))
         if dem:
             data["dem"] = dict(dem)
         return write_scene(data, header=f"made by gemlab compare from {sc.path or sc.name}")
@@ -512,12 +515,13 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
     if any(c.consolidated for c in cases):
         from gemlab.api import run
         base_run = folder / "base_consolidated_gem.h5"
-        run(load_scene(S.write_case(S.CASES[0], folder)), base_run, progress=False,
-            overwrite=True)
+        run(load_scene(S.write_case(S.CASES[0], folder, method=plan.method)), base_run,
+            progress=False, overwrite=True)
     for c, name in _bar(jobs, progress, "stiff and extreme cases"):
         if c.name not in scenes:
             from granular.state import initial_state
-            scene = load_scene(S.write_case(c, folder, base_run=base_run))
+            scene = load_scene(S.write_case(c, folder, base_run=base_run,
+                                            method=plan.method))
             scenes[c.name] = (scene, initial_state(scene))
         scene, st0 = scenes[c.name]
         o = solve(scene, st0, name)

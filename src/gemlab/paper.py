@@ -27,7 +27,7 @@ import pandas as pd
 
 from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
-from granular.scene import Scene, load_scene, parse_scene
+from granular.scene import Scene, load_scene, parse_scene, release_keys
 from granular.variant import scene_variant
 
 __all__ = ["variant_text", "seed_outcome", "run_paper", "parse_seeds"]
@@ -66,13 +66,8 @@ def variant_text(scene: Scene, seed: int | None = None,
     granular.variant.scene_variant (written with tomli-w and parsed back)."""
     src = scene.path or "<scene>"
     changes, said = {}, []
-    if method is not None:
-        changes["solver.method"] = method
-        if method == "jacobi":  # the paper's release as it stands: none of the departures
-            changes.update({"solver.landing": False, "solver.predictor": "none",
-                            "solver.prepare_with": "method"})
-        elif method == "fire":  # gemlab paper's default (docs/performance.md, "Defaults")
-            changes.update({"solver.landing": True, "solver.prepare_with": "paper"})
+    if method is not None:  # fire: gemlab paper's default (docs/performance.md, "Defaults")
+        changes.update({f"solver.{k}": v for k, v in release_keys(method).items()})
         said.append(f"release {method}")
     if seed is not None:
         if scene.specimen.packing is not None:

@@ -286,6 +286,25 @@ SOLVERS = ("gem", "dem", "pymunk")
 # the paper's moves (gem.kernels.fire_iterate)
 METHODS = ("jacobi", "twolevel", "fire")
 PREDICTORS = ("none", "affine")
+
+
+def release_keys(method: str, preparation_by_paper: bool = True) -> dict:
+    """The [solver] keys of a GEM release as the commands name it (`--method`).
+
+    "jacobi": the paper's release as it stands (no landing, no affine start, its own
+    preparation); "fire": FIRE with the landing, and with `preparation_by_paper` its
+    preparation stages by the paper's release (solver.prepare_with = "paper": the specimen
+    of `gemlab paper` and `gemlab compare` stays the paper's; docs/performance.md,
+    "Defaults"), without it FIRE throughout (the comparison suite, whose cases are
+    preparation stages); "twolevel": the method alone, the scene's other keys kept."""
+    if method not in METHODS:
+        raise InputError(f"--method: unknown method \"{method}\" (known: {', '.join(METHODS)})")
+    keys = {"method": method}
+    if method == "jacobi":
+        keys.update(landing=False, predictor="none", prepare_with="method")
+    elif method == "fire":
+        keys.update(landing=True, prepare_with="paper" if preparation_by_paper else "method")
+    return keys
 DAMPING = ("local", "viscous", "none")
 
 
