@@ -160,6 +160,14 @@ def _g(x) -> float:
     return float(f"{x:g}")
 
 
+def expected_stop(case: Case, solver: str, method: str = "jacobi") -> str:
+    """Why `solver` is listed to stop on `case` ("" when it is not). A stop listed for
+    "gem" is the paper's (Jacobi) release's: under another release GEM is listed to stop
+    only where the case names that release ("gem:fire")."""
+    key = solver if solver != "gem" or method == "jacobi" else f"gem:{method}"
+    return case.expected.get(key, "")
+
+
 def scene_text(case: Case, packing_file: str | None, base_run=None,
                method: str | None = None) -> str:
     """The case's scene (TOML, granular.variant.write_scene): from the packing CSV, or from

@@ -526,7 +526,7 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
         scene, st0 = scenes[c.name]
         o = solve(scene, st0, name)
         row = dict(case=c.name, what=c.vary, solver=name, status=o.status,
-                   expected_stop=c.expected.get(name, ""), seconds=o.seconds,
+                   expected_stop=S.expected_stop(c, name, plan.method), seconds=o.seconds,
                    iterations=o.iterations, steps=o.steps, retries=o.retries,
                    own_residual=o.residual,
                    error_type=o.error_type, error=o.error, finite=_finite(o.state))
@@ -545,7 +545,7 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
     for c, name in _bar(sjobs, progress, "stability scans"):
         scene, st0 = scenes[c.name]
         r = own[(c.name, name)]
-        if c.expected.get(name):  # listed to stop at the scene's own setting: no boundary
+        if S.expected_stop(c, name, plan.method):  # listed to stop at its own setting
             stab.append(dict(case=c.name, solver=name, scan="not scanned: expected stop"))
             continue
         per_step = r["iterations"] / max(r["steps"], 1) if r["status"] == "converged" else 0

@@ -176,3 +176,16 @@ def test_the_comparison_runs_the_release_it_is_asked_for(tmp_path):
     assert (case.solver.method, case.solver.landing, case.solver.prepare_with) == \
         ("fire", True, "method")
     assert load_scene(S.write_case(kt0, tmp_path / "d")).solver.method == "jacobi"
+
+
+def test_a_stop_listed_for_gem_is_the_papers_release():
+    """The suite's listed stops for "gem" are the Jacobi release's (kn / sigma_0 = 1e6: it
+    carries the mechanism at |F| / kn an iteration); FIRE with the landing converges there
+    (docs/results.md), so under --method fire GEM is listed to stop nowhere, and a case
+    converging is a pass, not "converged but expected to stop"."""
+    from comparisons import suite as S
+    stiff = [c for c in S.CASES if c.name == "kn_1e6"][0]
+    assert S.expected_stop(stiff, "gem") and S.expected_stop(stiff, "gem", "jacobi")
+    assert S.expected_stop(stiff, "gem", "fire") == ""
+    undrained = [c for c in S.CASES if c.name == "kw_1e14"][0]
+    assert S.expected_stop(undrained, "pymunk", "fire")  # other solvers' stops stay
