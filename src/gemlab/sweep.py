@@ -39,7 +39,7 @@ import pandas as pd
 
 from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
-from granular.scene import SOLVERS, parse_scene
+from granular.scene import METHODS, SOLVERS, parse_scene, release_keys
 from granular.variant import set_values, write_scene
 
 __all__ = ["PARAMETERS", "Run", "Sweep", "load_sweep", "run_outcome", "run_sweep", "scene_text"]
@@ -62,7 +62,9 @@ PARAMETERS = {
     "friction_deg": ("materials.disc_disc.friction_deg", "disc-disc friction angle [deg]"),
     "Kw": ("pore_water.bulk_modulus", "bulk modulus of the pore water [dyn/cm^2]"),
     "solver": (None, "gem, dem or pymunk"),
-    "method": ("solver.method", "GEM's release: jacobi, twolevel or fire"),
+    "method": ("solver.method", "GEM's release: jacobi (the paper's), twolevel, or fire "
+                          "(FIRE with the landing, preparation by the paper's release), "
+                          "as gemlab paper's --method"),
     "alpha": ("solver.alpha", "GEM's modification factor alpha [-]"),
     "accuracy": ("solver.accuracy", "GEM's accuracy a [dyn]"),
     "stress_tol": ("solver.stress_tol", "allowed boundary stress error [dyn/cm]"),
@@ -207,6 +209,11 @@ def scene_text(base_text: str, params: dict, src="<sweep>", base: Path | None = 
                 c["amplitude"] = float(value) * float(stage["p"])
                 c["increment"] = c["amplitude"] / m
             stage["cyclic"] = c
+        elif name == "method":  # as the commands' --method (granular.scene.release_keys)
+            if value not in METHODS:
+                _fail(src, f"method: unknown method {value!r} (known: {', '.join(METHODS)})")
+            set_values(data, {f"solver.{k}": v for k, v in release_keys(value).items()},
+                       src=src, what="the base scene")
         elif name == "initial_void_ratio":
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
                 _fail(src, f"initial_void_ratio: expected a positive number, got {value!r}")

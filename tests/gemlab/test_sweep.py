@@ -51,6 +51,22 @@ def test_parameters_set_what_they_name(tmp_path):
     assert parse_scene(text, base=ROOT / "scenes").specimen.solid_fraction == 1 / 1.8
 
 
+def test_a_method_means_what_it_means_on_the_command_line():
+    """A sweep's method is the commands' --method (granular.scene.release_keys): fire is
+    FIRE with the landing on a specimen consolidated by the paper's release, jacobi the
+    paper's release as it stands; an unknown one is named."""
+    from granular.errors import InputError
+    base = CYCLIC.read_text()
+    fire = parse_scene(scene_text(base, {"method": "fire"}, base=ROOT / "scenes")[0],
+                       base=ROOT / "scenes").solver
+    assert (fire.method, fire.landing, fire.prepare_with) == ("fire", True, "paper")
+    jac = parse_scene(scene_text(base, {"method": "jacobi"}, base=ROOT / "scenes")[0],
+                      base=ROOT / "scenes").solver
+    assert (jac.method, jac.landing, jac.predictor) == ("jacobi", False, "none")
+    with pytest.raises(InputError, match="method: unknown method 'newton'"):
+        scene_text(base, {"method": "newton"}, base=ROOT / "scenes")
+
+
 @pytest.mark.parametrize("body, message", [
     ('[grid]\nvoid_ratio_target = [0.2]\n', "unknown parameter 'void_ratio_target'"),
     ('[grid]\n', "[grid] is empty"),
