@@ -119,8 +119,8 @@ def describe(src: Path) -> str:
     """What the start file is, for the JSON's note: its scene's name, size and seed."""
     from granular.runfile import open_run
     with open_run(src) as rf:
-        sp = tomllib.loads(rf.scene_text).get("specimen", {})
-        name = tomllib.loads(rf.scene_text).get("scene", {}).get("name", "?")
+        data = tomllib.loads(rf.scene_text)
+    sp, name = data.get("specimen", {}), data.get("scene", {}).get("name", "?")
     return (f"{src.name}: scene {name}, {sp.get('n_discs', '?')} discs, seed "
             f"{sp.get('seed', '?')}, its last recorded step the start.")
 

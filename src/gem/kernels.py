@@ -471,8 +471,8 @@ def _may_land(a, nc, kinematic, lands, rolled, S):
     left (ROLL_BUDGET)."""
     if kinematic[a]:
         return False
-    if nc[a] == 0:
-        return lands >= 0
+    if nc[a] == 0:  # case b: always
+        return True
     if nc[a] > lands and not (nc[a] >= 2 and S[a, 5] == 0.0):
         return False
     return rolled[a] < ROLL_BUDGET

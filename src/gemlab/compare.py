@@ -673,7 +673,9 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
     from gemlab.api import run
     base = runs / "base_gem.h5"
     t0 = time.perf_counter()
-    run(sc.parse(sc.base(), "base"), base, progress=progress, overwrite=True)
+    base_scene = sc.parse(sc.base(), "base")
+    res["release"] = base_scene.solver.release  # GEM's release in words, for the report
+    run(base_scene, base, progress=progress, overwrite=True)
     res["base_seconds"] = time.perf_counter() - t0
     with open_run(base) as rf:
         last = rf.steps.iloc[-1]

@@ -271,11 +271,9 @@ def blocks(out: Path, res) -> list:
                f"Z = {res['base']['coordination']:.2f}); every solver starts from that "
                f"recorded state. {plan['cycles']} cycle{'s' if plan['cycles'] != 1 else ''}"
                f" of the paper's programme. GEM's release: "
-               + {"jacobi": "the paper's (Jacobi)",
-                  "fire": "FIRE with the landing (the specimen consolidated by the paper's "
-                          "release; the suite's cases by FIRE throughout)",
-                  "twolevel": "twolevel"}.get(plan.get("method", "jacobi"),
-                                               plan.get("method", "jacobi"))
+               + res.get("release", plan.get("method", "jacobi"))
+               + ("; the suite's cases by it throughout, preparation included"
+                  if plan.get("method", "jacobi") != "jacobi" else "")
                + f". Made by `gemlab compare` in "
                f"{res['total_seconds'] / 60:.1f} min"
                + (" (--quick: a small instance, not for conclusions)" if plan["quick"] else "")
