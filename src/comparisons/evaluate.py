@@ -25,6 +25,7 @@ import numpy as np
 
 from granular import analysis
 from granular.contact.kernels import reset_forces
+from granular.solvers import SOLVERS
 from granular.state import State, law_table
 
 __all__ = ["evaluate", "evaluate_run", "stress_difference"]
@@ -91,6 +92,7 @@ def evaluate_run(path, k: int = -1) -> dict:
     state = state_from_run(scene, path, k)
     out = evaluate(state, law_table(scene, stage.friction))
     out["solver_kind"] = kind
-    if kind == "pymunk":
-        out["note"] = "pymunk's rigid contacts measured as springs of the scene's kn"
+    k = SOLVERS.get(kind)
+    if k is not None and not k.elastic_contacts:
+        out["note"] = f"{kind}'s rigid contacts measured as springs of the scene's kn"
     return out

@@ -19,15 +19,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from dem_reference.settings import PymunkSettings
+from dem_reference.solver import masses
 from granular import record
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
 from granular.protocols import LoadStep
-from granular.scene import PymunkSettings, Scene
+from granular.scene import Scene
+from granular.solvers import DYNAMIC_COLUMNS
 from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_increment,
                             default_skin, drainage_inplace, law_table)
 
@@ -38,18 +42,18 @@ AXIS = ((1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, 1.0))  # direction each wall m
 class PymunkStepStats(record.StepStats):
     """One loading step run by pymunk (iterations = time steps). residual and
     unbalanced_ratio are measured on pymunk's own last impulses (force = impulse / dt) and
-    the body forces: granular.record.SOLVER_SCALARS["pymunk"]."""
+    the body forces: its COLUMNS."""
+    COLUMNS: ClassVar[dict] = {
+        **DYNAMIC_COLUMNS,
+        "mean_speed": ("cm/s", "mean speed of the grains at the end of the step", np.float64),
+        "unbalanced_ratio": ("-", "mean abs(resultant) / mean normal force, of pymunk's last impulses / dt", np.float64),
+    }
     dt: float = 0.0
     time: float = 0.0
     kinetic_energy: float = 0.0
     mean_speed: float = 0.0
     unbalanced_ratio: float = 0.0
     servo_capped: int = 0
-
-    def scalars(self) -> dict:
-        return {"dt": self.dt, "time": self.time, "kinetic_energy": self.kinetic_energy,
-                "mean_speed": self.mean_speed, "unbalanced_ratio": self.unbalanced_ratio,
-                "servo_capped": self.servo_capped}
 
 
 class PymunkSolver:
@@ -66,9 +70,8 @@ class PymunkSolver:
     def __init__(self, scene: Scene, state: State):
         import pymunk
         self._pm = pymunk
-        if scene.pymunk is None:
-            from dataclasses import replace
-            scene = replace(scene, pymunk=PymunkSettings())
+        if scene.settings_of("pymunk") is None:
+            scene = scene.with_settings("pymunk", PymunkSettings())
         self.scene = scene
         src = scene.path or scene.name
         if not state.has_walls:
@@ -86,8 +89,8 @@ class PymunkSolver:
                              "limit")
         if mat.disc_disc.cohesion or mat.disc_wall.cohesion:
             raise InputError(f"{src}: materials: pymunk has no cohesion; set cohesion = 0")
-        self.settings = ps = scene.pymunk
-        self.m = scene.materials.density * math.pi * state.r ** 2
+        self.settings = ps = scene.settings_of("pymunk")
+        self.m = masses(scene, state.r, scale=1.0, who="pymunk")
         self.space = None
         self._friction = None
         self.wall_force = np.zeros(N_WALLS)

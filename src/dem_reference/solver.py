@@ -15,10 +15,12 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from dem_reference import kernels as K
+from dem_reference.settings import DEMSettings
 from granular.boundary import DRY, step_boundary
 from granular.boundary.kernels import HOLD
 from granular import record
@@ -27,6 +29,7 @@ from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
+from granular.solvers import DYNAMIC_COLUMNS
 from granular.state import (N_WALLS, State, add_step_strain_inplace, default_skin,
                             drainage_inplace, law_table)
 
@@ -36,7 +39,14 @@ BLOCK = 20_000  # time steps per numba call between progress reports
 @dataclass(frozen=True)
 class DEMStepStats(record.StepStats):
     """What the DEM reports about one loading step: the shared fields (iterations = time
-    steps) and the DEM's own, granular.record.SOLVER_SCALARS["dem"]."""
+    steps) and the DEM's own, its COLUMNS."""
+    COLUMNS: ClassVar[dict] = {
+        **DYNAMIC_COLUMNS,
+        "mass_scale": ("-", "factor on every mass (1: none)", np.float64),
+        "unbalanced_ratio": ("-", "mean abs(resultant) of free grains with contacts / mean normal contact force, at the end", np.float64),
+        "kinetic_ratio": ("-", "kinetic energy / elastic energy of the contacts, at the end", np.float64),
+        "e_damping": ("dyn/cm", "energy taken by the damping (local or dashpots) in the step / A", np.float64),
+    }
     dt: float = 0.0
     time: float = 0.0
     mass_scale: float = 1.0
@@ -46,20 +56,25 @@ class DEMStepStats(record.StepStats):
     e_damping: float = 0.0
     servo_capped: int = 0
 
-    def scalars(self) -> dict:
-        return {"dt": self.dt, "time": self.time, "mass_scale": self.mass_scale,
-                "unbalanced_ratio": self.unbalanced_ratio,
-                "kinetic_energy": self.kinetic_energy, "kinetic_ratio": self.kinetic_ratio,
-                "e_damping": self.e_damping, "servo_capped": self.servo_capped}
+    @classmethod
+    def columns(cls, scene: Scene) -> dict:
+        """Without [output] energy the damping energy is not one of them."""
+        if scene.output.energy:
+            return cls.COLUMNS
+        return {k: v for k, v in cls.COLUMNS.items() if k != "e_damping"}
 
 
-def masses(scene: Scene, r: np.ndarray) -> np.ndarray:
-    """Disc masses per unit depth [g]: density * pi r^2, times dem.mass_scale."""
+def masses(scene: Scene, r: np.ndarray, scale: float | None = None,
+           who: str = "the DEM") -> np.ndarray:
+    """Disc masses per unit depth [g]: density * pi r^2, times `scale` (None: the scene's
+    dem.mass_scale); the one home of the masses of the DEM and of pymunk (scale 1)."""
     rho = scene.materials.density
     if rho is None:
-        raise InputError(f"{scene.path or scene.name}: materials.density: required by the "
-                         "DEM (grain density [g/cm^3]; the paper's grains: 2.53)")
-    return rho * math.pi * r ** 2 * scene.dem.mass_scale
+        raise InputError(f"{scene.path or scene.name}: materials.density: required by "
+                         f"{who} (grain density [g/cm^3]; the paper's grains: 2.53)")
+    if scale is None:
+        scale = (scene.settings_of("dem") or DEMSettings()).mass_scale
+    return rho * math.pi * r ** 2 * scale
 
 
 def critical_dt(scene: Scene, m: np.ndarray) -> float:
@@ -83,13 +98,10 @@ class DEMSolver:
     name = "dem-leapfrog"
 
     def __init__(self, scene: Scene, state: State):
-        if scene.dem is None:
-            from dataclasses import replace
-
-            from granular.scene import DEMSettings
-            scene = replace(scene, dem=DEMSettings())
+        if scene.settings_of("dem") is None:
+            scene = scene.with_settings("dem", DEMSettings())
         self.scene = scene
-        d = scene.dem
+        d = scene.settings_of("dem")
         src = scene.path or scene.name
         self.m = masses(scene, state.r)
         self.dt_crit = critical_dt(scene, self.m)
@@ -188,7 +200,7 @@ class DEMSolver:
         finite), naming the time step and the grain; the state is left as it was then.
         """
         t0 = time.perf_counter()
-        scene, d = self.scene, self.scene.dem
+        scene, d = self.scene, self.scene.settings_of("dem")
         law, skin = self._prepare(state, step.friction)
         p = state.pairs
         p.reset_accumulators_inplace()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -48,9 +49,31 @@ class Diverged(SolverError):
 @dataclass(frozen=True)
 class StepStats(record.StepStats):
     """What GEM reports about one loading step: the shared fields (granular.record.StepStats)
-    and cases: (4,) releases by case a, b, c, d summed over the iterations; alpha: the
-    release factor the step ended with; cycles: limit cycles detected and broken.
+    and its own, COLUMNS (those of FIRE and of the landing only where the scene runs them).
+    cases: (4,) releases by case a, b, c, d summed over the iterations; alpha: the release
+    factor the step ended with; cycles: limit cycles detected and broken; tried: global
+    corrections made (kept or taken back).
     """
+    COLUMNS: ClassVar[dict] = {
+        "case_a": ("-", "releases by case a (S regular), summed over iterations", np.int64),
+        "case_b": ("-", "releases by case b (no contact)", np.int64),
+        "case_c": ("-", "releases by case c (one contact)", np.int64),
+        "case_d": ("-", "releases by case d (S singular, two or more contacts)", np.int64),
+        "alpha": ("-", "release factor alpha at the end of the step (lowered after limit cycles)", np.float64),
+        "cycles": ("-", "limit cycles of the release detected and broken in the step", np.int64),
+        "retries": ("-", "times the step was started again with alpha lowered by a third after its release diverged", np.int64),
+        "corrections": ("-", "global corrections kept by the accelerated release (solver.method = \"twolevel\"; 0 with \"jacobi\")", np.int64),
+        "corrections_tried": ("-", "global corrections made, kept or taken back", np.int64),
+        "factorisations": ("-", "sparse LU factorisations of the global stiffness model", np.int64),
+        # FIRE's (solver.method = "fire")
+        "fire_restarts": ("-", "FIRE restarts (power P <= 0: v zeroed, dt shrunk) in the step", np.int64),
+        "fire_dt": ("-", "FIRE's dt averaged over the step's iterations, in release moves", np.float64),
+        "fire_capped": ("-", "FIRE moves of a grain shortened to half the neighbour skin, summed over iterations", np.int64),
+        # the landing free flight's (solver.landing = true)
+        "landed": ("-", "moves of grains without contact shortened to their first touch (landings), summed over iterations", np.int64),
+    }
+    FIRE_COLUMNS: ClassVar[tuple] = ("fire_restarts", "fire_dt", "fire_capped")
+    LANDING_COLUMNS: ClassVar[tuple] = ("landed",)
     cases: np.ndarray = None
     alpha: float = 0.0
     cycles: int = 0
@@ -63,16 +86,33 @@ class StepStats(record.StepStats):
     fire_capped: int = 0
     landed: int = 0
 
-    def scalars(self) -> dict:
-        """GEM's own columns of the record (granular.record.SOLVER_SCALARS["gem"])."""
-        return {"case_a": int(self.cases[0]), "case_b": int(self.cases[1]),
-                "case_c": int(self.cases[2]), "case_d": int(self.cases[3]),
-                "alpha": self.alpha, "cycles": self.cycles, "retries": self.retries,
-                "corrections": self.corrections,
-                "corrections_tried": self.tried, "factorisations": self.factorisations,
-                "fire_restarts": self.fire_restarts, "fire_dt": self.fire_dt,
-                "fire_capped": self.fire_capped,
-                "landed": self.landed}
+    @classmethod
+    def columns(cls, scene: Scene) -> dict:
+        """FIRE's columns with solver.method = "fire", the landing's with solver.landing."""
+        s = scene.solver
+        leave = (() if s.method == "fire" else cls.FIRE_COLUMNS) + \
+            (() if s.landing else cls.LANDING_COLUMNS)
+        return {k: v for k, v in cls.COLUMNS.items() if k not in leave}
+
+    @property
+    def case_a(self) -> int:
+        return int(self.cases[0])
+
+    @property
+    def case_b(self) -> int:
+        return int(self.cases[1])
+
+    @property
+    def case_c(self) -> int:
+        return int(self.cases[2])
+
+    @property
+    def case_d(self) -> int:
+        return int(self.cases[3])
+
+    @property
+    def corrections_tried(self) -> int:
+        return self.tried
 
 
 class GEMSolver:
@@ -85,7 +125,8 @@ class GEMSolver:
         a [dyn], stress_tol [dyn/cm], the iteration cap and the wall control settings.
     """
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, state: State | None = None):
+        # state: unused (GEM has no masses; granular.solvers.Solver builds every solver so)
         self.scene = scene
         self.name = f"gem-{scene.solver.method}"
         s = scene.solver

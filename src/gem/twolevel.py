@@ -49,7 +49,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gem import kernels as K
-from granular.boundary.kernels import log_strain_moves
+from granular.boundary.kernels import log_strain_moves, water_stiffness
 from granular.contact.kernels import move_and_update
 from granular.stiffness import assemble, blocks
 
@@ -250,7 +250,8 @@ class CoarseModel:
                 out[1] += sig_eff[1] * de[0]
                 if boundary == K.WALLS_UNDRAINED:
                     A = W * H
-                    out += state.water[0] * A / (A - state.water[1]) * (de[0] + de[1])
+                    out += water_stiffness(state.water[0], A, A - state.water[1]) * \
+                        (de[0] + de[1])
             return out
 
         modes = self.modes

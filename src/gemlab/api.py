@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from granular import energy, guards, record
+from granular import energy, guards, record, solvers
 from granular.errors import GemlabError, InputError, RunFileError
 from granular.protocols import programme, until_met
 from granular.files import RunLock, check_output_file
@@ -33,21 +33,12 @@ __all__ = ["load_scene", "run", "open_run", "make_solver"]
 
 
 def make_solver(scene: Scene, state=None):
-    """The solver the scene names (`solver.name`: gem, dem or pymunk), for a run from
-    `state` (the DEM takes its masses and critical time step from it)."""
-    name = scene.solver.name
-    if name == "gem":
-        from gem.solver import GEMSolver
-        return GEMSolver(scene)
-    if name == "dem":
-        from dem_reference.solver import DEMSolver
-        if state is None:
-            state = initial_state(scene)
-        return DEMSolver(scene, state)
-    from dem_reference.pymunk_solver import PymunkSolver
-    if state is None:
+    """The solver the scene names (`solver.name`, one of granular.solvers.SOLVERS: gem, dem
+    or pymunk), for a run from `state` (a dynamic solver takes its masses and critical
+    time step from it; None: the scene's initial state)."""
+    if state is None and solvers.kind_of(scene).dynamic:
         state = initial_state(scene)
-    return PymunkSolver(scene, state)
+    return solvers.make_solver(scene, state)
 
 
 def _versions() -> dict:
@@ -178,8 +169,8 @@ def _walk(scene, out: Path, steps, opened, progress, monitor) -> Path:
             # NOTE: pymunk's rigid contacts store no elastic energy (its forces are impulses
             # over dt), so its energy balance is no guard; its velocities are checked
             guards.check_state(state, state.step,
-                               en[1] if en is not None and scene.solver.name != "pymunk"
-                               else None)
+                               en[1] if en is not None
+                               and solvers.kind_of(scene).elastic_contacts else None)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
                 rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)

@@ -10,6 +10,7 @@ import sys
 
 from granular.errors import GemlabError, InputError, RunFileError
 from granular.scene import METHODS
+from granular.solvers import SOLVERS
 
 EXAMPLES = {
     "run": "examples:\n  gemlab run scenes/isotropic_paper.toml --out reports/iso.h5\n"
@@ -66,8 +67,9 @@ def _parser() -> argparse.ArgumentParser:
                         "or failure; with the same scene and options), or start it when it "
                         "does not exist; the result is the uninterrupted run's, bit for bit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--solver", choices=("gem", "dem", "pymunk"), default=None,
-                   help="run with this solver instead of the scene's solver.name")
+    p.add_argument("--solver", choices=tuple(SOLVERS), default=None,
+                   help="run with this solver instead of the scene's solver.name: " + "; ".join(
+                       f"{k.name}, {k.summary}" for k in SOLVERS.values()))
     p.add_argument("--method", choices=METHODS, default=None,
                    help="GEM's release instead of the scene's solver.method (the run file's "
                         "scene text says which): jacobi, the paper's release as it stands "

@@ -36,6 +36,9 @@ from comparisons import directions as D
 from comparisons import suite as S
 from comparisons.evaluate import evaluate, stress_difference
 from comparisons.stiffness import elastic_increment
+from gemlab.api import make_solver, run
+from gemlab.compare_report import REFERENCE_A, REFERENCE_STRESS_TOL, write_report
+from gemlab.report import cyclic_table, events
 from granular.contact.kernels import reset_forces
 from granular.errors import GemlabError, InputError
 from granular.protocols import programme
@@ -47,8 +50,6 @@ from granular.state import law_table, state_from_run
 PAPER_SCENE = Path("scenes/undrained_cyclic_paper.toml")
 D_GAMMA_TRIAL = 1e-5     # shear strain of the unbalanced state of item 1(a)
 D_GAMMA_STEP = 1e-4      # shear strain of the frictional increment of item 1(b)
-REFERENCE_A = 1.0        # [dyn] GEM's accuracy for the tight reference of item 3
-REFERENCE_STRESS_TOL = 1.0
 
 
 @dataclass(frozen=True)
@@ -187,7 +188,6 @@ class Outcome:
 def solve(scene: Scene, state, solver_name: str, steps=None) -> Outcome:
     """Run the scene's programme (or its first `steps` loading steps) on a copy of
     `state` with one solver; a typed stop is recorded, never raised."""
-    from gemlab.api import make_solver
     sc = scene.with_solver(solver_name)
     st = copy.deepcopy(state)
     out = Outcome(solver_name)
@@ -223,7 +223,6 @@ def _finite(state) -> bool:
 def cyclic_runs(sc: Scenes, base_run: Path, runs: Path, progress) -> dict:
     """Item 4: the paper's undrained programme by GEM and the DEM, and constant volume by
     GEM, the DEM and pymunk, each from the recorded base state; run files in `runs`."""
-    from gemlab.api import run
     out = {}
     plans = [("undrained", "gem"), ("undrained", "dem"), ("constant_volume", "gem"),
              ("constant_volume", "dem"), ("constant_volume", "pymunk")]
@@ -249,7 +248,6 @@ def cyclic_tables(runs: dict, sigma0: float) -> tuple[pd.DataFrame, pd.DataFrame
     strain is counted from the start of the cyclic stage (gemlab.report.cyclic_table).
     For constant volume the pore pressure ratio is the equivalent one, 1 - p' / sigma_0
     (what incompressible water would carry)."""
-    from gemlab.report import cyclic_table, events
     rows, summ = [], []
     for (mode, solver), r in runs.items():
         try:
@@ -362,11 +360,11 @@ def directions(sc: Scenes, states: list, progress) -> tuple:
     de_b = np.array([-0.5, 0.5]) * D_GAMMA_STEP
     stage = {"kind": "strain", "d_eps_x": float(de_b[0]), "d_eps_y": float(de_b[1]),
              "steps": 1}
-    for label, run, k in _bar(states, progress, "directions"):
-        scene = sc.parse(sc.text("compare_increment", sc.from_run(run, k), stage,
+    for label, run_file, k in _bar(states, progress, "directions"):
+        scene = sc.parse(sc.text("compare_increment", sc.from_run(run_file, k), stage,
                                  dem={"unbalanced_tol": 1e-5, "kinetic_tol": 1e-10}),
                          "increment")
-        st = state_from_run(scene, run, k)
+        st = state_from_run(scene, run_file, k)
         law = law_table(scene)
         p = st.pairs
         reset_forces(p.delta, p.j, p.n, st.n, law, p.fn, p.ft)  # the test's law from here
@@ -513,7 +511,6 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
     scenes = {}
     base_run = None
     if any(c.consolidated for c in cases):
-        from gemlab.api import run
         base_run = folder / "base_consolidated_gem.h5"
         run(load_scene(S.write_case(S.CASES[0], folder, method=plan.method)), base_run,
             progress=False, overwrite=True)
@@ -578,7 +575,8 @@ def _scan(scene: Scene, st0, name: str, plan: Plan, budget: int) -> dict:
     case's own, at least SCAN_BUDGET), or, when the scene's own value does not, downwards
     until one does. why: SolverError (it blew up) or ConvergenceError (did not settle)."""
     values = sorted(plan.gem_alphas if name == "gem" else plan.dem_factors)
-    own = scene.solver.alpha if name == "gem" else scene.with_solver("dem").dem.safety
+    own = (scene.solver.alpha if name == "gem"
+           else scene.with_solver("dem").settings_of("dem").safety)
     start = min(range(len(values)), key=lambda k: abs(values[k] - own))
 
     def ok(v):
@@ -587,7 +585,8 @@ def _scan(scene: Scene, st0, name: str, plan: Plan, budget: int) -> dict:
                                               divergence_retries=0))
         else:
             s = scene.with_solver("dem")
-            s = replace(s, dem=replace(s.dem, safety=v, max_steps=budget))
+            s = s.with_settings("dem", replace(s.settings_of("dem"), safety=v,
+                                               max_steps=budget))
         o = solve(s, st0, name)
         good = o.status == "converged" and _finite(o.state)
         return good, ("" if good else (o.error_type or "non-finite"))
@@ -648,7 +647,6 @@ def rewrite_report(out) -> dict:
                     runs[(mode, solver)] = dict(path=p)
         res["accuracy"] = run_accuracy(runs)
         res["accuracy"].to_csv(out / "accuracy.csv", index=False)
-    from gemlab.compare_report import write_report
     res["report"] = write_report(out, res)
     (out / "headline.json").write_text(json.dumps(res["headline"], indent=2, default=str))
     return res
@@ -670,7 +668,6 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
     t_start = time.perf_counter()
     sc = Scenes(paper, plan, work)
     res: dict = {"plan": asdict(plan), "sigma0": sc.sigma0}
-    from gemlab.api import run
     base = runs / "base_gem.h5"
     t0 = time.perf_counter()
     base_scene = sc.parse(sc.base(), "base")
@@ -718,7 +715,6 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
     import pickle
     with open(out / "results.pkl", "wb") as f:  # the report can be made again from it
         pickle.dump(res, f)
-    from gemlab.compare_report import write_report
     res["report"] = write_report(out, res)
     (out / "headline.json").write_text(json.dumps(res["headline"], indent=2, default=str))
     return res

@@ -15,8 +15,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from gemlab.compare import REFERENCE_A
 from gemlab.report import _plt, _save
+
+# the tight GEM reference of the error-against-time section (item 3): gemlab.compare runs
+# it with these settings and this report names them (kept here so that the report imports
+# nothing of the run that made its results)
+REFERENCE_A = 1.0        # [dyn] GEM's accuracy a
+REFERENCE_STRESS_TOL = 1.0  # [dyn/cm]
 
 RIGID = "pymunk (rigid-contact reference, no pass/fail)"
 

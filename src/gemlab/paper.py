@@ -22,9 +22,9 @@ import queue as _queue
 import sys
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
+from gemlab.report import SHEAR_KINDS, cyclic_report, cyclic_table, events
 from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
 from granular.scene import Scene, load_scene, parse_scene, release_keys
@@ -87,7 +87,6 @@ def variant_text(scene: Scene, seed: int | None = None,
 
 def seed_outcome(path) -> dict:
     """One row of the seed table from a run file, complete or stopped."""
-    from gemlab.report import cyclic_table, events
     row = {"run": str(path)}
     with open_run(path) as rf:
         sc = parse_scene(rf.scene_text, src=str(path))
@@ -160,7 +159,6 @@ def run_paper(scene_path, out_dir, *, seeds: list[int] | None = None, jobs: int 
     stands, without the landing or the affine start; "twolevel"; "fire" (None, the
     default: DEFAULT_METHOD), FIRE with the landing on a specimen consolidated by the
     paper's release."""
-    from gemlab.report import SHEAR_KINDS, cyclic_report
     scene = load_scene(scene_path)
     # NOTE: checked before anything runs or is written: the report needs a cyclic stage last
     last = scene.stages[-1]
@@ -253,64 +251,3 @@ def _run_all(texts, paths, labels, base, src, jobs, progress) -> dict:
                 for b in bars.values():
                     b.close()
     return failed
-
-
-def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
-    """The seed tables of summary.md, one per preparation friction, what each says about
-    the onset cycle, and which preparations reproduce the paper's."""
-    groups: dict = {}
-    for r in rows:
-        groups.setdefault(r.get("preparation_friction_deg"), []).append(r)
-    parts, verdicts = [], []
-    for f, rs in groups.items():
-        text, n3, n = _one_preparation(f, rs, paper_cycle)
-        parts.append(text)
-        verdicts.append(f"{f:g} deg: {n3} of {n} seeds" if f is not None else
-                        f"the scene's: {n3} of {n} seeds")
-    tail = [f"Onset in cycle {paper_cycle}, as in the paper, by preparation: "
-            + "; ".join(verdicts) + "."]
-    if len(groups) == 1:
-        tail.append("Other preparations: `gemlab paper --preparation-friction 17.5,15` runs "
-                    "several side by side (docs/preparation.md has the study).")
-    return "\n".join(parts) + "\n" + " ".join(tail) + "\n"
-
-
-def _one_preparation(friction, rows, paper_cycle):
-    def at(r, key):
-        k = r.get(key)
-        if k is None or (isinstance(k, float) and np.isnan(k)):
-            return "-"
-        return f"{int(k)} (c{int(r[key + '_cycle'])})"
-
-    def num(r, key, fmt):
-        v = r.get(key)
-        return "-" if v is None or (isinstance(v, float) and np.isnan(v)) else format(v, fmt)
-    name = f"{friction:g} deg" if friction is not None else "the scene's"
-    lines = [f"## Every seed of this preparation (preparation friction {name})", "",
-             "Steps are cyclic steps (cycle in brackets). e, Z: at sigma_0 after consolidation; "
-             "Z_nr: without rattlers.", "",
-             "| seed | release | e | Z | Z_nr | rattlers | u/s0 >= 0.9 | u/s0 >= 0.95 | "
-             "DA >= 5% | first large strain | max u/s0 | run |", "|" + "---|" * 12]
-    for r in rows:
-        if r.get("status") == "complete":
-            how = f"complete, {r.get('iterations', 0):,} it, {r.get('solver_seconds', 0):.0f} s"
-        elif r.get("stopped_at"):
-            how = f"stopped in cyclic step {r['stopped_at']} (not converged)"
-        else:
-            how = f"{r.get('status')} after {r.get('steps', 0)} steps {r.get('reason', '')[:80]}"
-        lines.append(f"| {r['seed']} | {r.get('release', '-')} | {num(r, 'void_ratio', '.3f')} | "
-                     f"{num(r, 'coordination', '.2f')} | {num(r, 'coordination_nr', '.2f')} | "
-                     f"{r.get('rattlers', '-')} | {at(r, 'ru_0.9')} | {at(r, 'ru_0.95')} | "
-                     f"{at(r, 'da_5pct')} | {at(r, 'large_strain')} | "
-                     f"{num(r, 'max_ru', '.2f')} | {how} |")
-    cyc = [r.get("ru_0.9_cycle") for r in rows]
-    reached = [int(c) for c in cyc if c is not None and not (isinstance(c, float) and np.isnan(c))]
-    n3 = sum(c == paper_cycle for c in reached)
-    counts = ", ".join(f"cycle {c}: {reached.count(c)}" for c in sorted(set(reached)))
-    lines += ["", f"Onset (u/sigma_0 >= 0.9) in cycle {paper_cycle}, as in the paper: {n3} of "
-              f"{len(rows)} seeds; onset cycles {counts or 'none'}; no onset in four cycles: "
-              f"{len(rows) - len(reached)}. "
-              + ("The onset cycle of this preparation is not a property of the preparation "
-                 "alone: it moves with the seed." if len(set(reached)) > 1 or
-                 (reached and len(reached) < len(rows)) else ""), ""]
-    return "\n".join(lines), n3, len(rows)

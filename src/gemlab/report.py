@@ -334,7 +334,6 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
                    "pmax_over_50": int((t2["P_max %"] > 50).sum()) if energy else None}
         text = _summary(rf, d, numbers)
         if seeds:
-            from gemlab.paper import seed_section
             text += "\n" + seed_section(seeds)
         (out / "summary.md").write_text(text, encoding="utf-8", errors="backslashreplace")
     return numbers
@@ -407,3 +406,64 @@ Definitions: {__doc__.split('Definitions used (also printed in summary.md):')[1]
 In collapse steps GEM's end state depends on its iteration path (alpha, wall relaxation):
 GEM's iterations are not dynamics (NOTES.md).
 """
+
+
+def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
+    """The seed tables of summary.md, one per preparation friction, what each says about
+    the onset cycle, and which preparations reproduce the paper's."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(r.get("preparation_friction_deg"), []).append(r)
+    parts, verdicts = [], []
+    for f, rs in groups.items():
+        text, n3, n = _one_preparation(f, rs, paper_cycle)
+        parts.append(text)
+        verdicts.append(f"{f:g} deg: {n3} of {n} seeds" if f is not None else
+                        f"the scene's: {n3} of {n} seeds")
+    tail = [f"Onset in cycle {paper_cycle}, as in the paper, by preparation: "
+            + "; ".join(verdicts) + "."]
+    if len(groups) == 1:
+        tail.append("Other preparations: `gemlab paper --preparation-friction 17.5,15` runs "
+                    "several side by side (docs/preparation.md has the study).")
+    return "\n".join(parts) + "\n" + " ".join(tail) + "\n"
+
+
+def _one_preparation(friction, rows, paper_cycle):
+    def at(r, key):
+        k = r.get(key)
+        if k is None or (isinstance(k, float) and np.isnan(k)):
+            return "-"
+        return f"{int(k)} (c{int(r[key + '_cycle'])})"
+
+    def num(r, key, fmt):
+        v = r.get(key)
+        return "-" if v is None or (isinstance(v, float) and np.isnan(v)) else format(v, fmt)
+    name = f"{friction:g} deg" if friction is not None else "the scene's"
+    lines = [f"## Every seed of this preparation (preparation friction {name})", "",
+             "Steps are cyclic steps (cycle in brackets). e, Z: at sigma_0 after consolidation; "
+             "Z_nr: without rattlers.", "",
+             "| seed | release | e | Z | Z_nr | rattlers | u/s0 >= 0.9 | u/s0 >= 0.95 | "
+             "DA >= 5% | first large strain | max u/s0 | run |", "|" + "---|" * 12]
+    for r in rows:
+        if r.get("status") == "complete":
+            how = f"complete, {r.get('iterations', 0):,} it, {r.get('solver_seconds', 0):.0f} s"
+        elif r.get("stopped_at"):
+            how = f"stopped in cyclic step {r['stopped_at']} (not converged)"
+        else:
+            how = f"{r.get('status')} after {r.get('steps', 0)} steps {r.get('reason', '')[:80]}"
+        lines.append(f"| {r['seed']} | {r.get('release', '-')} | {num(r, 'void_ratio', '.3f')} | "
+                     f"{num(r, 'coordination', '.2f')} | {num(r, 'coordination_nr', '.2f')} | "
+                     f"{r.get('rattlers', '-')} | {at(r, 'ru_0.9')} | {at(r, 'ru_0.95')} | "
+                     f"{at(r, 'da_5pct')} | {at(r, 'large_strain')} | "
+                     f"{num(r, 'max_ru', '.2f')} | {how} |")
+    cyc = [r.get("ru_0.9_cycle") for r in rows]
+    reached = [int(c) for c in cyc if c is not None and not (isinstance(c, float) and np.isnan(c))]
+    n3 = sum(c == paper_cycle for c in reached)
+    counts = ", ".join(f"cycle {c}: {reached.count(c)}" for c in sorted(set(reached)))
+    lines += ["", f"Onset (u/sigma_0 >= 0.9) in cycle {paper_cycle}, as in the paper: {n3} of "
+              f"{len(rows)} seeds; onset cycles {counts or 'none'}; no onset in four cycles: "
+              f"{len(rows) - len(reached)}. "
+              + ("The onset cycle of this preparation is not a property of the preparation "
+                 "alone: it moves with the seed." if len(set(reached)) > 1 or
+                 (reached and len(reached) < len(rows)) else ""), ""]
+    return "\n".join(lines), n3, len(rows)

@@ -39,7 +39,8 @@ import pandas as pd
 
 from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
-from granular.scene import METHODS, SOLVERS, parse_scene, release_keys
+from granular.scene import METHODS, parse_scene, release_keys
+from granular.solvers import SOLVERS
 from granular.variant import set_values, write_scene
 
 __all__ = ["PARAMETERS", "Run", "Sweep", "load_sweep", "run_outcome", "run_sweep", "scene_text"]
@@ -61,7 +62,7 @@ PARAMETERS = {
                                  "consolidated void ratio"),
     "friction_deg": ("materials.disc_disc.friction_deg", "disc-disc friction angle [deg]"),
     "Kw": ("pore_water.bulk_modulus", "bulk modulus of the pore water [dyn/cm^2]"),
-    "solver": (None, "gem, dem or pymunk"),
+    "solver": (None, ", ".join(SOLVERS)),
     "method": ("solver.method", "GEM's release: jacobi (the paper's), twolevel, or fire "
                           "(FIRE with the landing, preparation by the paper's release), "
                           "as gemlab paper's --method"),

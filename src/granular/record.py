@@ -10,10 +10,11 @@ Per-step scalars and their units are listed in SCALARS; docs/runfile.md lists th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from granular import analysis
+from granular import analysis, solvers
 from granular.errors import SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
@@ -62,53 +63,6 @@ HOST_SCALARS = {
     "seconds": ("s", "wall time of the step"),
 }
 
-# what the time-stepping solvers (DEM, pymunk) both report
-_DYNAMIC = {
-    "dt": ("s", "time step", np.float64),
-    "time": ("s", "simulated time of the step", np.float64),
-    "kinetic_energy": ("erg", "kinetic energy at the end of the step (per unit depth)", np.float64),
-    "servo_capped": ("-", "time steps in which the servo's wall travel hit servo_step_max", np.int64),
-}
-
-# what one solver alone reports: name: (unit, meaning, dtype)
-SOLVER_SCALARS = {
-    "gem": {
-        "case_a": ("-", "releases by case a (S regular), summed over iterations", np.int64),
-        "case_b": ("-", "releases by case b (no contact)", np.int64),
-        "case_c": ("-", "releases by case c (one contact)", np.int64),
-        "case_d": ("-", "releases by case d (S singular, two or more contacts)", np.int64),
-        "alpha": ("-", "release factor alpha at the end of the step (lowered after limit cycles)", np.float64),
-        "cycles": ("-", "limit cycles of the release detected and broken in the step", np.int64),
-        "retries": ("-", "times the step was started again with alpha lowered by a third after its release diverged", np.int64),
-        "corrections": ("-", "global corrections kept by the accelerated release (solver.method = \"twolevel\"; 0 with \"jacobi\")", np.int64),
-        "corrections_tried": ("-", "global corrections made, kept or taken back", np.int64),
-        "factorisations": ("-", "sparse LU factorisations of the global stiffness model", np.int64),
-    },
-    "dem": {
-        **_DYNAMIC,
-        "mass_scale": ("-", "factor on every mass (1: none)", np.float64),
-        "unbalanced_ratio": ("-", "mean abs(resultant) of free grains with contacts / mean normal contact force, at the end", np.float64),
-        "kinetic_ratio": ("-", "kinetic energy / elastic energy of the contacts, at the end", np.float64),
-        "e_damping": ("dyn/cm", "energy taken by the damping (local or dashpots) in the step / A", np.float64),
-    },
-    "pymunk": {
-        **_DYNAMIC,
-        "mean_speed": ("cm/s", "mean speed of the grains at the end of the step", np.float64),
-        "unbalanced_ratio": ("-", "mean abs(resultant) / mean normal force, of pymunk's last impulses / dt", np.float64),
-    },
-}
-
-# GEM's columns that only some of its options have: FIRE (solver.method = "fire") and the
-# landing free flight (solver.landing = true)
-GEM_FIRE_SCALARS = {
-    "fire_restarts": ("-", "FIRE restarts (power P <= 0: v zeroed, dt shrunk) in the step", np.int64),
-    "fire_dt": ("-", "FIRE's dt averaged over the step's iterations, in release moves", np.float64),
-    "fire_capped": ("-", "FIRE moves of a grain shortened to half the neighbour skin, summed over iterations", np.int64),
-}
-GEM_LANDING_SCALARS = {
-    "landed": ("-", "moves of grains without contact shortened to their first touch (landings), summed over iterations", np.int64),
-}
-
 # energy of the step (granular.energy; paper Eqs. 21-26), densities per area inside the boundary
 ENERGY_SCALARS = {
     "dD": ("dyn/cm", "dissipation of the step, Eq. 25 (sum of Eq. 24 over contacts) / A"),
@@ -139,7 +93,8 @@ CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
 @dataclass(frozen=True)
 class StepStats:
     """What every solver reports about one loading step; each solver's own class adds its
-    fields and returns them from `scalars()` (its SOLVER_SCALARS columns).
+    fields and declares them once, as COLUMNS: name -> (unit, meaning, dtype), a field or
+    property of the same name holding each value (granular.solvers).
 
     iterations (GEM: Jacobi iterations; DEM, pymunk: time steps); residual: max
     sqrt(F^t F) over free grains [dyn]; worst_grain; stress_error: largest |target - s| of
@@ -152,13 +107,17 @@ class StepStats:
     rebuilds: int
     seconds: float
 
+    COLUMNS: ClassVar[dict] = {}
+
+    @classmethod
+    def columns(cls, scene: Scene) -> dict:
+        """The columns of COLUMNS that a run of `scene` records (all, unless the solver's
+        type leaves some out for the scene's options)."""
+        return cls.COLUMNS
+
     def scalars(self) -> dict:
-        return {}
-
-
-def solver_kind(scene: Scene) -> str:
-    """Which solver's own scalars the record carries: "gem", "dem" or "pymunk"."""
-    return scene.solver.name
+        """The values of COLUMNS."""
+        return {k: getattr(self, k) for k in self.COLUMNS}
 
 
 def fields(scene: Scene, state: State) -> dict:
@@ -193,7 +152,7 @@ def fields(scene: Scene, state: State) -> dict:
     walls = {}
     if state.has_walls:
         walls = {"position": ((4,), np.float64), "force": ((4,), np.float64)}
-        if solver_kind(scene) == "dem":
+        if solvers.kind_of(scene).wall_velocity:
             walls["velocity"] = ((4,), np.float64)
     static = {"r": state.r, "boundary": state.kinematic.astype(np.int8),
               "centre": state.centre, "box": state.wall_pos.copy(), "period": state.period}
@@ -207,22 +166,8 @@ def fields(scene: Scene, state: State) -> dict:
 
 
 def solver_scalars(scene: Scene) -> dict:
-    """The solver's own columns of this scene; without [output] energy, the DEM's damping
-    energy is not one of them."""
-    cols = SOLVER_SCALARS[solver_kind(scene)]
-    if solver_kind(scene) == "gem":
-        cols = dict(cols)
-        if scene.solver.method == "fire":
-            cols.update(GEM_FIRE_SCALARS)
-        if scene.solver.landing:
-            cols.update(GEM_LANDING_SCALARS)
-    if scene.output.energy:
-        return cols
-    return {k: v for k, v in cols.items() if k not in ENERGY_SOLVER_SCALARS}
-
-
-#: the solvers' columns that are energy bookkeeping (left out without [output] energy)
-ENERGY_SOLVER_SCALARS = ("e_damping",)
+    """The solver's own columns of this scene, as its StepStats type declares them."""
+    return solvers.columns(scene)
 
 
 #: the contact list of a scene without [output] energy: name -> dtype
@@ -239,7 +184,7 @@ def contact_rows(state: State) -> dict:
 
 def _dynamic(scene: Scene) -> bool:
     """Whether the scene's solver steps in time (and its state has velocities)."""
-    return solver_kind(scene) in ("dem", "pymunk")
+    return solvers.kind_of(scene).dynamic
 
 
 def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> dict:
@@ -307,7 +252,7 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
     walls = {}
     if state.has_walls:
         walls = {"position": state.wall_pos.copy(), "force": analysis.boundary_forces(state)}
-        if solver_kind(scene) == "dem":
+        if solvers.kind_of(scene).wall_velocity:
             walls["velocity"] = (state.wall_vel.copy() if state.wall_vel is not None
                                  else np.zeros(4))
     return dict(scalars=s, grains=grains, contacts=contacts, walls=walls,

@@ -15,6 +15,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from granular import solvers
 from granular.errors import InputError
 
 _MISSING = object()
@@ -231,8 +232,9 @@ class SolverSettings:
     (gem.kernels.land_inplace; false: the paper's Eqs. 11 and 12 as they stand).
     predictor: "none", or "affine": a strain-controlled increment moves every free grain
     by the affine map of the increment as well as the boundary (rotations kept).
-    name: the solver that runs the scene: "gem", "dem" (dem_reference, settings in [dem])
-    or "pymunk"; `gemlab run --solver` overrides it. stress_tol, skin and wall_step_max
+    name: the solver that runs the scene, one of granular.solvers.SOLVERS: "gem", "dem"
+    (dem_reference, settings in [dem]) or "pymunk" ([pymunk]); `gemlab run --solver`
+    overrides it. stress_tol, skin and wall_step_max
     apply to every solver.
     """
     method: str = "jacobi"
@@ -281,7 +283,6 @@ class SolverSettings:
         return ", ".join(parts)
 
 
-SOLVERS = ("gem", "dem", "pymunk")
 # GEM's release: the paper's, accelerated by global corrections (gem.twolevel), or FIRE on
 # the paper's moves (gem.kernels.fire_iterate)
 METHODS = ("jacobi", "twolevel", "fire")
@@ -305,71 +306,6 @@ def release_keys(method: str, preparation_by_paper: bool = True) -> dict:
     elif method == "fire":
         keys.update(landing=True, prepare_with="paper" if preparation_by_paper else "method")
     return keys
-DAMPING = ("local", "viscous", "none")
-
-
-@dataclass(frozen=True)
-class DEMSettings:
-    """The explicit DEM reference (dem_reference).
-
-    dt: time step [s] (None: safety * the critical step 2 sqrt(m_min / k_max), k_max the
-    stiffest contact's kn, m_min the lightest disc's scaled mass); safety: that fraction;
-    mass_scale: factor on every mass and moment of inertia (1: none; quasi-static runs may
-    scale, and the record states it); damping: "local" (Cundall's non-viscous damping, each
-    force component reduced by local_damping |F| against the velocity), "viscous" (contact
-    dashpots at viscous_ratio of critical damping) or "none"; unbalanced_tol: a loading step
-    ends when the mean resultant force on the free grains over the mean contact force is below
-    it, ...; kinetic_tol: ... the kinetic energy over the contacts' elastic energy is below it,
-    and the stress-controlled modes are within solver.stress_tol; max_steps: time-step cap per
-    loading step; check_every: time steps between those checks; ramp_steps: a strain increment
-    is applied as a constant boundary velocity over this many steps; servo_gain: fraction of
-    the boundary's stiffness correction (the GEM wall update with the pore water's stiffness)
-    applied per time step; servo_step_max: the largest wall travel in one time step [cm].
-    """
-    dt: float | None = None
-    safety: float = 0.1
-    mass_scale: float = 1.0
-    damping: str = "local"
-    local_damping: float = 0.7
-    viscous_ratio: float = 0.3
-    unbalanced_tol: float = 1e-3
-    kinetic_tol: float = 1e-6
-    max_steps: int = 2_000_000
-    check_every: int = 100
-    ramp_steps: int = 200
-    servo_gain: float = 0.05
-    servo_step_max: float = 1e-5
-
-
-@dataclass(frozen=True)
-class PymunkSettings:
-    """pymunk (Chipmunk2D) as a qualitative rigid-contact reference (docs/dem.md).
-
-    dt: time step [s]; damping: fraction of its velocity a grain keeps per second
-    (pymunk's space damping); iterations: of Chipmunk's contact solver per step; slop:
-    allowed overlap [cm] (Chipmunk's collision_slop; keep it well below the elastic
-    overlaps of about 1e-3 cm); bias: fraction of an overlap left unresolved after one
-    second (Chipmunk's collision_bias); speed_tol: a loading step ends when the grains' mean
-    speed is below it [cm/s] and the stress-controlled modes are within solver.stress_tol;
-    max_steps, check_every, ramp_steps, servo_gain, servo_step_max: as in [dem] (the servo
-    uses the scene's kn as the walls' stiffness: rigid contacts have none); force_window:
-    the time steps over which the servo and the stopping test average the walls' forces
-    (an exponential mean), since a rigid contact's force is an impulse over one step.
-    """
-    dt: float = 1e-4
-    damping: float = 1e-3
-    iterations: int = 50
-    slop: float = 1e-5
-    bias: float = 1e-3
-    speed_tol: float = 1e-3
-    max_steps: int = 200_000
-    check_every: int = 50
-    ramp_steps: int = 200
-    servo_gain: float = 0.15
-    servo_step_max: float = 3e-5
-    force_window: int = 100
-
-
 @dataclass(frozen=True)
 class Output:
     """What the run file stores: contacts (the per-step contact list), every (record every
@@ -394,18 +330,31 @@ class Scene:
     stages: tuple
     solver: SolverSettings
     output: Output = field(default_factory=Output)
-    dem: DEMSettings | None = None
-    pymunk: PymunkSettings | None = None
+    # the solvers' own settings the scene has: (table, settings) pairs, e.g. ("dem",
+    # DEMSettings(...)); the table of the scene's solver is always there (its defaults
+    # when the text has none), another solver's only when the text gives it
+    settings: tuple = ()
+
+    def settings_of(self, table: str):
+        """The settings of a solver's own table ("dem", "pymunk"; granular.solvers.tables()),
+        or None when the scene has none."""
+        return dict(self.settings).get(table)
+
+    def with_settings(self, table: str, value) -> "Scene":
+        """The same scene with the settings of `table` replaced by `value`."""
+        from dataclasses import replace
+        return replace(self, settings=tuple((k, v) for k, v in self.settings if k != table)
+                       + ((table, value),))
 
     def with_solver(self, name: str) -> "Scene":
-        """The same scene run by another solver (`gemlab run --solver`)."""
+        """The same scene run by another solver (`gemlab run --solver`); its own table gets
+        its defaults when the scene has none."""
         from dataclasses import replace
-        if name not in SOLVERS:
-            raise InputError(f"--solver: unknown solver \"{name}\" (known: {', '.join(SOLVERS)})")
-        return replace(self, solver=replace(self.solver, name=name),
-                       dem=self.dem if self.dem is not None or name != "dem" else DEMSettings(),
-                       pymunk=self.pymunk if self.pymunk is not None or name != "pymunk"
-                       else PymunkSettings())
+        k = solvers.kind(name, "--solver")
+        out = replace(self, solver=replace(self.solver, name=name))
+        if k.table is not None and out.settings_of(k.table) is None:
+            out = out.with_settings(k.table, solvers.parse_settings(k, None))
+        return out
 
     @property
     def needs_rotation(self) -> bool:
@@ -478,11 +427,11 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
         pw.done()
     stages = tuple(_stage(t) for t in top.get("stages", "tables"))
     solver = _solver(top.get("solver", "table", None))
-    dt = top.get("dem", "table", None)
-    dem = _dem(dt) if dt is not None else (DEMSettings() if solver.name == "dem" else None)
-    pt = top.get("pymunk", "table", None)
-    pym = _pymunk(pt) if pt is not None else (PymunkSettings() if solver.name == "pymunk"
-                                               else None)
+    own = []  # the solvers' own tables: the scene's solver's always, others when given
+    for table, k in solvers.tables().items():
+        t = top.get(table, "table", None)
+        if t is not None or solver.name == k.name:
+            own.append((table, solvers.parse_settings(k, t)))
     out = top.get("output", "table", None)
     output = Output()
     if out is not None:
@@ -521,7 +470,7 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
         raise InputError(f"{src}: pore_water: declared, but no stage is undrained; remove it or "
                          "add an undrained_shear stage")
     return Scene(name, text, path, specimen, materials, boundary, body, water, stages, solver,
-                 output, dem, pym)
+                 output, tuple(own))
 
 
 def _specimen(t: _Table, base) -> Specimen:
@@ -719,8 +668,8 @@ def _solver(t: _Table | None) -> SolverSettings:
     if method not in METHODS:
         t.fail("method", f"unknown method \"{method}\" (known: {', '.join(METHODS)})")
     name = t.get("name", str, d.name)
-    if name not in SOLVERS:
-        t.fail("name", f"unknown solver \"{name}\" (known: {', '.join(SOLVERS)})")
+    if name not in solvers.SOLVERS:
+        t.fail("name", f"unknown solver \"{name}\" (known: {', '.join(solvers.SOLVERS)})")
     vals = {}
     for key in ("alpha", "alpha1", "beta", "beta1", "accuracy", "stress_tol", "wall_alpha",
                 "wall_step_max", "rcond_tol"):
@@ -772,52 +721,3 @@ def _solver(t: _Table | None) -> SolverSettings:
                           **vals)
 
 
-def _dem(t: _Table) -> DEMSettings:
-    d = DEMSettings()
-    dt = t.positive("dt", None)
-    safety = t.positive("safety", d.safety)
-    if safety >= 1.0:
-        t.fail("safety", f"must be below 1 (a fraction of the critical time step), got {safety:g}")
-    ms = t.positive("mass_scale", d.mass_scale)
-    damping = t.get("damping", str, d.damping)
-    if damping not in DAMPING:
-        t.fail("damping", f"unknown damping \"{damping}\" (known: {', '.join(DAMPING)})")
-    ld = t.get("local_damping", float, d.local_damping)
-    if not 0 <= ld < 1:
-        t.fail("local_damping", f"must be in [0, 1), got {ld:g}")
-    vr = t.get("viscous_ratio", float, d.viscous_ratio)
-    if not 0 <= vr <= 1:
-        t.fail("viscous_ratio", f"must be in [0, 1] (a fraction of critical damping), got {vr:g}")
-    ut = t.positive("unbalanced_tol", d.unbalanced_tol)
-    kt = t.positive("kinetic_tol", d.kinetic_tol)
-    ints = {key: t.int_in(key, 1, hi, getattr(d, key))
-            for key, hi in (("max_steps", 10**10), ("check_every", 10**6), ("ramp_steps", 10**7))}
-    gain = t.positive("servo_gain", d.servo_gain)
-    if gain > 1.0:
-        t.fail("servo_gain", f"must be at most 1 (a fraction of the stiffness correction), "
-                             f"got {gain:g}")
-    smax = t.positive("servo_step_max", d.servo_step_max)
-    t.done()
-    return DEMSettings(dt, safety, ms, damping, ld, vr, ut, kt, servo_gain=gain,
-                       servo_step_max=smax, **ints)
-
-
-def _pymunk(t: _Table) -> PymunkSettings:
-    d = PymunkSettings()
-    v = {}
-    for key in ("dt", "slop", "speed_tol", "servo_step_max"):
-        v[key] = t.positive(key, getattr(d, key))
-    for key in ("damping", "bias"):
-        x = t.get(key, float, getattr(d, key))
-        if not 0 < x <= 1:
-            t.fail(key, f"must be in (0, 1] (a fraction kept per second), got {x:g}")
-        v[key] = x
-    for key, hi in (("iterations", 10_000), ("max_steps", 10**9), ("check_every", 10**6),
-                    ("ramp_steps", 10**7), ("force_window", 10**6)):
-        v[key] = t.int_in(key, 1, hi, getattr(d, key))
-    g = t.positive("servo_gain", d.servo_gain)
-    if g > 1:
-        t.fail("servo_gain", f"must be at most 1, got {g:g}")
-    v["servo_gain"] = g
-    t.done()
-    return PymunkSettings(**v)

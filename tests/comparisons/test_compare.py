@@ -152,7 +152,7 @@ def test_the_comparison_scenes_carry_the_papers_material_and_programme(tmp_path)
     assert scenes["cv"].pore_water is None and scenes["cv"].specimen.from_step == 3
     sw = scenes["sweep"]
     assert len(sw.stages[0].values["q"]) == 3 and sw.solver.accuracy == 30.0
-    assert sw.dem.safety == 0.1
+    assert sw.settings_of("dem").safety == 0.1
 
 
 def test_the_comparison_runs_the_release_it_is_asked_for(tmp_path):

@@ -41,7 +41,8 @@ def lattice(ramp, check, tol):
 @pytest.mark.parametrize("check", [1, 2, 3, 7, 100])
 def test_the_whole_increment_reaches_the_walls(ramp, check, tol):
     scene, st = lattice(ramp, check, tol)
-    assert scene.dem.ramp_steps == ramp and scene.dem.check_every == check
+    d = scene.settings_of("dem")
+    assert d.ramp_steps == ramp and d.check_every == check
     c = copy.deepcopy(st)
     w0 = c.wall_pos.copy()
     eps0 = c.eps.copy()

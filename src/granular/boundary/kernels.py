@@ -153,6 +153,14 @@ def pore_pressure(wall_pos, water):
 
 
 @njit(cache=True, error_model="numpy")
+def water_stiffness(Kw, A, V):
+    """The pore water's stiffness against a volumetric strain, Kw / n [dyn/cm^2]: n = V / A
+    the porosity (V the void area, A the specimen's), du = (Kw / n) deps_v. The one home of
+    this formula: the wall update below and GEM's global corrections (gem.twolevel)."""
+    return Kw * A / V
+
+
+@njit(cache=True, error_model="numpy")
 def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wparams,
                             water, sigma, err, dwall):
     """Stress control of an undrained specimen: targets are TOTAL stresses, effective stress
@@ -165,7 +173,7 @@ def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, tar
     water[3] = u
     Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
     A = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2])
-    Kn = water[0] * A / V  # Kw / porosity
+    Kn = water_stiffness(water[0], A, V)
     sigma[0] += u
     sigma[1] += u
     return mode_update(sigma, Dx + Kn, Kn, Dy + Kn, wall_pos, Minv, stress_mode, target,
