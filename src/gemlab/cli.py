@@ -36,7 +36,7 @@ EXAMPLES = {
     "compare": "examples:\n  gemlab compare                         # reports/comparison\n"
                "  gemlab compare --quick --out /tmp/cmp  # a small instance, about 5 min\n"
                "  gemlab compare --discs 400 --cycles 4 --out reports/comparison400\n"
-               "  gemlab compare --method fire --out reports/comparison_fire  # FIRE's GEM\n"
+               "  gemlab compare --method jacobi --out reports/comparison_jacobi  # the paper's release\n"
                "  gemlab compare --report-only --out reports/comparison  # the report again",
 }
 
@@ -185,8 +185,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="cycles of the paper's programme (default 2)")
     p.add_argument("--seed", type=int, default=None, help="packing seed (default 1)")
     p.add_argument("--method", choices=METHODS, default=None,
-                   help="GEM's release (default jacobi, the paper's): fire is FIRE with the "
-                        "landing on the paper's specimen, and FIRE throughout the suite")
+                   help="GEM's release (default fire: FIRE with the landing on the paper's "
+                        "specimen, and FIRE throughout the suite; jacobi: the paper's release)")
     p.add_argument("--quick", action="store_true",
                    help="a small instance (40 discs, 1 cycle, short sweeps, 5 suite cases)")
     p.add_argument("--report-only", action="store_true",

@@ -58,8 +58,8 @@ class Plan:
     programme; seed: of the packing; sweep_steps: the longest short cyclic run of the
     sweeps; gem_sweep, dem_sweep: the settings swept; suite: case names (None: all);
     scans: the cases that get stability scans (None: all); method: GEM's release
-    (granular.scene.release_keys: "jacobi" the paper's, "fire" FIRE with the landing on the
-    paper's specimen, and FIRE throughout the suite's cases)."""
+    (granular.scene.release_keys: "fire", the default, FIRE with the landing on the paper's
+    specimen and FIRE throughout the suite's cases; "jacobi" the paper's release)."""
     discs: int = 150
     cycles: int = 2
     seed: int = 1
@@ -73,7 +73,10 @@ class Plan:
     gem_alphas: tuple = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
     dem_factors: tuple = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6)
     quick: bool = False
-    method: str = "jacobi"
+    # NOTE: the default is FIRE with the landing since 2026-12-21: it converges on every
+    # case of the suite where the paper's release stops on one, and reaches each accuracy
+    # sooner than the DEM (docs/comparison.md); --method jacobi is the paper's release.
+    method: str = "fire"
 
 
 QUICK = Plan(discs=40, cycles=1, sweep_steps=6,

@@ -156,21 +156,24 @@ def test_the_comparison_scenes_carry_the_papers_material_and_programme(tmp_path)
 
 
 def test_the_comparison_runs_the_release_it_is_asked_for(tmp_path):
-    """`gemlab compare --method fire`: the comparison's scenes run FIRE with the landing on
-    a specimen consolidated by the paper's release (as `gemlab paper`), and the suite's
-    cases, which are preparation stages, FIRE throughout; the default is the paper's."""
+    """`gemlab compare` (default --method fire): the comparison's scenes run FIRE with the
+    landing on a specimen consolidated by the paper's release (as `gemlab paper`), and the
+    suite's cases, which are preparation stages, FIRE throughout; --method jacobi is the
+    paper's release everywhere."""
     from dataclasses import replace
 
     from comparisons import suite as S
     from gemlab.compare import Scenes
     from granular.scene import load_scene
     paper = load_scene(ROOT / "scenes" / "undrained_cyclic_paper.toml")
-    jac = Scenes(paper, TINY, tmp_path).parse(Scenes(paper, TINY, tmp_path).base(), "j")
-    assert (jac.solver.method, jac.solver.landing) == ("jacobi", False)
-    sc = Scenes(paper, replace(TINY, method="fire"), tmp_path)
+    assert Plan().method == TINY.method == "fire"
+    sc = Scenes(paper, TINY, tmp_path)
     base = sc.parse(sc.base(), "base")
     assert (base.solver.method, base.solver.landing, base.solver.prepare_with) == \
         ("fire", True, "paper")
+    jacobi = replace(TINY, method="jacobi")
+    jac = Scenes(paper, jacobi, tmp_path).parse(Scenes(paper, jacobi, tmp_path).base(), "j")
+    assert (jac.solver.method, jac.solver.landing) == ("jacobi", False)
     kt0 = [c for c in S.CASES if c.name == "kt_0"][0]
     case = load_scene(S.write_case(kt0, tmp_path, method="fire"))
     assert (case.solver.method, case.solver.landing, case.solver.prepare_with) == \
