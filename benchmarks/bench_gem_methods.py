@@ -12,8 +12,11 @@ corrections kept / made, factorisations, wall seconds of each method and their r
 then the exponent of a power law fitted to each method's seconds (and iterations) against
 the number of discs.
 
+`--states benchmarks/states/fire` runs on the family that GEM's FIRE made alone
+(make_states.py --recipe fire), the one that reaches 32,000 discs.
+
     python benchmarks/bench_gem_methods.py [--sizes 500 2000 8000]
-        [--methods jacobi twolevel fire] [--json out.json]
+        [--methods jacobi twolevel fire] [--states DIR] [--json out.json]
 """
 from __future__ import annotations
 
@@ -63,12 +66,14 @@ def scene_for(state_file: Path, method: str, pressure: float = 1.65e5):
     return parse_scene(scene_text(state_file, method, pressure))
 
 
-def require_states(sizes) -> None:
+def require_states(sizes, states: Path = STATES) -> None:
     """Stop, naming the command that makes them, when a size has no stored state."""
-    missing = [n for n in sizes if not (STATES / f"iso_{n}.h5").exists()]
+    missing = [n for n in sizes if not (states / f"iso_{n}.h5").exists()]
     if missing:
-        raise SystemExit(f"no stored state for {missing} discs: run python "
-                         f"benchmarks/make_states.py --sizes {' '.join(map(str, missing))}")
+        recipe = " --recipe fire" if states.name == "fire" else ""
+        raise SystemExit(f"no stored state for {missing} discs in {states}: run python "
+                         f"benchmarks/make_states.py{recipe} --sizes "
+                         f"{' '.join(map(str, missing))}")
 
 
 def one_step(state_file: Path, method: str) -> dict:
@@ -94,16 +99,20 @@ def main(argv=None):
                     help="the releases to run, in this order at each size (the first is the "
                          "reference of the ratios): jacobi, twolevel, fire, with options after "
                          "+ (fire+landing, fire+landing+coarse)")
+    ap.add_argument("--states", type=Path, default=STATES,
+                    help="folder of the stored states iso_N.h5 (default benchmarks/states; "
+                         "benchmarks/states/fire: the family made by FIRE alone)")
     ap.add_argument("--json", help="write the rows as JSON here")
     a = ap.parse_args(argv)
     methods = a.methods
-    require_states(a.sizes)
+    states = a.states.resolve()
+    require_states(a.sizes, states)
     # numba cache load and first calls, on the smallest stored state (not a size measured)
-    small = min(int(f.stem.split("_")[1]) for f in STATES.glob("iso_*.h5")
+    small = min(int(f.stem.split("_")[1]) for f in states.glob("iso_*.h5")
                 if f.stem.split("_")[1].isdigit())
     t0 = time.perf_counter()
     for m in methods:
-        one_step(STATES / f"iso_{small}.h5", m)
+        one_step(states / f"iso_{small}.h5", m)
     cold = time.perf_counter() - t0
     print(f"cold (numba cache load, first calls, every method at {small} discs): "
           f"{cold:.2f} s")
@@ -112,7 +121,7 @@ def main(argv=None):
     print(f"{'discs':>6} {'method':>20} {'iterations':>10} {'corr kept/made':>15} "
           f"{'LU':>4} {'restarts':>8} {'seconds':>8} {ref + '/method':>16} {'it ratio':>9}")
     for n in a.sizes:
-        f = STATES / f"iso_{n}.h5"
+        f = states / f"iso_{n}.h5"
         group = [one_step(f, m) for m in methods]
         for r in group:
             r["seconds_ratio"] = group[0]["seconds"] / r["seconds"]
@@ -135,8 +144,9 @@ def main(argv=None):
             print(f"{m}: cost per step ~ N^{fits[m]['seconds']:.2f} "
                   f"(iterations ~ N^{fits[m]['iterations']:.2f}), fitted over {a.sizes}")
     if a.json:
-        results_io.save(a.json, "gem_methods", {"cold_s": cold, "rows": rows,
-                                                "exponents": fits})
+        results_io.save(a.json, "gem_methods", {
+            "cold_s": cold, "rows": rows, "exponents": fits,
+            "states": str(states.relative_to(ROOT) if states.is_relative_to(ROOT) else states)})
 
 
 if __name__ == "__main__":

@@ -16,6 +16,16 @@ masses scaled) is the fastest solver for this compaction, so it makes the states
    (a = 100 dyn, stress_tol = 25 dyn/cm), so that every benchmark starts from an
    equilibrium by GEM's criterion.
 
+The recipe "fire" (`--recipe fire`, into benchmarks/states/fire) skips the DEM: GEM's FIRE
+release with the landing takes the squeezed packing of step 1 to its equilibrium at
+sigma_0 in one stress-controlled step (same materials, preparation friction, weight and
+stopping test). It makes 500 to 8,000 discs in minutes; at 32,000 discs neither the DEM
+consolidation of step 2 nor this FIRE step ended within an hour (docs/results.md), so the
+recipe "tile" (`--recipe tile`, same folder) puts four copies of the folder's state of
+N / 4 discs side by side in a box of twice its size and brings them to equilibrium by the
+same FIRE step. `--json` records each state's iterations, seconds, void ratio and
+coordination (docs/results.md).
+
 The states are not the paper's preparation (their void ratio is what the squeeze and the
 relaxation give, printed), only consolidated specimens of its materials at its pressure.
 
@@ -23,6 +33,8 @@ Each state is a run file benchmarks/states/iso_N.h5 (its last step is the state)
 benchmark reads it with specimen.from_run. Existing files are kept.
 
     python benchmarks/make_states.py [--sizes 500 2000 8000] [--out benchmarks/states]
+    python benchmarks/make_states.py --recipe fire --sizes 500 2000 8000
+    python benchmarks/make_states.py --recipe tile --sizes 32000   # from iso_8000.h5
 """
 from __future__ import annotations
 
@@ -31,10 +43,14 @@ import math
 import time
 from pathlib import Path
 
+import h5py
+import numpy as np
+
 from gemlab import api
 from granular.packing import Packing, polydisperse, write_csv
 from granular.scene import parse_scene
 from granular.variant import scene_variant
+import results_io
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
@@ -63,6 +79,63 @@ def paper_scene(n: int, solver: str, from_run: str | None = None, packing: str |
     return scene_variant(PAPER, changes, header=f"make_states: {n} discs, {solver}")
 
 
+def fire_scene(n: int, packing: str) -> str:
+    """The paper's isotropic scene on `packing`, one step to sigma_0, FIRE with the landing
+    (the recipe "fire")."""
+    return scene_variant(PAPER, {"specimen": {"packing": packing},
+                                 "stages.0.pressures": [1.5e5], "solver.method": "fire",
+                                 "solver.landing": True, "solver.max_iter": 50000000},
+                         header=f"make_states: {n} discs, GEM by FIRE from the squeeze")
+
+
+def _by_fire(n: int, out: Path, write_packing, what: str) -> Path:
+    """iso_n.h5 in `out`: the packing `write_packing(path)` writes, brought by FIRE with the
+    landing to its equilibrium at sigma_0 in one step (kept when it exists)."""
+    final = out / f"iso_{n}.h5"
+    if final.exists():
+        print(f"{final}: exists, kept")
+        return final
+    pack = out / f"pack_{n}.csv"
+    write_packing(pack)
+    t0 = time.perf_counter()
+    tmp = out / f"iso_{n}.partial.h5"
+    api.run(parse_scene(fire_scene(n, str(pack))), tmp, progress=True, overwrite=True)
+    tmp.rename(final)
+    print(f"{final}: {n} discs, {what}, GEM by FIRE {time.perf_counter() - t0:.0f} s")
+    return final
+
+
+def make_fire(n: int, out: Path) -> Path:
+    """The recipe "fire": the squeezed packing, brought to sigma_0 by FIRE."""
+    return _by_fire(n, out, lambda p: squeezed_packing(n, p), "from the squeeze")
+
+
+def tiled_packing(src: Path, path: Path) -> None:
+    """Four copies of the last recorded state of `src` side by side (2 x 2) in a box of
+    twice its wall distances, written as the packing CSV `path` (the recipe "tile")."""
+    from granular.runfile import open_run
+    with open_run(src) as rf:
+        data = rf.step(-1)
+        r = np.asarray(rf.static["r"], float)
+        x = np.asarray(data["grains"]["x"], float)
+        x0, x1, y0, y1 = (float(v) for v in data["walls"]["position"])
+    W, H = x1 - x0, y1 - y0
+    shifts = [(0.0, 0.0), (W, 0.0), (0.0, H), (W, H)]
+    xs = np.concatenate([x + np.array(d) for d in shifts])
+    write_csv(path, Packing(xs, np.tile(r, 4), np.zeros(len(xs), bool),
+                            (x0, x0 + 2 * W, y0, y0 + 2 * H)))
+
+
+def make_tile(n: int, out: Path) -> Path:
+    """The recipe "tile": the state of n / 4 discs of the same folder, four times, brought
+    by FIRE with the landing to its equilibrium at sigma_0 in one step."""
+    quarter = out / f"iso_{n // 4}.h5"
+    if not (out / f"iso_{n}.h5").exists() and (n % 4 or not quarter.exists()):
+        raise SystemExit(f"recipe tile: {n} discs needs {quarter} (n a multiple of 4)")
+    return _by_fire(n, out, lambda p: tiled_packing(quarter, p),
+                    f"four copies of {quarter.name}")
+
+
 def make(n: int, out: Path) -> Path:
     final = out / f"iso_{n}.h5"
     if final.exists():
@@ -84,15 +157,49 @@ def make(n: int, out: Path) -> Path:
     return final
 
 
+def describe(path: Path, recipe: str) -> dict:
+    """What the state file `path` records of its making: GEM's iterations and seconds over
+    its steps (the FIRE step of the recipe fire; GEM's equilibrium after the DEM in the
+    recipe dem), its void ratio and coordination."""
+    with h5py.File(path, "r") as f:
+        sc = f["scalars"]
+        return {"recipe": recipe, "discs": int(f["grains"]["x"].shape[-2]),
+                "iterations": int(sc["iterations"][:].sum()),
+                "gem_seconds": float(f["host"]["seconds"][:].sum()),
+                "void_ratio": float(sc["void_ratio"][-1]),
+                "coordination": float(sc["coordination"][-1])}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 epilog="example: python benchmarks/make_states.py --sizes 500 2000")
+                                 epilog="example: python benchmarks/make_states.py --sizes 500 2000\n"
+                                        "         python benchmarks/make_states.py --recipe fire "
+                                        "--sizes 32000",
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000, 10000, 32000])
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "states")
+    ap.add_argument("--recipe", choices=("dem", "fire", "tile"), default="dem",
+                    help="dem: the DEM consolidates, GEM (twolevel) ends it; fire: GEM by FIRE "
+                         "with the landing alone; tile: four copies of the folder's state of "
+                         "N / 4 discs, brought to equilibrium by FIRE (default dem)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="folder (default benchmarks/states, or benchmarks/states/fire for "
+                         "the recipe fire)")
+    ap.add_argument("--json", help="write what each state records of its making here")
+    ap.add_argument("--note", default="", help="a sentence for the JSON (e.g. what ran beside)")
     a = ap.parse_args(argv)
-    a.out.mkdir(parents=True, exist_ok=True)
+    out = a.out or (ROOT / "benchmarks" / "states" / ("" if a.recipe == "dem" else "fire"))
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
     for n in a.sizes:
-        make(n, a.out)
+        f = {"dem": make, "fire": make_fire, "tile": make_tile}[a.recipe](n, out)
+        rows.append(describe(f, a.recipe))
+        print(f"{n} discs: {rows[-1]['iterations']:,} GEM iterations, "
+              f"{rows[-1]['gem_seconds']:.0f} s, e = {rows[-1]['void_ratio']:.3f}, "
+              f"Z = {rows[-1]['coordination']:.2f}")
+    if a.json:
+        results_io.save(a.json, "states", {"recipe": a.recipe, "folder": str(
+            out.relative_to(ROOT) if out.is_relative_to(ROOT) else out), "rows": rows},
+            note=a.note)
 
 
 if __name__ == "__main__":

@@ -102,12 +102,27 @@ def gem_methods(envs):
                  f"{r['iterations_ratio']:.2f}", f"{r['seconds']:.2f}",
                  f"{r['seconds_ratio']:.2f}"] for r in d["rows"]]
         ref = d["rows"][0]["method"]
+        # the files written before the folder was recorded ran on the DEM-made states
+        out.append(f"From the states in `{d.get('states', 'benchmarks/states')}`.")
         out.append(table(["discs", "release", "iterations", f"{ref} / it (iterations)",
                           "seconds", f"{ref} / it (seconds)"], rows))
         if d.get("exponents"):
             out.append("Power laws fitted over the sizes: " + "; ".join(
                 f"{m}: iterations N^{x['iterations']:.2f}, seconds N^{x['seconds']:.2f}"
                 for m, x in d["exponents"].items()) + ".")
+        out.append(provenance(e, name))
+    return out
+
+
+def states(envs):
+    out = []
+    for name, e in envs:
+        d = e["data"]
+        rows = [[r["discs"], _f(r["iterations"]), f"{r['gem_seconds']:.0f}",
+                 f"{r['void_ratio']:.3f}", f"{r['coordination']:.2f}"] for r in d["rows"]]
+        out.append(f"Recipe `{d['recipe']}`, in `{d['folder']}`.")
+        out.append(table(["discs", "GEM iterations", "GEM seconds", "void ratio e",
+                          "coordination Z"], rows))
         out.append(provenance(e, name))
     return out
 
@@ -192,9 +207,17 @@ SECTIONS = [
      "is also solved by the other release from a copy of the same state. Iterations are "
      "deterministic.", cyclic_same_start),
     ("gem_methods", "GEM's releases on one isotropic increment",
-     "sigma_0 / 10 from the stored consolidated states (benchmarks/make_states.py), "
-     "a = 100 dyn; the first release of each size is the reference of the ratios.",
+     "sigma_0 / 10 from the stored consolidated states (benchmarks/make_states.py: "
+     "benchmarks/states, made by the DEM, or benchmarks/states/fire, made by FIRE alone and "
+     "by tiling), a = 100 dyn; the first release of each size is the reference of the "
+     "ratios.",
      gem_methods),
+    ("states", "The stored consolidated states",
+     "What GEM spent to make each benchmark state (benchmarks/make_states.py; the recipe "
+     "fire: FIRE with the landing from the squeezed packing to sigma_0 in one step; tile: "
+     "four copies of the folder's state of N / 4 discs side by side, brought to sigma_0 by "
+     "the same step), and the state it made. Seconds are from the run file, measured when "
+     "it was made.", states),
     ("fire_params", "FIRE's parameters off their defaults",
      "One [solver] key changed at a time, FIRE with the landing, the isotropic increment.",
      fire_params),
