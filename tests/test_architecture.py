@@ -119,17 +119,13 @@ def _circles(graph):
     return out
 
 
-# NOTE: the one circle left, by function-local imports: the state reads a run file's step
-# through the record's checks (state_from_run, restore_state) and the record measures the
-# state. Moving the restore functions to their own module opens it (issue 23, part 4).
-KNOWN_CIRCLES = [{"granular.analysis", "granular.record", "granular.state"}]
-
-
-def test_no_import_circle_but_the_known_one():
-    """gemlab's two circles (compare and compare_report, paper and report) are open; no new
-    circle may appear anywhere."""
+def test_no_import_circle():
+    """No module reaches itself through imports, function-local ones included: gemlab's two
+    circles (compare and compare_report, paper and report) and granular's (the state read
+    a run file through the record's check, the record measures the state; the check is
+    granular.runfile.require_record now) are open, and no new one may appear."""
     found = _circles(_module_graph())
-    assert all(c in KNOWN_CIRCLES for c in found), found
+    assert not found, found
 
 
 def test_the_circle_finder_sees_a_circle():

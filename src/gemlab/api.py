@@ -25,7 +25,7 @@ from granular import energy, guards, record, solvers
 from granular.errors import GemlabError, InputError, RunFileError
 from granular.protocols import programme, until_met
 from granular.files import RunLock, check_output_file
-from granular.runfile import RunWriter, open_run
+from granular.runfile import RunWriter, open_run, require_record
 from granular.scene import Scene, load_scene
 from granular.state import initial_state, law_table, restore_state
 
@@ -283,7 +283,7 @@ def _reopen(scene, out: Path, steps):
     was."""
     from granular.runfile import HOST
     with open_run(out) as rf:
-        record.require_record(rf)
+        require_record(rf)
         # NOTE: a complete file gets the same identity checks as an unfinished one: a
         # resume with another scene, solver or versions is refused, never "nothing to do"
         if rf.scene_text != scene.text:

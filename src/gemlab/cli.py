@@ -279,7 +279,7 @@ def _check(args) -> int:
 
 
 def _info(args) -> int:
-    from granular.record import require_record
+    from granular.runfile import require_record
     from granular.runfile import open_run
     with open_run(args.run) as rf:
         if args.verify:
@@ -358,7 +358,7 @@ def _pack(args) -> int:
 def _report(args) -> int:
     from pathlib import Path
     from gemlab.report import cyclic_report
-    from granular.record import require_record
+    from granular.runfile import require_record
     from granular.runfile import open_run
     from gemlab.sweep_report import curve_report, is_sweep_dir
     from granular.files import check_output_dir

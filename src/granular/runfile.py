@@ -645,6 +645,24 @@ class RunWriter:
 # --------------------------------------------------------------------------- reader
 
 
+def require_record(rf) -> None:
+    """Refuse a run file (granular.runfile.RunFile) that lacks what every gemlab record
+    holds: the static radii and boundary flags, one per grain, and the positions of every
+    step. RunDamageError (an InputError) names what is missing."""
+    n = rf.n_grains
+    for name in ("r", "boundary"):
+        a = rf.static.get(name)
+        if a is None:
+            raise RunDamageError(f"{rf.path}: damaged run file: static/{name} is missing "
+                                 "(every gemlab run file has it)")
+        if np.shape(a) != (n,):
+            raise RunDamageError(f"{rf.path}: damaged run file: static/{name} has shape "
+                                 f"{np.shape(a)}, the run has {n} grains")
+    if "x" not in rf.fields.get("grains", ()):
+        raise RunDamageError(f"{rf.path}: damaged run file: grains/x is missing (every "
+                             "gemlab run file has it)")
+
+
 def open_run(path) -> "RunFile":
     """Open a run file for reading, whether its writer finished, crashed or still runs.
 

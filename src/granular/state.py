@@ -272,14 +272,13 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
     starts drained (u = 0), and the step counter at 0. Velocities are not recorded: a
     dynamic solver starts from rest. Raises InputError when the file cannot be used.
     """
-    from granular.runfile import open_run
+    from granular.runfile import open_run, require_record
     src = scene.path or scene.name
     try:
         rf = open_run(path)
     except InputError as e:
         raise InputError(f"{src}: specimen.from_run: {e}") from None
     with rf:
-        from granular.record import require_record
         require_record(rf)
         if rf.n_steps == 0:
             raise InputError(f"{src}: specimen.from_run: {path} has no complete step")
