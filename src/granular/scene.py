@@ -234,8 +234,7 @@ class SolverSettings:
     by the affine map of the increment as well as the boundary (rotations kept).
     name: the solver that runs the scene, one of granular.solvers.SOLVERS: "gem", "dem"
     (dem_reference, settings in [dem]) or "pymunk" ([pymunk]); `gemlab run --solver`
-    overrides it. stress_tol, skin and wall_step_max
-    apply to every solver.
+    overrides it. stress_tol, skin and wall_step_max apply to every solver.
     """
     method: str = "jacobi"
     name: str = "gem"
@@ -306,6 +305,8 @@ def release_keys(method: str, preparation_by_paper: bool = True) -> dict:
     elif method == "fire":
         keys.update(landing=True, prepare_with="paper" if preparation_by_paper else "method")
     return keys
+
+
 @dataclass(frozen=True)
 class Output:
     """What the run file stores: contacts (the per-step contact list), every (record every
