@@ -58,10 +58,14 @@ def test_every_section_writes_its_table(report):
     assert s[s["solver"] == "pymunk"]["verdict"].str.startswith("reference").all()
     assert not s[s["solver"] != "pymunk"]["verdict"].str.startswith("FAIL").any()
     # the scans start at the scene's own values (alpha 0.75, dt 0.1 of the critical step),
-    # which converge, and find the boundary below a far larger value
+    # which converge, and go upwards: the DEM's finds its boundary below a far larger value;
+    # GEM's release here is FIRE (the default), which carries alpha = 4 as well (its step
+    # dt adapts and restarts where the power turns; the paper's release fails there,
+    # docs/comparison.md), so its scan ends at the largest value tried
     g = s[s["solver"] == "gem"].iloc[0]
     d = s[s["solver"] == "dem"].iloc[0]
-    assert g["largest_stable_alpha"] == 0.75 and g["first_unstable_alpha"] == 4.0
+    assert TINY.method == "fire"
+    assert g["largest_stable_alpha"] == 4.0 and pd.isna(g["first_unstable_alpha"])
     assert d["largest_stable_dt_factor"] == 0.1 and d["first_unstable_dt_factor"] == 0.9
 
 
