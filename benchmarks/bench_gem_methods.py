@@ -70,10 +70,11 @@ def require_states(sizes, states: Path = STATES) -> None:
     """Stop, naming the command that makes them, when a size has no stored state."""
     missing = [n for n in sizes if not (states / f"iso_{n}.h5").exists()]
     if missing:
-        recipe = " --recipe fire" if states.name == "fire" else ""
+        recipe = (" --recipe fire (or --recipe tile: four copies of a stored quarter)"
+                  if states.name == "fire" else "")
         raise SystemExit(f"no stored state for {missing} discs in {states}: run python "
-                         f"benchmarks/make_states.py{recipe} --sizes "
-                         f"{' '.join(map(str, missing))}")
+                         f"benchmarks/make_states.py --sizes {' '.join(map(str, missing))}"
+                         f"{recipe}")
 
 
 def one_step(state_file: Path, method: str) -> dict:
@@ -146,7 +147,7 @@ def main(argv=None):
     if a.json:
         results_io.save(a.json, "gem_methods", {
             "cold_s": cold, "rows": rows, "exponents": fits,
-            "states": str(states.relative_to(ROOT) if states.is_relative_to(ROOT) else states)})
+            "states": results_io.repo_path(states)})
 
 
 if __name__ == "__main__":

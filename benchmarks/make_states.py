@@ -43,11 +43,11 @@ import math
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from gemlab import api
 from granular.packing import Packing, polydisperse, write_csv
+from granular.runfile import open_run
 from granular.scene import parse_scene
 from granular.variant import scene_variant
 import results_io
@@ -113,7 +113,6 @@ def make_fire(n: int, out: Path) -> Path:
 def tiled_packing(src: Path, path: Path) -> None:
     """Four copies of the last recorded state of `src` side by side (2 x 2) in a box of
     twice its wall distances, written as the packing CSV `path` (the recipe "tile")."""
-    from granular.runfile import open_run
     with open_run(src) as rf:
         data = rf.step(-1)
         r = np.asarray(rf.static["r"], float)
@@ -161,13 +160,13 @@ def describe(path: Path, recipe: str) -> dict:
     """What the state file `path` records of its making: GEM's iterations and seconds over
     its steps (the FIRE step of the recipe fire; GEM's equilibrium after the DEM in the
     recipe dem), its void ratio and coordination."""
-    with h5py.File(path, "r") as f:
-        sc = f["scalars"]
-        return {"recipe": recipe, "discs": int(f["grains"]["x"].shape[-2]),
-                "iterations": int(sc["iterations"][:].sum()),
-                "gem_seconds": float(f["host"]["seconds"][:].sum()),
-                "void_ratio": float(sc["void_ratio"][-1]),
-                "coordination": float(sc["coordination"][-1])}
+    with open_run(path) as rf:
+        st = rf.steps
+        return {"recipe": recipe, "discs": rf.n_grains,
+                "iterations": int(st["iterations"].sum()),
+                "gem_seconds": float(st["seconds"].sum()),
+                "void_ratio": float(st["void_ratio"].iloc[-1]),
+                "coordination": float(st["coordination"].iloc[-1])}
 
 
 def main(argv=None):
@@ -197,9 +196,9 @@ def main(argv=None):
               f"{rows[-1]['gem_seconds']:.0f} s, e = {rows[-1]['void_ratio']:.3f}, "
               f"Z = {rows[-1]['coordination']:.2f}")
     if a.json:
-        results_io.save(a.json, "states", {"recipe": a.recipe, "folder": str(
-            out.relative_to(ROOT) if out.is_relative_to(ROOT) else out), "rows": rows},
-            note=a.note)
+        results_io.save(a.json, "states", {"recipe": a.recipe,
+                                           "folder": results_io.repo_path(out), "rows": rows},
+                        note=a.note)
 
 
 if __name__ == "__main__":

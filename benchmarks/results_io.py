@@ -78,6 +78,12 @@ def envelope(kind: str, data, *, cmd: str | None = None, date: str | None = None
             "note": note, "data": data}
 
 
+def repo_path(path) -> str:
+    """`path` as a results file names it: relative to the repository when inside it."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT) if p.is_relative_to(ROOT) else p)
+
+
 def save(path, kind: str, data, *, note: str = "") -> Path:
     """Write `data` in its envelope to `path`, whole or not at all (a temporary beside it,
     then renamed)."""

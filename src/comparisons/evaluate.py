@@ -92,7 +92,7 @@ def evaluate_run(path, k: int = -1) -> dict:
     state = state_from_run(scene, path, k)
     out = evaluate(state, law_table(scene, stage.friction))
     out["solver_kind"] = kind
-    k = SOLVERS.get(kind)
-    if k is not None and not k.elastic_contacts:
+    entry = SOLVERS.get(kind)
+    if entry is not None and not entry.elastic_contacts:
         out["note"] = f"{kind}'s rigid contacts measured as springs of the scene's kn"
     return out

@@ -70,7 +70,6 @@ class PymunkSettings:
     force_window: int = 100
 
 
-
 def parse_dem(t) -> DEMSettings:
     """[dem] of a scene (a granular.scene table; None: the defaults), validated."""
     d = DEMSettings()

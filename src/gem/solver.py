@@ -54,7 +54,7 @@ class StepStats(record.StepStats):
     factor the step ended with; cycles: limit cycles detected and broken; tried: global
     corrections made (kept or taken back).
     """
-    COLUMNS: ClassVar[dict] = {
+    RELEASE_COLUMNS: ClassVar[dict] = {
         "case_a": ("-", "releases by case a (S regular), summed over iterations", np.int64),
         "case_b": ("-", "releases by case b (no contact)", np.int64),
         "case_c": ("-", "releases by case c (one contact)", np.int64),
@@ -65,15 +65,17 @@ class StepStats(record.StepStats):
         "corrections": ("-", "global corrections kept by the accelerated release (solver.method = \"twolevel\"; 0 with \"jacobi\")", np.int64),
         "corrections_tried": ("-", "global corrections made, kept or taken back", np.int64),
         "factorisations": ("-", "sparse LU factorisations of the global stiffness model", np.int64),
-        # FIRE's (solver.method = "fire")
+    }
+    # FIRE's (solver.method = "fire") and the landing free flight's (solver.landing = true)
+    FIRE_COLUMNS: ClassVar[dict] = {
         "fire_restarts": ("-", "FIRE restarts (power P <= 0: v zeroed, dt shrunk) in the step", np.int64),
         "fire_dt": ("-", "FIRE's dt averaged over the step's iterations, in release moves", np.float64),
         "fire_capped": ("-", "FIRE moves of a grain shortened to half the neighbour skin, summed over iterations", np.int64),
-        # the landing free flight's (solver.landing = true)
+    }
+    LANDING_COLUMNS: ClassVar[dict] = {
         "landed": ("-", "moves of grains without contact shortened to their first touch (landings), summed over iterations", np.int64),
     }
-    FIRE_COLUMNS: ClassVar[tuple] = ("fire_restarts", "fire_dt", "fire_capped")
-    LANDING_COLUMNS: ClassVar[tuple] = ("landed",)
+    COLUMNS: ClassVar[dict] = {**RELEASE_COLUMNS, **FIRE_COLUMNS, **LANDING_COLUMNS}
     cases: np.ndarray = None
     alpha: float = 0.0
     cycles: int = 0
@@ -90,9 +92,9 @@ class StepStats(record.StepStats):
     def columns(cls, scene: Scene) -> dict:
         """FIRE's columns with solver.method = "fire", the landing's with solver.landing."""
         s = scene.solver
-        leave = (() if s.method == "fire" else cls.FIRE_COLUMNS) + \
-            (() if s.landing else cls.LANDING_COLUMNS)
-        return {k: v for k, v in cls.COLUMNS.items() if k not in leave}
+        return {k: v for k, v in cls.COLUMNS.items()
+                if (s.method == "fire" or k not in cls.FIRE_COLUMNS)
+                and (s.landing or k not in cls.LANDING_COLUMNS)}
 
     @property
     def case_a(self) -> int:

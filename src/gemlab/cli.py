@@ -279,8 +279,7 @@ def _check(args) -> int:
 
 
 def _info(args) -> int:
-    from granular.runfile import require_record
-    from granular.runfile import open_run
+    from granular.runfile import open_run, require_record
     with open_run(args.run) as rf:
         if args.verify:
             require_record(rf)
@@ -358,8 +357,7 @@ def _pack(args) -> int:
 def _report(args) -> int:
     from pathlib import Path
     from gemlab.report import cyclic_report
-    from granular.runfile import require_record
-    from granular.runfile import open_run
+    from granular.runfile import open_run, require_record
     from gemlab.sweep_report import curve_report, is_sweep_dir
     from granular.files import check_output_dir
     if args.out is not None:

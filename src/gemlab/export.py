@@ -27,8 +27,7 @@ import numpy as np
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.errors import InputError
 from granular.files import same_file
-from granular.runfile import require_record
-from granular.runfile import open_run
+from granular.runfile import open_run, require_record
 
 __all__ = ["export_vtk"]
 

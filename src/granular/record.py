@@ -94,7 +94,8 @@ CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
 class StepStats:
     """What every solver reports about one loading step; each solver's own class adds its
     fields and declares them once, as COLUMNS: name -> (unit, meaning, dtype), a field or
-    property of the same name holding each value (granular.solvers).
+    property of the same name holding each value (granular.solvers); a step's record
+    reads the values of `columns(scene)` by name.
 
     iterations (GEM: Jacobi iterations; DEM, pymunk: time steps); residual: max
     sqrt(F^t F) over free grains [dyn]; worst_grain; stress_error: largest |target - s| of
@@ -114,10 +115,6 @@ class StepStats:
         """The columns of COLUMNS that a run of `scene` records (all, unless the solver's
         type leaves some out for the scene's options)."""
         return cls.COLUMNS
-
-    def scalars(self) -> dict:
-        """The values of COLUMNS."""
-        return {k: getattr(self, k) for k in self.COLUMNS}
 
 
 def fields(scene: Scene, state: State) -> dict:
@@ -214,7 +211,7 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         "residual": stats.residual, "worst_grain": stats.worst_grain,
         "stress_error": stats.stress_error, "rebuilds": stats.rebuilds,
         "loading_step": state.step,
-        **{k: v for k, v in stats.scalars().items() if k in own},
+        **{k: getattr(stats, k) for k in own},
         "sigma_xx": sb[0], "sigma_yy": sb[1], "sigma_xy": sb[2],
         "sigma_c_xx": sc[0], "sigma_c_yy": sc[1], "sigma_c_xy": sc[2],
         "sigma_b_xx": sbf[0], "sigma_b_yy": sbf[1], "sigma_b_xy": sbf[2],
