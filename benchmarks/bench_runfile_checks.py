@@ -1,6 +1,7 @@
-"""What the run file's checks cost: Fletcher-32 on every chunked dataset, SHA-256 of the
-scene and static arrays, and the reader's checks of every value (finite, indices within
-the grains), against the same file written and read without them.
+"""What the run file's checks cost: a checksum of every step and field (gemlab-h64-2,
+docs/runfile.md), SHA-256 of the scene and static arrays, and the reader's checks of every
+value (finite, indices within the grains), against the same file written and read without
+them.
 
 A synthetic record with the layout of a GEM run of the paper's scene (the fields of
 `granular.record.fields` for an undrained run with energy: 40 scalars, positions,
@@ -137,8 +138,9 @@ def main() -> None:
         size = {c: (Path(d) / f"run_{c}.h5").stat().st_size for c in (True, False)}
     res = {"discs": args.discs, "steps": args.steps, "repeats": args.repeats,
            "bytes": {"checked": size[True], "unchecked": size[False]},
-           "note": "checked: Fletcher-32, SHA-256 of scene and static, value checks on read; "
-                   "unchecked: the same file written with checksums=False"}
+           "note": "checked: a checksum per step and field (gemlab-h64-2), SHA-256 of scene "
+                   "and static, value checks on read; unchecked: the same file written with "
+                   "checksums=False"}
     for op in ops:
         if not times[(op, True)]:
             continue

@@ -34,6 +34,7 @@ Examples
 
 from __future__ import annotations
 
+import json
 import math
 import operator
 import os
@@ -44,7 +45,7 @@ import numpy as np
 import pandas as pd
 
 from granular.errors import InputError
-from granular.kernels import row_hashes, step_hash
+from granular.kernels import first_outside, row_hashes, step_hash
 
 __all__ = [
     "FORMAT",
@@ -116,7 +117,10 @@ def _read_error(exc: BaseException) -> str:
 
 
 #: The checksum of ``index/checksums`` (granular.kernels.step_hash), named in its attribute
-HASH_NAME = "gemlab-h64-1"
+HASH_NAME = "gemlab-h64-2"
+#: The checksums a reader checks: their names, to `step_hash`'s version (gemlab-h64-1: files
+#: written before 2026-12-21 evening)
+HASH_VERSIONS = {"gemlab-h64-1": 1, "gemlab-h64-2": 2}
 
 
 # --------------------------------------------------------------------------- helpers
@@ -338,6 +342,7 @@ class RunWriter:
 
         self._nan_ok = frozenset(may_be_nan)
         self._ranges = {name: (int(lo), int(hi)) for name, (lo, hi) in dict(ranges or {}).items()}
+        self._declared = {"finite": [], "ranges": {}}  # what _declare wrote, for the summary
         self._checked = bool(checksums)
         self._file = None
         self._broken = False
@@ -412,6 +417,8 @@ class RunWriter:
                     chunks=(_step_chunk_rows(8 * cols), cols), dtype=np.uint64)
                 self._sums.attrs["fields"] = " ".join(f"{g}/{n}" for g, n in self._sum_fields)
                 self._sums.attrs["hash"] = HASH_NAME
+                # the datasets' declarations again, in one attribute (one read, not 60)
+                self._sums.attrs["checks"] = json.dumps(self._declared, sort_keys=True)
             f.flush()
             f.swmr_mode = True
             os.replace(part, self.path)
@@ -425,10 +432,14 @@ class RunWriter:
         """What a reader may expect of the dataset's values: finite, within a range."""
         if not self._checked:
             return
+        where = ds.name.lstrip("/")
         if dtype.kind in "fc" and name not in self._nan_ok:
             ds.attrs["finite"] = True
+            self._declared["finite"].append(where)
         if name in self._ranges and dtype.kind in "iu":
-            ds.attrs["lower"], ds.attrs["upper"] = (np.int64(v) for v in self._ranges[name])
+            lo, hi = (int(v) for v in self._ranges[name])
+            ds.attrs["lower"], ds.attrs["upper"] = np.int64(lo), np.int64(hi)
+            self._declared["ranges"][where] = [lo, hi]
 
     # -- properties
 
@@ -956,16 +967,7 @@ class RunFile:
             if want is not None and _sha256(arr) != _decode(want):
                 raise self._damage(f"static/{name}", "it does not match its SHA-256")
             self.static[name] = arr
-        # what each dataset's writer declared of its values (files of format 3)
-        self._checks = {}
-        for g, datasets in self._ds.items():
-            for name, ds in datasets.items():
-                a = ds.attrs
-                finite = bool(a.get("finite", False))
-                rng = (int(a["lower"]), int(a["upper"])) if "lower" in a and "upper" in a \
-                    else None
-                if finite or rng:
-                    self._checks[(g, name)] = (finite, rng)
+        self._checks = self._read_declarations()
         self.host = ({key: (v.item() if isinstance(v, np.generic) else v)
                       for key, v in f[HOST].attrs.items()} if HOST in f else {})
         self.fields = {g: list(self._ds[g]) for g in self._ds}
@@ -973,7 +975,42 @@ class RunFile:
         for g in ("scalars", HOST):
             for name, ds in self._ds.get(g, {}).items():
                 columns[name] = self._rows(g, name, 0, n)
+        # the scalars of every step, read and checked once here; `step` serves them
+        self._scalars = {name: columns[name] for name in self._ds.get("scalars", {})}
         self.steps = pd.DataFrame(columns, index=pd.RangeIndex(n))
+
+    def _read_declarations(self) -> dict:
+        """What each dataset's writer declared of its values (files of format 3): {(group,
+        name): (finite, (lower, upper) or None)}. From the one attribute ``checks`` of
+        index/checksums where the writer wrote it (an attribute read costs about 0.1 ms),
+        otherwise from each dataset's attributes ``finite``, ``lower`` and ``upper``."""
+        checks = {}
+        summary = self._file["index/checksums"].attrs.get("checks") if self.checksums \
+            else None
+        if summary is not None:
+            try:
+                declared = json.loads(_decode(summary))
+                finite = {tuple(w.split("/", 1)) for w in declared["finite"]}
+                ranges = {tuple(w.split("/", 1)): (int(lo), int(hi))
+                          for w, (lo, hi) in declared["ranges"].items()}
+            except (ValueError, KeyError, TypeError, AttributeError):
+                raise self._damage("index/checksums", "its attribute 'checks' is not the "
+                                   "declaration a writer writes") from None
+            for key in finite | set(ranges):
+                if key[1:] == () or key[1] not in self._ds.get(key[0], {}):
+                    raise self._damage("index/checksums", f"its attribute 'checks' names "
+                                       f"{'/'.join(key)}, which the file does not hold")
+                checks[key] = (key in finite, ranges.get(key))
+            return checks
+        for g, datasets in self._ds.items():
+            for name, ds in datasets.items():
+                a = ds.attrs
+                finite = bool(a.get("finite", False))
+                rng = (int(a["lower"]), int(a["upper"])) if "lower" in a and "upper" in a \
+                    else None
+                if finite or rng:
+                    checks[(g, name)] = (finite, rng)
+        return checks
 
     def _read_checksums(self, n: int, n_counted: int, settled: bool, clean: bool) -> int:
         """Read index/checksums (one per complete step and field); returns the steps they
@@ -984,9 +1021,10 @@ class RunFile:
         ds = f["index/checksums"]
         if not clean:
             ds.refresh()
-        if _decode(ds.attrs.get("hash", b"")) != HASH_NAME:
-            raise self._damage("index/checksums", f"checksums of an unknown kind "
-                               f"{_decode(ds.attrs.get('hash', b''))!r}")
+        kind = _decode(ds.attrs.get("hash", b""))
+        if kind not in HASH_VERSIONS:
+            raise self._damage("index/checksums", f"checksums of an unknown kind {kind!r}")
+        self._hash_version = HASH_VERSIONS[kind]
         names = _decode(ds.attrs.get("fields", b"")).split()
         self._sum_col = {tuple(name.split("/", 1)): k for k, name in enumerate(names)}
         for g in self._ds:
@@ -1081,8 +1119,8 @@ class RunFile:
                 f"{self.path}: step {k_in} out of range (the run has {self.n_steps} complete steps)"
             )
         lo, hi = int(self.contact_offsets[k]), int(self.contact_offsets[k + 1])
-        out = {}
-        for g in _GROUPS:
+        out = {"scalars": {name: v[k] for name, v in self._scalars.items()}}
+        for g in _GROUPS[1:]:
             a, b = (lo, hi) if g == "contacts" else (k, k + 1)
             out[g] = {name: (v if g == "contacts" else v[0])
                       for name in self._ds[g] for v in [self._rows(g, name, a, b)]}
@@ -1129,10 +1167,10 @@ class RunFile:
         elif finite and arr.size and not np.isfinite(np.add.reduce(arr, axis=None)):
             first = np.argwhere(~np.isfinite(arr))[0]
             self._not_finite(f"{g}/{name}", self._step_of_row(g, a + int(first[0])), arr)
-        if rng is not None and arr.size and not (arr.min() >= rng[0] and arr.max() < rng[1]):
-            first = np.argwhere((arr < rng[0]) | (arr >= rng[1]))[0]
+        if rng is not None and (first := first_outside(arr, *rng)) >= 0:
+            first = np.unravel_index(first, arr.shape)
             raise self._damage(f"{g}/{name}", f"step {self._step_of_row(g, a + int(first[0]))}"
-                               f": value {arr[tuple(first)].item()!r} is outside "
+                               f": value {arr[first].item()!r} is outside "
                                f"[{rng[0]}, {rng[1]})")
 
     def _one_step(self, a: int, b: int) -> int | None:
@@ -1158,7 +1196,7 @@ class RunFile:
         where = f"{g}/{name}"
         k = (a if b == a + 1 else None) if g != "contacts" else self._one_step(a, b)
         if k is not None:  # the usual read: one step
-            h, bv = step_hash(arr, finite)
+            h, bv = step_hash(arr, finite, self._hash_version)
             if h != int(self._sums[k, col]):
                 raise self._damage(where, f"step {k}: the data do not match their checksum "
                                    "in index/checksums (one of the two was changed after it "
@@ -1167,7 +1205,7 @@ class RunFile:
                 self._not_finite(where, k, arr)
             return
         if g != "contacts":
-            got, nonfinite = row_hashes(arr, finite)
+            got, nonfinite = row_hashes(arr, finite, self._hash_version)
             steps = np.arange(a, b)
             bad = np.flatnonzero(got != self._sums[a:b, col])
             bad_value = np.flatnonzero(nonfinite)
@@ -1179,7 +1217,8 @@ class RunFile:
             got = np.zeros(len(steps), np.uint64)
             nonfinite = np.zeros(len(steps), bool)
             for r, s in enumerate(steps):
-                h, bv = step_hash(arr[off[s] - a:off[s + 1] - a], finite)
+                h, bv = step_hash(arr[off[s] - a:off[s + 1] - a], finite,
+                                  self._hash_version)
                 got[r], nonfinite[r] = h, bv >= 0
             bad = np.flatnonzero(got != self._sums[s0:s1, col])
             bad_value = np.flatnonzero(nonfinite)
