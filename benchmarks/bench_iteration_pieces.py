@@ -26,6 +26,7 @@ import numpy as np
 from bench_gem_methods import STATES, require_states, scene_for
 from gem import kernels as K
 from gem.solver import GEMSolver
+from granular.arrays import contacts_of, grains_of
 from granular.boundary import step_boundary
 from granular.contact import kernels as C
 from granular.contact.pairs import rebuild
@@ -62,9 +63,7 @@ def pieces(n: int, rounds: int) -> dict:
     ft_copy = p.ft.copy()  # case c zeroes a p_t, which would change the state timed next
     acc_copy = p.acc.copy()
     calls = {
-        "residuals": lambda: K.residuals(st.body, st.kinematic, p.i, p.j, p.n, p.nx, p.ny,
-                                         p.delta, p.fn, p.ft, law, sv.F, sv.S, sv.nc,
-                                         sv.last_c, sv.wall_force, sv.wall_k),
+        "residuals": lambda: K.residuals(grains_of(st), contacts_of(p, law), sv.work()),
         "boundary_update": lambda: K.boundary_update(boundary, sv.wall_force, sv.wall_k,
                                                      st.wall_pos.copy(), Minv,
                                                      step.stress_mode, step.target, sv.wparams,

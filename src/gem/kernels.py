@@ -16,7 +16,6 @@ import numpy as np
 from numba import njit
 
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update  # noqa: F401
-from granular.arrays import Contacts, Grains
 from granular.contact.kernels import DISSIP, contact_class, list_outdated, move_and_update
 
 CONVERGED = 0
@@ -227,17 +226,18 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
 
 
 @njit(cache=True, error_model="numpy")
-def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
-              F, S, nc, last_c, wall_force, wall_k):
-    """Assemble F and S; return (max F^t F over free grains, the worst grain, all finite)."""
-    assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
-             F, S, nc, last_c, wall_force, wall_k)
+def residuals(g, c, wk):
+    """Assemble F and S into the work arrays `wk` (`Work`) from grains `g` and contacts `c`;
+    return (max F^t F over free grains, the worst grain, all finite)."""
+    assemble(g.body, c.i, c.j, c.n, c.nx, c.ny, c.delta, c.fn, c.ft, c.law,
+             wk.F, wk.S, wk.nc, wk.last_c, wk.wall_force, wk.wall_k)
+    F = wk.F
     N = F.shape[0]
     worst = -1
     fmax = 0.0
     finite = True
     for a in range(N):
-        if kinematic[a]:
+        if g.kinematic[a]:
             continue
         f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1] + F[a, 2] * F[a, 2]
         if not np.isfinite(f2):
@@ -249,29 +249,27 @@ def residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
 
 
 @njit(cache=True, error_model="numpy")
-def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
-                     du_t, law, wall_pos, params, x_ref, wall_ref, half_skin,
-                     F, S, nc, last_c, dX, dX_prev, dwall, cases, period, energy=True,
-                     landing=None):
+def release_and_move(g, c, b, params, stop, wk, dX_prev, energy, landing):
     """Release all grains, move grains and walls, update contact forces.
 
     Returns (status, back, moved): status NEEDS_REBUILD when some element moved more than
-    half the neighbour skin since the pair list was built, else BLOCK_DONE (go on); back is
-    sum |dX_k + dX_k-1| / sum |dX_k| over the grains with two or more contacts, small when
-    the release goes back and forth (`dX_prev` keeps the last moves); moved is sum |dX_k|
-    over all grains, the signature in which a limit cycle repeats. landing: None (the
-    paper's Eq. 11), or (scale (N,), count (1,), rolled (N,)): grains without contact land
-    (`land_inplace`), count adds the landings.
+    half the neighbour skin since the pair list was built (`stop`), else BLOCK_DONE (go
+    on); back is sum |dX_k + dX_k-1| / sum |dX_k| over the grains with two or more
+    contacts, small when the release goes back and forth (`dX_prev` keeps the last moves);
+    moved is sum |dX_k| over all grains, the signature in which a limit cycle repeats.
+    landing: None (the paper's Eq. 11), or (count (1,), rolled (N,)): grains without
+    contact land (`land_inplace`, their share of the move in wk.scale), count adds the
+    landings.
     """
-    N = x.shape[0]
-    release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc, cases,
-            energy)
+    dX = wk.dX
+    nc = wk.nc
+    N = g.x.shape[0]
+    release(wk.F, wk.S, nc, wk.last_c, g.body, g.kinematic, c.i, c.nx, c.ny, c.j, c.law,
+            params, dX, c.ft, c.acc, wk.cases, energy)
     if landing is not None:
-        landing[1][0] += land_inplace(
-            Grains(x, w, r, body, kinematic),
-            Contacts(pi, pj, n_pairs, nx, ny, delta, fn, ft, acc, du_t, law),
-            wall_pos, period, nc, S, dX, dwall, params[KN_REF], half_skin, landing[0],
-            JACOBI_LANDS, landing[2])
+        landing[0][0] += land_inplace(g, c, b.pos, b.period, nc, wk.S, dX, wk.dwall,
+                                      params[KN_REF], stop.half_skin, wk.scale, JACOBI_LANDS,
+                                      landing[1])
     num = 0.0
     den = 0.0
     moved = 0.0
@@ -284,9 +282,9 @@ def release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, f
             moved += abs(dX[a, m])
             dX_prev[a, m] = dX[a, m]
     back = num / den if den > 0.0 else 1.0
-    move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, acc, du_t, period, energy)
-    if list_outdated(x, x_ref, wall_pos, wall_ref, half_skin):
+    move_and_update(g.x, g.w, g.r, dX, wk.dwall, b.pos, c.i, c.j, c.n, c.nx, c.ny, c.delta,
+                    c.fn, c.ft, c.law, c.acc, c.du, b.period, energy)
+    if list_outdated(g.x, stop.x_ref, b.pos, stop.wall_ref, stop.half_skin):
         return NEEDS_REBUILD, back, moved
     return BLOCK_DONE, back, moved
 
@@ -297,19 +295,18 @@ def _same(a, b):
 
 
 @njit(cache=True, error_model="numpy")
-def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn, ft, acc,
-            du_t, law, wall_pos, Minv, stress_mode, target, wparams, water, params, a2,
-            stress_tol, max_iter, x_ref, wall_ref, half_skin,
-            F, S, nc, last_c, wall_force, wall_k, dX, dX_prev, dwall, sigma, err, cases, info,
-            period, energy=True, landing=None):
-    """Up to `max_iter` Jacobi iterations of one loading step (paper Fig. 1 loop).
+def iterate(g, c, b, params, stop, wk, dX_prev, energy, landing):
+    """Up to stop.max_iter Jacobi iterations of one loading step (paper Fig. 1 loop), on
+    grains `g`, contacts `c` and boundary `b` (granular.arrays), the release's `params`
+    (ALPHA ... KN_REF), the stopping test `stop` (`Stop`) and the work arrays `wk`
+    (`Work`).
 
     Each iteration: F and S of all grains from the last positions; stop if every free
-    grain has F^t F <= a2 (Eq. 15) and every stress-controlled mode is within `stress_tol`;
-    otherwise release all grains, update the boundary with the kernel whose code is
-    `boundary` (HOLD, WALLS, WALLS_UNDRAINED: `boundary_update`), move, update contact
-    forces. Returns a status (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE, CYCLE) and
-    writes info = (iterations done, max F^t F, worst grain, stress error).
+    grain has F^t F <= stop.a2 (Eq. 15) and every stress-controlled mode is within
+    stop.stress_tol; otherwise release all grains, update the boundary with the kernel
+    whose code is b.kind (HOLD, WALLS, WALLS_UNDRAINED: `boundary_update`), move, update
+    contact forces. Returns a status (CONVERGED, NEEDS_REBUILD, BLOCK_DONE, NOT_FINITE,
+    CYCLE) and writes wk.info = (iterations done, max F^t F, worst grain, stress error).
 
     CYCLE: contacts that open and close in turn can lock the release into a two-cycle that
     no number of iterations resolves (seen at alpha = 0.75): the supported grains' moves
@@ -321,7 +318,8 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
     p in 2..PERIOD_MAX (and not with period 1, which a grain falling freely would give)
     in CYCLE_RUN successive iterations. The caller then lowers alpha for the rest of the
     step (see GEMSolver). `dX_prev` is a work buffer. energy = False (a scene without
-    [output] energy): no per-pair energy bookkeeping (acc, du_t).
+    [output] energy): no per-pair energy bookkeeping (acc, du_t). landing: None, or the
+    landing's (count (1,), rolled (N,)) of `release_and_move`.
     """
     for a in range(dX_prev.shape[0]):
         for m in range(3):
@@ -331,26 +329,24 @@ def iterate(boundary, x, w, r, body, kinematic, pi, pj, n_pairs, nx, ny, delta, 
     hist_m = np.zeros(PERIOD_MAX + 1)
     hist_f = np.zeros(PERIOD_MAX + 1)
     runs = np.zeros(PERIOD_MAX + 1, np.int64)
+    info = wk.info
     while True:
-        fmax, worst, finite = residuals(body, kinematic, pi, pj, n_pairs, nx, ny, delta, fn,
-                                        ft, law, F, S, nc, last_c, wall_force, wall_k)
-        serr = boundary_update(boundary, wall_force, wall_k, wall_pos, Minv, stress_mode,
-                               target, wparams, water, sigma, err, dwall)
+        fmax, worst, finite = residuals(g, c, wk)
+        serr = boundary_update(b.kind, wk.wall_force, wk.wall_k, b.pos, b.Minv,
+                               b.stress_mode, b.target, b.wparams, b.water, wk.sigma, wk.err,
+                               wk.dwall)
         info[0] = it
         info[1] = fmax
         info[2] = worst
         info[3] = serr
         if not finite or not np.isfinite(serr):
             return NOT_FINITE
-        if fmax <= a2 and serr <= stress_tol:
+        if fmax <= stop.a2 and serr <= stop.stress_tol:
             return CONVERGED
-        if it >= max_iter:
+        if it >= stop.max_iter:
             return BLOCK_DONE
-        status, back, moved = release_and_move(x, w, r, body, kinematic, pi, pj, n_pairs, nx,
-                                               ny, delta, fn, ft, acc, du_t, law, wall_pos,
-                                               params, x_ref, wall_ref, half_skin, F, S, nc,
-                                               last_c, dX, dX_prev, dwall, cases, period,
-                                               energy, landing)
+        status, back, moved = release_and_move(g, c, b, params, stop, wk, dX_prev, energy,
+                                               landing)
         run = run + 1 if back < CYCLE_RATIO else 0
         if run >= CYCLE_RUN:
             info[0] = it + 1
@@ -598,9 +594,7 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
     dX = wk.dX
     it = 0
     while True:
-        fmax, worst, finite = residuals(g.body, g.kinematic, c.i, c.j, c.n, c.nx, c.ny,
-                                        c.delta, c.fn, c.ft, c.law, wk.F, wk.S, wk.nc,
-                                        wk.last_c, wk.wall_force, wk.wall_k)
+        fmax, worst, finite = residuals(g, c, wk)
         serr = boundary_update(b.kind, wk.wall_force, wk.wall_k, b.pos, b.Minv,
                                b.stress_mode, b.target, b.wparams, b.water, wk.sigma, wk.err,
                                wk.dwall)

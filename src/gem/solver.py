@@ -220,8 +220,7 @@ class GEMSolver:
         wall_ref = state.wall_pos.copy()
         Minv = np.linalg.inv(step.M)
         cases = np.zeros(4, np.int64)
-        self._landing = ((self.scale, np.zeros(1, np.int64),
-                          np.zeros(len(self.scale), np.int64))
+        self._landing = ((np.zeros(1, np.int64), np.zeros(len(self.scale), np.int64))
                          if scene.solver.landing and not paper else None)
         params = self.params.copy()
         params[0] = alpha
@@ -293,7 +292,7 @@ class GEMSolver:
                          fire_dt=float(ctl[K.DT_SUM] / total) if total else 0.0,
                          fire_capped=int(ctl[K.CAPPED]),
                          landed=int(ctl[K.LANDED]) + (0 if self._landing is None
-                                                      else int(self._landing[1][0])))
+                                                      else int(self._landing[0][0])))
 
     def _not_converged(self, state: State, step: LoadStep, total: int) -> None:
         scene = self.scene
@@ -340,20 +339,30 @@ class GEMSolver:
         return (f"alpha = {alpha:g}; the stage's boundary stress {sigma:.4g} dyn/cm needs "
                 f"overlaps of only about {need:.2g} of a radius: lower solver.alpha")
 
+    def _arrays(self, state, step, law, Minv, block, x_ref, wall_ref, half_skin, cases):
+        """What the iteration kernels take by name: grains, contacts, boundary (with the
+        boundary kernel for the parts this step has: walls drained or undrained, or
+        boundary discs held in place), the stopping test of one block, the work arrays."""
+        kind, water = step_boundary(state, step)
+        stop = K.Stop(self.a2, self.scene.solver.stress_tol, block, x_ref, wall_ref, half_skin)
+        return (grains_of(state), contacts_of(state.pairs, law),
+                boundary_of(state, step, kind, water, Minv, self.wparams), stop,
+                self.work(cases))
+
+    def work(self, cases=None) -> K.Work:
+        """The solver's work arrays by name (`gem.kernels.Work`); cases (4,) int64 counts the
+        release's cases (a fresh one when None)."""
+        return K.Work(self.F, self.S, self.nc, self.last_c, self.wall_force, self.wall_k,
+                      self.dwall, self.sigma, self.err, self.dX,
+                      np.zeros(4, np.int64) if cases is None else cases, self.info, self.scale)
+
     def _iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
                  cases):
-        """One block of iterations with the boundary kernel for the parts this step has:
-        walls drained or undrained, or boundary discs held in place."""
-        boundary, water = step_boundary(state, step)
-        p = state.pairs
-        return K.iterate(boundary, state.x, state.w, state.r, state.body, state.kinematic,
-                         p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
-                         state.wall_pos, Minv, step.stress_mode, step.target, self.wparams,
-                         water, params, self.a2, self.scene.solver.stress_tol, block, x_ref,
-                         wall_ref, half_skin, self.F, self.S, self.nc, self.last_c,
-                         self.wall_force, self.wall_k, self.dX, self.dX_prev, self.dwall,
-                         self.sigma, self.err, cases, self.info, state.period,
-                         self.scene.output.energy, self._landing)
+        """One block of Jacobi iterations (gem.kernels.iterate)."""
+        g, c, b, stop, work = self._arrays(state, step, law, Minv, block, x_ref, wall_ref,
+                                           half_skin, cases)
+        return K.iterate(g, c, b, params, stop, work, self.dX_prev, self.scene.output.energy,
+                         self._landing)
 
     def _fire_state(self) -> K.FireState:
         """FIRE from rest at a loading step's start: v = 0, dt = fire_dt_start, the mixing
@@ -374,13 +383,10 @@ class GEMSolver:
     def _fire_iterate(self, state, step, law, Minv, params, block, x_ref, wall_ref, half_skin,
                       cases, fire):
         """One block of FIRE iterations (gem.kernels.fire_iterate)."""
-        kind, water = step_boundary(state, step)
-        work = K.Work(self.F, self.S, self.nc, self.last_c, self.wall_force, self.wall_k,
-                      self.dwall, self.sigma, self.err, self.dX, cases, self.info, self.scale)
-        stop = K.Stop(self.a2, self.scene.solver.stress_tol, block, x_ref, wall_ref, half_skin)
-        return K.fire_iterate(grains_of(state), contacts_of(state.pairs, law),
-                              boundary_of(state, step, kind, water, Minv, self.wparams),
-                              params, self.fire, stop, work, fire, self.scene.output.energy)
+        g, c, b, stop, work = self._arrays(state, step, law, Minv, block, x_ref, wall_ref,
+                                           half_skin, cases)
+        return K.fire_iterate(g, c, b, params, self.fire, stop, work, fire,
+                              self.scene.output.energy)
 
     def _apply_boundary_increment_inplace(self, state: State, step: LoadStep, law,
                                           affine: bool = False):

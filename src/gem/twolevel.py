@@ -49,6 +49,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gem import kernels as K
+from granular.arrays import contacts_of, grains_of
 from granular.boundary.kernels import log_strain_moves, water_stiffness
 from granular.contact.kernels import move_and_update
 from granular.stiffness import assemble, blocks
@@ -272,8 +273,7 @@ def merit(solver, state, step, law, Minv, boundary, water) -> float:
     of that state in the solver's work arrays."""
     s = solver
     p = state.pairs
-    K.residuals(state.body, state.kinematic, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft,
-                law, s.F, s.S, s.nc, s.last_c, s.wall_force, s.wall_k)
+    K.residuals(grains_of(state), contacts_of(p, law), s.work())
     K.boundary_update(boundary, s.wall_force, s.wall_k, state.wall_pos, Minv,
                       step.stress_mode, step.target, s.wparams, water, s.sigma, s.err, s.dwall)
     return _merit_of_work_arrays(s, state, step)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from comparisons.evaluate import evaluate
+from granular.arrays import contacts_of, grains_of
 from granular.errors import InputError
 from granular.scene import parse_scene
 from granular.state import law_table
@@ -148,9 +149,11 @@ def test_sliding_tangent_is_the_derivative_of_the_contact_law(consolidated):
     S, nc, last = np.zeros((N, 6)), np.zeros(N, np.int64), np.zeros(N, np.int64)
     wf, wk = np.zeros(4), np.zeros(4)
 
+    work = K.Work(F, S, nc, last, wf, wk, np.zeros(4), np.zeros(2), np.zeros(2),
+                  np.zeros((N, 3)), np.zeros(4, np.int64), np.zeros(4), np.ones(N))
+
     def forces():
-        K.residuals(st.body, st.kinematic, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, law,
-                    F, S, nc, last, wf, wk)
+        K.residuals(grains_of(st), contacts_of(p, law), work)
         return F.copy()
 
     def move(d):
