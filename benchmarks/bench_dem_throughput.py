@@ -87,7 +87,8 @@ def main():
         for _ in range(a.pymunk_steps):
             pm.space.step(pm.settings.dt)
         tp = time.perf_counter() - t
-        ours, theirs = n * a.steps / dt, n * a.pymunk_steps / tp
+        ours = n * a.steps / dt
+        theirs = n * a.pymunk_steps / tp if a.pymunk_steps else float("nan")
         print(f"{n:7d} {cons:>22} {2 * c / n:13.2f} {ours:17.3g} "
               f"{c * a.steps / dt:16.3g} {1e6 * dt / a.steps:8.1f} {theirs:17.3g} "
               f"{ours / theirs:6.0f}")

@@ -18,6 +18,8 @@ Sign conventions are those of `granular.contact.kernels`: n from disc i to the c
 t = (-n_y, n_x); the force on i from a contact is -(p_n n + p_t t) and its moment -r_i p_t;
 the force on j is +(p_n n + p_t t) with the moment -r_j p_t.
 """
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
@@ -34,25 +36,44 @@ TOO_FAST = 4
 
 DAMP_NONE, DAMP_LOCAL, DAMP_VISCOUS = 0, 1, 2
 
+# The kernels take their arrays by name: grains, contacts and boundary (granular.arrays),
+# and the namedtuples below.
+
+#: the time integration: m (N,) masses [g]; v (N, 2) velocities [cm/s]; om (N,) angular
+#: velocities [rad/s]; wall_vel (4,) the walls' velocities [cm/s]; dt the time step [s];
+#: local Cundall's local damping factor; visc the viscous ratio of the contact dashpots
+#: (0: none)
+Motion = namedtuple("Motion", ["m", "v", "om", "wall_vel", "dt", "local", "visc"])
+
+#: a strain increment ramped over time steps: de (2,) the log strain of a time step, centre
+#: (2,) the boundary's centre (boundary discs move about it, Eq. 16), left its time steps
+#: still to make
+Ramp = namedtuple("Ramp", ["de", "centre", "left"])
+
+#: the convergence test and the budget of one call: max_steps, check_every, the tolerances
+#: (unbalanced ratio, kinetic over elastic energy, stress error [dyn/cm]), and the pair
+#: list's validity: x_ref, wall_ref where it was built, half_skin [cm]
+Stop = namedtuple("Stop", ["max_steps", "check_every", "unbalanced_tol", "kinetic_tol",
+                           "stress_tol", "x_ref", "wall_ref", "half_skin"])
+
+#: work arrays and outputs: F, Fd (N, 3) the resultants and their dashpots' part [dyn];
+#: wall_fd, wall_force, wall_k, dwall (4,); nc (N,) int64 contacts a grain; dX (N, 3) the
+#: move [cm]; sigma, err (2,); info (10,) (see `run_steps`)
+Work = namedtuple("Work", ["F", "Fd", "wall_fd", "wall_force", "wall_k", "nc", "dX",
+                           "dwall", "sigma", "err", "info"])
+
 
 @njit(cache=True, error_model="numpy")
-def resultants(x, w, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law, acc,
-               du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd, wall_fd, wall_force,
-               wall_k, energy, tangential):
+def resultants(g, c, b, mo, dcn, dct, wk, energy, tangential):
     """The resultants at the current positions (returns the elastic energy [erg]):
     `update_and_resultants` after no move (the contact update of a zero move leaves every
     force as it is)."""
-    dX = np.zeros((x.shape[0], 3))
-    return update_and_resultants(x, w, r, dX, x, wall_pos, body, pi, pj, n_pairs, nx, ny,
-                                 delta, fn, ft, law, acc, du_t, period, v, om, m, wall_vel,
-                                 visc, dcn, dct, F, Fd, wall_fd, wall_force, wall_k, energy,
-                                 tangential)[0]
+    dX = np.zeros((g.x.shape[0], 3))
+    return update_and_resultants(g, c, b, mo, dX, g.x, dcn, dct, wk, energy, tangential)[0]
 
 
 @njit(cache=True, error_model="numpy")
-def update_and_resultants(x, w, r, dX, x_ref, wall_pos, body, pi, pj, n_pairs, nx, ny,
-                          delta, fn, ft, law, acc, du_t, period, v, om, m, wall_vel, visc,
-                          dcn, dct, F, Fd, wall_fd, wall_force, wall_k, energy, tangential):
+def update_and_resultants(g, c, b, mo, dX, x_ref, dcn, dct, wk, energy, tangential):
     """The grains moved by dX (the walls already moved), then one pass over the pairs:
     each pair's contact update, the same as `granular.contact.kernels.move_and_update`
     (the shared per-pair pieces: du_t, geometry, law and dissipation bookkeeping), then its
@@ -72,6 +93,12 @@ def update_and_resultants(x, w, r, dX, x_ref, wall_pos, body, pi, pj, n_pairs, n
     tangential = False (`has_tangential`: no tangential stiffness, no tangential force, no
     energy bookkeeping): no tangential increments and no moments, which are then all zero.
     """
+    x, w, r, body = g.x, g.w, g.r, g.body
+    pi, pj, n_pairs, nx, ny, delta = c.i, c.j, c.n, c.nx, c.ny, c.delta
+    fn, ft, law, acc, du_t = c.fn, c.ft, c.law, c.acc, c.du
+    wall_pos, period = b.pos, b.period
+    v, om, wall_vel, visc = mo.v, mo.om, mo.wall_vel, mo.visc
+    F, Fd, wall_fd, wall_force, wall_k = wk.F, wk.Fd, wk.wall_fd, wk.wall_force, wk.wall_k
     N = F.shape[0]
     dmax2 = 0.0
     for a in range(N):
@@ -326,14 +353,11 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX, energy):
 
 
 @njit(cache=True, error_model="numpy")
-def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx, ny, delta,
-              fn, ft, acc, du_t, law, wall_pos, wall_vel, Minv, stress_mode, target, wparams,
-              water, dt, local, visc, ramp_de, centre, ramp_left, max_steps, check_every,
-              unbalanced_tol, kinetic_tol, stress_tol, x_ref, wall_ref, half_skin,
-              F, Fd, wall_fd, wall_force, wall_k, nc, dX, dwall, sigma, err, info, period,
-              energy, tangential):
-    """Up to `max_steps` time steps of one loading step; returns a status and writes
-    info = (steps done, unbalanced ratio, kinetic energy, stress error, residual [dyn],
+def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
+    """Up to stop.max_steps time steps of one loading step, on grains `g`, contacts `c` and
+    boundary `b` (b.kind the boundary kernel's code), with the time integration `mo`
+    (`Motion`), the strain ramp `ramp` (`Ramp`), the test `stop` (`Stop`) and the work
+    arrays `wk` (`Work`); returns a status and writes wk.info = (steps done, unbalanced ratio, kinetic energy, stress error, residual [dyn],
     worst grain, damping energy [erg], elastic energy [erg], servo-capped steps,
     ramp steps left); energy = False ([output] energy off): no energy bookkeeping, the
     damping energy stays 0; tangential = `has_tangential(law, ft, n_pairs, energy)`.
@@ -344,6 +368,20 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
     kinetic_tol and the stress error within stress_tol. TOO_FAST: a grain moved more than a
     tenth of its radius in one step (the integration has blown up); NOT_FINITE likewise.
     """
+    x, r, kinematic = g.x, g.r, g.kinematic
+    pi, pj, n_pairs, fn, delta, law = c.i, c.j, c.n, c.fn, c.delta, c.law
+    boundary, wall_pos, Minv, stress_mode, target = b.kind, b.pos, b.Minv, b.stress_mode, \
+        b.target
+    wparams, water = b.wparams, b.water
+    m, v, om, wall_vel, dt, local, visc = mo.m, mo.v, mo.om, mo.wall_vel, mo.dt, mo.local, \
+        mo.visc
+    ramp_de, centre, ramp_left = ramp.de, ramp.centre, ramp.left
+    max_steps, check_every = stop.max_steps, stop.check_every
+    unbalanced_tol, kinetic_tol, stress_tol = stop.unbalanced_tol, stop.kinetic_tol, \
+        stop.stress_tol
+    wall_ref, half_skin = stop.wall_ref, stop.half_skin
+    F, Fd, wall_fd, wall_force, wall_k = wk.F, wk.Fd, wk.wall_fd, wk.wall_force, wk.wall_k
+    nc, dX, dwall, sigma, err, info = wk.nc, wk.dX, wk.dwall, wk.sigma, wk.err, wk.info
     N = x.shape[0]
     e_damp = info[6]
     capped = info[8]
@@ -351,9 +389,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
     dct = np.zeros(n_pairs)
     if visc > 0.0:
         dashpot_coefficients(pi, pj, n_pairs, m, law, visc, dcn, dct)
-    elastic = resultants(x, w, r, wall_pos, body, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                         law, acc, du_t, period, v, om, m, wall_vel, visc, dcn, dct, F, Fd,
-                         wall_fd, wall_force, wall_k, energy, tangential)
+    elastic = resultants(g, c, b, mo, dcn, dct, wk, energy, tangential)
     for s in range(max_steps):
         serr = boundary_update(boundary, wall_force, wall_k, wall_pos, Minv, stress_mode,
                                target, wparams, water, sigma, err, dwall)
@@ -416,10 +452,7 @@ def run_steps(boundary, x, w, r, m, body, kinematic, v, om, pi, pj, n_pairs, nx,
         # pairs: the contact update, then the next step's resultants
         for k in range(dwall.shape[0]):
             wall_pos[k] += dwall[k]
-        elastic, dmax2 = update_and_resultants(x, w, r, dX, x_ref, wall_pos, body, pi, pj,
-                                               n_pairs, nx, ny, delta, fn, ft, law, acc,
-                                               du_t, period, v, om, m, wall_vel, visc, dcn,
-                                               dct, F, Fd, wall_fd, wall_force, wall_k,
+        elastic, dmax2 = update_and_resultants(g, c, b, mo, dX, stop.x_ref, dcn, dct, wk,
                                                energy, tangential)
         if outdated(dmax2, wall_pos, wall_ref, half_skin):
             return NEEDS_REBUILD

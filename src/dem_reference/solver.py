@@ -24,6 +24,7 @@ from dem_reference.settings import DEMSettings
 from granular.boundary import DRY, step_boundary
 from granular.boundary.kernels import HOLD
 from granular import record
+from granular.arrays import Boundary, contacts_of, grains_of
 from granular.contact.kernels import reset_forces
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
@@ -158,13 +159,17 @@ class DEMSolver:
         energy = self.scene.output.energy
         tangential = bool(K.has_tangential(law, p.ft, p.n, energy))
         status = K.run_steps(
-            boundary, state.x, state.w, state.r, self.m, state.body, state.kinematic, state.v,
-            state.om, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, p.acc, p.du, law,
-            state.wall_pos, state.wall_vel, Minv, stress_mode, target, self.wparams, water,
-            self.dt, self.local, self.visc, ramp_de, state.centre, ramp_left, steps,
-            check_every, tols[0], tols[1], tols[2], refs[0], refs[1], 0.5 * skin, self.F,
-            self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc, self.dX, self.dwall,
-            self.sigma, self.err, self.info, state.period, energy, tangential)
+            grains_of(state), contacts_of(p, law),
+            Boundary(boundary, state.wall_pos, Minv, stress_mode, target, self.wparams, water,
+                     state.period),
+            K.Motion(self.m, state.v, state.om, state.wall_vel, self.dt, self.local,
+                     self.visc),
+            K.Ramp(ramp_de, state.centre, ramp_left),
+            K.Stop(steps, check_every, tols[0], tols[1], tols[2], refs[0], refs[1],
+                   0.5 * skin),
+            K.Work(self.F, self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc,
+                   self.dX, self.dwall, self.sigma, self.err, self.info),
+            energy, tangential)
         if status == K.NEEDS_REBUILD:
             state.pairs = rebuild(p, state.x, state.r, state.wall_pos,
                                   N_WALLS if state.has_walls else 0, skin, law, state.period)

@@ -147,24 +147,40 @@ def test_a_steady_free_fall_is_not_a_cycle():
 # default run's other worker) adds its own cache entries between the two looks
 @pytest.mark.slow
 def test_numba_cache_is_reused_across_processes():
-    """A second process loads the compiled iteration from numba's cache instead of adding a
-    new entry (kernels that take jitted functions as arguments recompile in every process)."""
+    """A second process loads the compiled kernels from numba's cache instead of adding new
+    entries (kernels that take jitted functions as arguments recompile in every process):
+    GEM's Jacobi and FIRE iterations and the DEM's time steps, which take their arrays as
+    namedtuples (granular.arrays)."""
     import subprocess
     import sys
     from pathlib import Path
 
+    import dem_reference.kernels
     import gem.kernels
 
-    cache = Path(gem.kernels.__file__).parent / "__pycache__"
-    code = ("from conftest import make, run_steps, strain_stage\n"
+    code = ("from conftest import make, run_steps, strain_stage, shipped\n"
             "s, st = make(strain_stage(dex=1e-4), [[0.5, 1.0], [1.5, 1.0]], [0.5, 0.5], "
-            "box=(0.0, 2.0, -5.0, 5.0))\nrun_steps(s, st)\n")
+            "box=(0.0, 2.0, -5.0, 5.0))\nrun_steps(s, st)\n"
+            "import tempfile, pathlib\n"
+            "from gemlab import api\n"
+            "from granular.scene import parse_scene\n"
+            "d = pathlib.Path(tempfile.mkdtemp())\n"
+            "ch = {'specimen.n_discs': 12, 'stages.0.pressures': [1.875e4], "
+            "'dem.mass_scale': 100.0}\n"
+            "for solver, extra in (('dem', {}), (None, {'solver.method': 'fire'})):\n"
+            "    api.run(parse_scene(shipped('isotropic_paper', {**ch, **extra})), d / 'r.h5', "
+            "progress=False, solver=solver, overwrite=True)\n")
     tests = Path(__file__).resolve().parents[1]
+    kernels = {"iterate": gem.kernels, "fire_iterate": gem.kernels,
+               "run_steps": dem_reference.kernels}
 
     def entries():
-        return sorted(p.name for p in cache.glob("kernels.iterate-*.nbc"))
+        return {name: sorted(p.name for p in
+                             (Path(mod.__file__).parent / "__pycache__").glob(
+                                 f"kernels.{name}-*.nbc"))
+                for name, mod in kernels.items()}
 
     subprocess.run([sys.executable, "-c", code], cwd=tests, check=True)
     first = entries()
     subprocess.run([sys.executable, "-c", code], cwd=tests, check=True)
-    assert entries() == first and first
+    assert entries() == first and all(first.values()), first
