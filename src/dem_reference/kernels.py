@@ -23,10 +23,16 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from granular.boundary.kernels import boundary_update
+from granular.boundary.kernels import WALL_STEP_MAX, boundary_update
 from granular.contact.kernels import (DISSIP, SLIP, UT, WALL_NX, WALL_NY, contact_class,
                                       contact_update, disc_geometry, outdated,
                                       tangential_increment, wall_geometry)
+
+#: slots of the time steps' `info`: steps done, the unbalanced ratio, the kinetic energy
+#: [erg], the stress error [dyn/cm], the residual max |F| [dyn], the worst grain, the
+#: damping energy [erg], the elastic energy [erg], servo-capped steps, ramp steps left
+(STEPS, RATIO, KINETIC, SERR, RESIDUAL, WORST, DAMPING, ELASTIC, CAPPED,
+ RAMP_LEFT) = range(10)
 
 CONVERGED = 0
 NEEDS_REBUILD = 1
@@ -383,8 +389,8 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
     F, Fd, wall_fd, wall_force, wall_k = wk.F, wk.Fd, wk.wall_fd, wk.wall_force, wk.wall_k
     nc, dX, dwall, sigma, err, info = wk.nc, wk.dX, wk.dwall, wk.sigma, wk.err, wk.info
     N = x.shape[0]
-    e_damp = info[6]
-    capped = info[8]
+    e_damp = info[DAMPING]
+    capped = info[CAPPED]
     dcn = np.zeros(n_pairs)
     dct = np.zeros(n_pairs)
     if visc > 0.0:
@@ -396,7 +402,7 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
         big = 0.0
         for k in range(dwall.shape[0]):
             big = max(big, abs(dwall[k]))
-        if big >= wparams[1] * (1.0 - 1e-12) and big > 0.0:
+        if big >= wparams[WALL_STEP_MAX] * (1.0 - 1e-12) and big > 0.0:
             capped += 1
         ramping = ramp_left > 0  # this time step makes a move of the ramp
         if ramp_left > 0:  # the ramp: log strain ramp_de a step, from the current box
@@ -423,30 +429,30 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
         e_damp += damp
         for k in range(dwall.shape[0]):
             wall_vel[k] = dwall[k] / dt
-        info[0] = s + 1
-        info[2] = kin
-        info[3] = serr
-        info[6] = e_damp
-        info[7] = elastic
-        info[8] = capped
-        info[9] = ramp_left
+        info[STEPS] = s + 1
+        info[KINETIC] = kin
+        info[SERR] = serr
+        info[DAMPING] = e_damp
+        info[ELASTIC] = elastic
+        info[CAPPED] = capped
+        info[RAMP_LEFT] = ramp_left
         if not (np.isfinite(kin) and np.isfinite(serr) and np.isfinite(elastic)):
-            info[5] = fa if fa >= 0 else first_not_finite(F, v, x)
+            info[WORST] = fa if fa >= 0 else first_not_finite(F, v, x)
             return NOT_FINITE
         if fastest > 0.1:
-            info[5] = fa
+            info[WORST] = fa
             return TOO_FAST
         if (s + 1) % check_every == 0:  # on the resultants of the positions not yet moved
             ratio, res, worst = unbalance(F, kinematic, nc, pi, pj, fn, delta, n_pairs)
-            info[1] = ratio
-            info[4] = res
-            info[5] = worst
+            info[RATIO] = ratio
+            info[RESIDUAL] = res
+            info[WORST] = worst
             # NOTE: never at a time step that makes a move of the ramp: its move is not
             # made when the step converges, and the ramp's is part of the increment (it was
             # lost when the check fell on the ramp's last time step)
             if not ramping and ramp_left == 0 and ratio <= unbalanced_tol and \
                     serr <= stress_tol and kin <= kinetic_tol * max(elastic, 1e-300):
-                info[0] = s  # this step's move is not made: the state is the one checked
+                info[STEPS] = s  # this step's move is not made: the state is the one checked
                 return CONVERGED
         # the walls move; then one pass over the grains (their move) and one over the
         # pairs: the contact update, then the next step's resultants

@@ -181,7 +181,7 @@ class DEMSolver:
         """Exactly `n_steps` time steps with the boundary held (no servo, no ramp, no
         convergence test): free dynamics from the current velocities, for tests and
         studies. Returns a copy of the kernel's info array (see kernels.run_steps); its
-        damping energy info[6] is that of these steps [erg]."""
+        damping energy info[K.DAMPING] is that of these steps [erg]."""
         law, skin = self._prepare(state, friction)
         self.info[:] = 0.0
         refs = (state.x.copy(), state.wall_pos.copy())
@@ -190,10 +190,10 @@ class DEMSolver:
             status = self._steps(state, law, skin, refs, HOLD, DRY, np.eye(2),
                                  np.zeros(2, np.bool_), np.zeros(2), np.zeros(2), 0,
                                  n_steps - done, n_steps + 1, (-1.0, -1.0, 0.0))
-            done += int(self.info[0])
+            done += int(self.info[K.STEPS])
             if status in (K.NOT_FINITE, K.TOO_FAST):
                 raise SolverError(f"the DEM blew up at time step {done} (grain "
-                                  f"{int(self.info[5])})")
+                                  f"{int(self.info[K.WORST])})")
         return self.info.copy()
 
     def solve_step_inplace(self, state: State, step: LoadStep, progress=None) -> DEMStepStats:
@@ -224,29 +224,29 @@ class DEMSolver:
         refs = (state.x.copy(), state.wall_pos.copy())
         info = self.info
         info[:] = 0.0
-        info[9] = ramp
+        info[K.RAMP_LEFT] = ramp
         total = 0
         A0 = state.area()
         while True:
             block = min(BLOCK, d.max_steps - total)
             status = self._steps(state, law, skin, refs, boundary, water, Minv,
-                                 step.stress_mode, step.target, ramp_de, int(info[9]), block,
+                                 step.stress_mode, step.target, ramp_de, int(info[K.RAMP_LEFT]), block,
                                  d.check_every, (d.unbalanced_tol, d.kinetic_tol,
                                                  scene.solver.stress_tol))
-            total += int(info[0])
+            total += int(info[K.STEPS])
             if progress is not None:
-                progress(total, float(info[4]), float(info[3]))
+                progress(total, float(info[K.RESIDUAL]), float(info[K.SERR]))
             if status == K.CONVERGED:
                 break
             if status in (K.NOT_FINITE, K.TOO_FAST):
                 what = ("a value stopped being finite" if status == K.NOT_FINITE else
                         "a grain moved more than a tenth of its radius in one time step")
-                grain = (f"grain {int(info[5])}" if info[5] >= 0 else
+                grain = (f"grain {int(info[K.WORST])}" if info[K.WORST] >= 0 else
                          "every grain finite: the boundary's stress or the contacts' energy")
                 raise SolverError(
                     f"loading step {state.step + 1}: the DEM blew up at time step {total}: "
                     f"{what} ({grain}, dt = {self.dt:.3g} s, kinetic energy "
-                    f"{info[2]:.3g} erg); lower dem.safety or dem.servo_gain")
+                    f"{info[K.KINETIC]:.3g} erg); lower dem.safety or dem.servo_gain")
             if status == K.NEEDS_REBUILD:
                 rebuilds += 1
                 continue
@@ -254,14 +254,14 @@ class DEMSolver:
                 raise ConvergenceError(
                     f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", "
                     f"step {step.index + 1}): not quasi-static after {total} time steps: "
-                    f"unbalanced ratio {info[1]:.3g} (tol {d.unbalanced_tol:g}), kinetic / "
-                    f"elastic energy {info[2] / max(info[7], 1e-300):.3g} (tol "
-                    f"{d.kinetic_tol:g}), stress error {info[3]:.4g} dyn/cm, max |F| "
-                    f"{info[4]:.4g} dyn at grain {int(info[5])}")
+                    f"unbalanced ratio {info[K.RATIO]:.3g} (tol {d.unbalanced_tol:g}), kinetic / "
+                    f"elastic energy {info[K.KINETIC] / max(info[K.ELASTIC], 1e-300):.3g} (tol "
+                    f"{d.kinetic_tol:g}), stress error {info[K.SERR]:.4g} dyn/cm, max |F| "
+                    f"{info[K.RESIDUAL]:.4g} dyn at grain {int(info[K.WORST])}")
         add_step_strain_inplace(state, size0, de)
-        kin = float(info[2])
-        return DEMStepStats(total, float(info[4]), int(info[5]), float(info[3]), rebuilds,
+        kin = float(info[K.KINETIC])
+        return DEMStepStats(total, float(info[K.RESIDUAL]), int(info[K.WORST]), float(info[K.SERR]), rebuilds,
                             time.perf_counter() - t0, self.dt, total * self.dt,
-                            d.mass_scale, float(info[1]), kin,
-                            kin / max(float(info[7]), 1e-300), float(info[6]) / A0,
-                            int(info[8]))
+                            d.mass_scale, float(info[K.RATIO]), kin,
+                            kin / max(float(info[K.ELASTIC]), 1e-300), float(info[K.DAMPING]) / A0,
+                            int(info[K.CAPPED]))

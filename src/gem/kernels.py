@@ -15,8 +15,13 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update  # noqa: F401
+from granular.boundary.kernels import (HOLD, WALLS, WALLS_UNDRAINED, WALL_STEP_MAX,  # noqa: F401
+                                      boundary_update)
 from granular.contact.kernels import DISSIP, contact_class, list_outdated, move_and_update
+
+#: slots of the iteration's `info`: iterations done, max F^t F over the free grains
+#: [dyn^2], the worst grain, the stress error [dyn/cm]
+ITERATIONS, FMAX, WORST, SERR = range(4)
 
 CONVERGED = 0
 NEEDS_REBUILD = 1
@@ -335,10 +340,10 @@ def iterate(g, c, b, params, stop, wk, dX_prev, energy, landing):
         serr = boundary_update(b.kind, wk.wall_force, wk.wall_k, b.pos, b.Minv,
                                b.stress_mode, b.target, b.wparams, b.water, wk.sigma, wk.err,
                                wk.dwall)
-        info[0] = it
-        info[1] = fmax
-        info[2] = worst
-        info[3] = serr
+        info[ITERATIONS] = it
+        info[FMAX] = fmax
+        info[WORST] = worst
+        info[SERR] = serr
         if not finite or not np.isfinite(serr):
             return NOT_FINITE
         if fmax <= stop.a2 and serr <= stop.stress_tol:
@@ -349,7 +354,7 @@ def iterate(g, c, b, params, stop, wk, dX_prev, energy, landing):
                                                landing)
         run = run + 1 if back < CYCLE_RATIO else 0
         if run >= CYCLE_RUN:
-            info[0] = it + 1
+            info[ITERATIONS] = it + 1
             return CYCLE
         # exact limit cycles: compare with the values p iterations back (ring buffer)
         if it >= 1 and not (_same(moved, hist_m[(it - 1) % (PERIOD_MAX + 1)]) and
@@ -359,7 +364,7 @@ def iterate(g, c, b, params, stop, wk, dX_prev, energy, landing):
                         _same(fmax, hist_f[(it - p) % (PERIOD_MAX + 1)]):
                     runs[p] += 1
                     if runs[p] >= CYCLE_RUN:
-                        info[0] = it + 1
+                        info[ITERATIONS] = it + 1
                         return CYCLE
                 else:
                     runs[p] = 0
@@ -369,7 +374,7 @@ def iterate(g, c, b, params, stop, wk, dX_prev, energy, landing):
         hist_m[it % (PERIOD_MAX + 1)] = moved
         hist_f[it % (PERIOD_MAX + 1)] = fmax
         it += 1
-        info[0] = it
+        info[ITERATIONS] = it
         if status != BLOCK_DONE:
             return status
 
@@ -598,10 +603,10 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
         serr = boundary_update(b.kind, wk.wall_force, wk.wall_k, b.pos, b.Minv,
                                b.stress_mode, b.target, b.wparams, b.water, wk.sigma, wk.err,
                                wk.dwall)
-        wk.info[0] = it
-        wk.info[1] = fmax
-        wk.info[2] = worst
-        wk.info[3] = serr
+        wk.info[ITERATIONS] = it
+        wk.info[FMAX] = fmax
+        wk.info[WORST] = worst
+        wk.info[SERR] = serr
         if not finite or not np.isfinite(serr):
             return NOT_FINITE
         if fmax <= stop.a2 and serr <= stop.stress_tol:
@@ -691,10 +696,10 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
                     dX[a, m] *= f
                     v[a, m] *= f
         big = max(abs(wk.dwall[0]), abs(wk.dwall[2]))
-        if big > b.wparams[1]:  # wall_step_max: the walls' travel in one move
+        if big > b.wparams[WALL_STEP_MAX]:  # wall_step_max: the walls' travel in one move
             for k in range(4):
-                wk.dwall[k] *= b.wparams[1] / big
-                vw[k] *= b.wparams[1] / big
+                wk.dwall[k] *= b.wparams[WALL_STEP_MAX] / big
+                vw[k] *= b.wparams[WALL_STEP_MAX] / big
         if fp.landing:
             n_land = land_inplace(g, c, b.pos, b.period, wk.nc, wk.S, dX, wk.dwall,
                                   params[KN_REF], stop.half_skin, wk.scale, FIRE_LANDS, rolled)
@@ -710,6 +715,6 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
         ctl[DT] = dt
         ctl[DT_SUM] += dt
         it += 1
-        wk.info[0] = it
+        wk.info[ITERATIONS] = it
         if list_outdated(g.x, stop.x_ref, b.pos, stop.wall_ref, stop.half_skin):
             return NEEDS_REBUILD

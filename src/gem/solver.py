@@ -244,14 +244,14 @@ class GEMSolver:
             else:
                 status = self._fire_iterate(state, step, law, Minv, params, block, x_ref,
                                             wall_ref, 0.5 * skin, cases, fire)
-            total += int(self.info[0])
+            total += int(self.info[K.ITERATIONS])
             if two is not None and two.end_inplace(status):
                 if fire is not None:  # the state was taken back: FIRE from rest
                     self._fire_rest(fire)
                 continue
-            residual = float(np.sqrt(self.info[1]))
-            worst = int(self.info[2])
-            serr = float(self.info[3])
+            residual = float(np.sqrt(self.info[K.FMAX]))
+            worst = int(self.info[K.WORST])
+            serr = float(self.info[K.SERR])
             if progress is not None:
                 progress(total, residual, serr)
             if status == K.CONVERGED:
@@ -281,9 +281,9 @@ class GEMSolver:
             if total >= cap:
                 self._not_converged(state, step, total)
         add_step_strain_inplace(state, size0, step.d_eps)
-        residual = float(np.sqrt(self.info[1]))
+        residual = float(np.sqrt(self.info[K.FMAX]))
         ctl = fire.ctl if fire is not None else np.zeros(K.FIRE_SLOTS)
-        return StepStats(total, residual, int(self.info[2]), float(self.info[3]), rebuilds,
+        return StepStats(total, residual, int(self.info[K.WORST]), float(self.info[K.SERR]), rebuilds,
                          time.perf_counter() - t0, cases=cases, alpha=float(params[0]),
                          cycles=cycles, corrections=0 if two is None else two.corrections,
                          tried=0 if two is None else two.tried,
@@ -299,8 +299,8 @@ class GEMSolver:
         raise ConvergenceError(
             f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", step "
             f"{step.index + 1}): not converged after {total} iterations: max |F| = "
-            f"{np.sqrt(self.info[1]):.4g} dyn at grain {int(self.info[2])} "
-            f"(a = {scene.solver.accuracy:g} dyn), stress error {self.info[3]:.4g} dyn/cm "
+            f"{np.sqrt(self.info[K.FMAX]):.4g} dyn at grain {int(self.info[K.WORST])} "
+            f"(a = {scene.solver.accuracy:g} dyn), stress error {self.info[K.SERR]:.4g} dyn/cm "
             f"(stress_tol = {scene.solver.stress_tol:g})")
 
     def _check_diverged(self, state: State, step: LoadStep, total: int, alpha: float) -> None:

@@ -50,7 +50,7 @@ import scipy.sparse.linalg as spla
 
 from gem import kernels as K
 from granular.arrays import contacts_of, grains_of
-from granular.boundary.kernels import log_strain_moves, water_stiffness
+from granular.boundary.kernels import A_SOLID, KW, log_strain_moves, water_stiffness
 from granular.contact.kernels import move_and_update
 from granular.stiffness import assemble, blocks
 
@@ -251,7 +251,7 @@ class CoarseModel:
                 out[1] += sig_eff[1] * de[0]
                 if boundary == K.WALLS_UNDRAINED:
                     A = W * H
-                    out += water_stiffness(state.water[0], A, A - state.water[1]) * \
+                    out += water_stiffness(state.water[KW], A, A - state.water[A_SOLID]) * \
                         (de[0] + de[1])
             return out
 
@@ -346,7 +346,7 @@ class TwoLevel:
             return False
         snap, m0 = self.pending
         self.pending = None
-        self.cost += int(self.solver.info[0])
+        self.cost += int(self.solver.info[K.ITERATIONS])
         self.work += self.cost
         if status == K.CONVERGED:
             self.corrections += 1

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from granular.analysis import boundary_forces
+from granular.boundary.kernels import A_SOLID, U
 from granular.contact.kernels import DISSIP, SLIP, UT
 from granular.state import State
 
@@ -78,7 +79,7 @@ def water_state(state: State):
     if state.water is None:
         return None, None
     W, H = state.box_size()
-    return float(state.water[3]), W * H - float(state.water[1])
+    return float(state.water[U]), W * H - float(state.water[A_SOLID])
 
 
 def water_energy(state: State) -> float:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from granular.boundary.kernels import U
 from granular.errors import SolverError
 
 #: Largest overlap of a contact, as a share of its smaller radius [-] (the walls count as
@@ -54,7 +55,7 @@ def check_state(state, step: int, energy_scalars: dict | None = None) -> None:
         k = _first_bad(np.asarray(arr))
         if k is not None:
             raise GuardError(f"{where}: {what} {k}'s {name} is not finite")
-    if state.water is not None and not np.isfinite(state.water[3]):
+    if state.water is not None and not np.isfinite(state.water[U]):
         raise GuardError(f"{where}: the pore pressure u is not finite")
     p = state.pairs
     n = p.n

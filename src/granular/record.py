@@ -15,6 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from granular import analysis, solvers
+from granular.boundary.kernels import U, V_REF
 from granular.errors import SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
@@ -228,10 +229,10 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
     else:
         rows = contact_rows(state)
     if state.water is not None:
-        u = float(state.water[3])
+        u = float(state.water[U])
         s["u"] = u
         s["p_total"] = s["p"] + u
-        s["v_ref"] = float(state.water[2])
+        s["v_ref"] = float(state.water[V_REF])
     grains = {"x": state.x.copy(), "rattler": rat}
     if scene.needs_rotation:
         grains["w"] = state.w.copy()

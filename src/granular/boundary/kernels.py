@@ -13,6 +13,14 @@ the pore water's Kw / n in undrained steps, so neither overshoots at Kw = 1e10.
 import numpy as np
 from numba import njit
 
+#: slots of `wparams`: the relaxation of a wall correction, the walls' largest travel in one
+#: correction [cm], kn of a wall contact [dyn/cm]
+WALL_ALPHA, WALL_STEP_MAX, WALL_KN = range(3)
+#: slots of `water` (a state's pore water, zeros when drained): Kw [dyn/cm^2], the solids'
+#: area A_solid [cm^2], the reference pore volume V_ref [cm^2], the pore pressure u
+#: [dyn/cm^2]
+KW, A_SOLID, V_REF, U = range(4)
+
 
 @njit(cache=True, error_model="numpy")
 def boundary_stresses(wall_force, wall_pos, sigma):
@@ -78,7 +86,7 @@ def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wpara
     d00 = Minv[0, 0] * a00 + Minv[1, 0] * a10
     d01 = Minv[0, 0] * a01 + Minv[1, 0] * a11
     d11 = Minv[0, 1] * a01 + Minv[1, 1] * a11
-    wa = wparams[0]
+    wa = wparams[WALL_ALPHA]
     z0 = 0.0
     z1 = 0.0
     if stress_mode[0] and stress_mode[1]:
@@ -92,9 +100,9 @@ def mode_update(sigma, Dxx, Dxy, Dyy, wall_pos, Minv, stress_mode, target, wpara
     dex = Minv[0, 0] * z0 + Minv[0, 1] * z1
     dey = Minv[1, 0] * z0 + Minv[1, 1] * z1
     big = max(abs(0.5 * dex * W), abs(0.5 * dey * H))
-    if big > wparams[1]:
-        dex *= wparams[1] / big
-        dey *= wparams[1] / big
+    if big > wparams[WALL_STEP_MAX]:
+        dex *= wparams[WALL_STEP_MAX] / big
+        dey *= wparams[WALL_STEP_MAX] / big
     log_strain_moves(wall_pos, dex, dey, dwall)
     return worst
 
@@ -136,7 +144,7 @@ def boundary_step(wall_force, wall_k, wall_pos, Minv, stress_mode, target, wpara
     stiffness. wparams = (wall_alpha, wall_step_max [cm], kn_wall [dyn/cm]); `water` is
     not used."""
     boundary_stresses(wall_force, wall_pos, sigma)
-    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
+    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[WALL_KN])
     return mode_update(sigma, Dx, 0.0, Dy, wall_pos, Minv, stress_mode, target, wparams, err,
                        dwall)
 
@@ -148,8 +156,8 @@ def pore_pressure(wall_pos, water):
 
     water = (Kw [dyn/cm^2], A_solid [cm^2], V_ref [cm^2] the void area where u = 0).
     """
-    V = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2]) - water[1]
-    return water[0] * np.log(water[2] / V), V
+    V = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2]) - water[A_SOLID]
+    return water[KW] * np.log(water[V_REF] / V), V
 
 
 @njit(cache=True, error_model="numpy")
@@ -167,13 +175,13 @@ def boundary_step_undrained(wall_force, wall_k, wall_pos, Minv, stress_mode, tar
     from the walls plus the pore pressure u (both axes); the water's stiffness Kw / n
     (n the porosity) couples both axes, dsigma_x = dsigma_y = du = (Kw / n) deps_v, and enters
     the 2x2 update in both rows (NOTES.md: ignoring it overshoots by far). Writes u into
-    water[3]."""
+    water[U]."""
     boundary_stresses(wall_force, wall_pos, sigma)
     u, V = pore_pressure(wall_pos, water)
-    water[3] = u
-    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[2])
+    water[U] = u
+    Dx, Dy = wall_axis_stiffness(wall_k, wall_pos, wparams[WALL_KN])
     A = (wall_pos[1] - wall_pos[0]) * (wall_pos[3] - wall_pos[2])
-    Kn = water_stiffness(water[0], A, V)
+    Kn = water_stiffness(water[KW], A, V)
     sigma[0] += u
     sigma[1] += u
     return mode_update(sigma, Dx + Kn, Kn, Dy + Kn, wall_pos, Minv, stress_mode, target,
