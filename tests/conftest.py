@@ -69,7 +69,10 @@ def gemlab_here(*args):
     from gemlab.cli import main
     err, out = io.StringIO(), io.StringIO()
     with redirect_stderr(err), redirect_stdout(out):
-        code = main([str(a) for a in args])
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as e:  # argparse: --help, or a usage error
+            code = e.code if isinstance(e.code, int) else int(e.code is not None)
     return Ran(code, out.getvalue(), err.getvalue())
 
 

@@ -23,7 +23,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from granular.boundary.kernels import WALL_STEP_MAX, boundary_update
+from granular.boundary.kernels import WALL_STEP_MAX, boundary_update, strain_move
 from granular.contact.kernels import (DISSIP, SLIP, UT, WALL_NX, WALL_NY, contact_class,
                                       contact_update, disc_geometry, outdated,
                                       tangential_increment, wall_geometry)
@@ -388,7 +388,7 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
     wall_ref, half_skin = stop.wall_ref, stop.half_skin
     F, Fd, wall_fd, wall_force, wall_k = wk.F, wk.Fd, wk.wall_fd, wk.wall_force, wk.wall_k
     nc, dX, dwall, sigma, err, info = wk.nc, wk.dX, wk.dwall, wk.sigma, wk.err, wk.info
-    N = x.shape[0]
+    ramp_dwall = np.zeros(dwall.shape[0])  # the ramp's share of a time step's wall move
     e_damp = info[DAMPING]
     capped = info[CAPPED]
     dcn = np.zeros(n_pairs)
@@ -405,27 +405,19 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
         if big >= wparams[WALL_STEP_MAX] * (1.0 - 1e-12) and big > 0.0:
             capped += 1
         ramping = ramp_left > 0  # this time step makes a move of the ramp
-        if ramp_left > 0:  # the ramp: log strain ramp_de a step, from the current box
-            hx = 0.5 * (wall_pos[1] - wall_pos[0]) * (1.0 - np.exp(-ramp_de[0]))
-            hy = 0.5 * (wall_pos[3] - wall_pos[2]) * (1.0 - np.exp(-ramp_de[1]))
-            dwall[0] += hx
-            dwall[1] -= hx
-            dwall[2] += hy
-            dwall[3] -= hy
         damp, kin, fastest, fa = integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX,
                                            energy)
+        if ramping:  # the ramp: log strain ramp_de a step, from the current box (the
+            # boundary discs' moves after integrate, which holds them)
+            for k in range(ramp_dwall.shape[0]):
+                ramp_dwall[k] = 0.0
+            strain_move(wall_pos, x, centre, kinematic, ramp_de, dX, ramp_dwall)
+            for k in range(dwall.shape[0]):
+                dwall[k] += ramp_dwall[k]
+            ramp_left -= 1
         if energy:
             for k in range(dwall.shape[0]):  # the dashpots' reaction on moving walls
                 damp -= wall_fd[k] * dwall[k]
-        if ramp_left > 0:  # boundary discs: Eq. 16 about the boundary's centre
-            fx = 1.0 - np.exp(-ramp_de[0])
-            fy = 1.0 - np.exp(-ramp_de[1])
-            for a in range(N):
-                if kinematic[a]:
-                    dX[a, 0] = -fx * (x[a, 0] - centre[0])
-                    dX[a, 1] = -fy * (x[a, 1] - centre[1])
-                    dX[a, 2] = 0.0
-            ramp_left -= 1
         e_damp += damp
         for k in range(dwall.shape[0]):
             wall_vel[k] = dwall[k] / dt

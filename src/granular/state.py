@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from granular import packing as packing_mod
+from granular.boundary.kernels import strain_move
 from granular.contact.kernels import reset_forces
 from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
@@ -250,17 +251,10 @@ def boundary_increment(state: State, d_eps: np.ndarray, affine: bool = False
     N = state.n
     dX = np.zeros((N, 3))
     dwall = np.zeros(N_WALLS)
-    if state.has_walls:
-        W, H = state.box_size()
-        # the width shrinks by de_x W (log strain: W' = W exp(-de_x))
-        hx = 0.5 * W * (1.0 - np.exp(-de[0]))
-        hy = 0.5 * H * (1.0 - np.exp(-de[1]))
-        dwall[:] = (hx, -hx, hy, -hy)
     kin = np.ones(N, bool) if affine else state.kinematic
-    if kin.any():
-        d = state.x[kin] - state.centre
-        dX[kin, 0] = -(1.0 - np.exp(-de[0])) * d[:, 0]
-        dX[kin, 1] = -(1.0 - np.exp(-de[1])) * d[:, 1]
+    strain_move(state.wall_pos, state.x, state.centre, kin, de, dX, dwall)
+    if not state.has_walls:
+        dwall[:] = 0.0
     return dX, dwall
 
 

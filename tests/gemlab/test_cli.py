@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from granular.runfile import open_run
-from conftest import gemlab, shipped
+from conftest import gemlab, gemlab_here, shipped
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = (ROOT / "scenes" / "isotropic_paper.toml").read_text()
@@ -122,11 +122,12 @@ def test_bad_scene_exit_2_one_line_no_file(tmp_path):
 
 
 def test_missing_arguments_and_help():
-    res = gemlab("run")
+    res = gemlab("run")  # the command itself, in its own process
     assert res.returncode == 2 and "Traceback" not in res.stderr
     for cmd in ("run", "check", "info", "pack", "report", "paper"):
-        res = gemlab(cmd, "--help")
+        res = gemlab_here(cmd, "--help")  # its parser, in this one
         assert res.returncode == 0 and ("example:" in res.stdout or "examples:" in res.stdout)
+        assert gemlab_here(cmd, "--no-such-option").returncode == 2
 
 
 def test_unconverged_step_fails_clearly_and_keeps_completed_steps(small, tmp_path):

@@ -8,7 +8,7 @@ import pytest
 
 from granular.boundary.kernels import (HOLD, WALLS, WALLS_UNDRAINED, boundary_stresses,
                                        boundary_update, log_strain_moves, pore_pressure,
-                                       wall_axis_stiffness)
+                                       strain_move, wall_axis_stiffness)
 
 POS = np.array([-2.0, 3.0, -1.0, 3.0])      # W = 5, H = 4 [cm]
 W, H = 5.0, 4.0
@@ -49,6 +49,29 @@ def test_log_strain_moves(de):
     assert dwall[0] == -dwall[1] and dwall[2] == -dwall[3]   # symmetric pairs
     if de[0] == -de[1]:
         assert W1 * H1 == pytest.approx(W * H, rel=1e-14)
+
+
+def test_the_strain_move_maps_every_moving_disc_with_the_box():
+    """One boundary strain move (GEM, the DEM's ramp and pymunk): the walls as
+    log_strain_moves, the flagged discs by the same log strain about the centre, so that
+    a disc on a wall's face stays on it; the other rows untouched."""
+    de = np.array([2e-3, -1e-3])
+    centre = np.array([0.5 * (POS[0] + POS[1]), 0.5 * (POS[2] + POS[3])])
+    x = np.array([[POS[1], 1.0], [-1.0, POS[2]], [0.7, 0.2]])   # on the right, bottom; inside
+    moving = np.array([True, True, False])
+    dX = np.full((3, 3), 7.0)
+    dwall = np.zeros(4)
+    strain_move(POS, x, centre, moving, de, dX, dwall)
+    ref = np.zeros(4)
+    log_strain_moves(POS, de[0], de[1], ref)
+    assert np.array_equal(dwall, ref)
+    assert x[0, 0] + dX[0, 0] == pytest.approx(POS[1] + dwall[1], abs=1e-15)  # on the face
+    assert x[1, 1] + dX[1, 1] == pytest.approx(POS[2] + dwall[2], abs=1e-15)
+    for a in (0, 1):
+        assert np.allclose(x[a] + dX[a, :2] - centre, (x[a] - centre) * np.exp(-de),
+                           rtol=0, atol=1e-15)
+        assert dX[a, 2] == 0.0                          # rotations kept
+    assert np.all(dX[2] == 7.0)                         # a free grain: left as it was
 
 
 def test_hold_moves_nothing():

@@ -123,6 +123,24 @@ def log_strain_moves(wall_pos, dex, dey, dwall):
     dwall[3] = -hy
 
 
+@njit(cache=True, error_model="numpy")
+def strain_move(wall_pos, x, centre, moving, de, dX, dwall):
+    """The boundary motion of the axis strain increments de = (de_x, de_y) (logarithmic,
+    compression positive), the one that GEM (at a step's start), the DEM (over its ramp,
+    a share each time step) and pymunk make: the walls' displacements `dwall` as
+    `log_strain_moves`, and the moves dX (N, 3) of the grains flagged `moving` by Eq. 16
+    about the boundary's centre, dx = -(1 - exp(-de_x)) (x - x_c) (rotations kept); the
+    other rows of dX are left as they are."""
+    log_strain_moves(wall_pos, de[0], de[1], dwall)
+    fx = 1.0 - np.exp(-de[0])
+    fy = 1.0 - np.exp(-de[1])
+    for a in range(x.shape[0]):
+        if moving[a]:
+            dX[a, 0] = -fx * (x[a, 0] - centre[0])
+            dX[a, 1] = -fy * (x[a, 1] - centre[1])
+            dX[a, 2] = 0.0
+
+
 # The boundary updates share one signature, (wall_force, wall_k, wall_pos, Minv,
 # stress_mode, target, wparams, water, sigma, err, dwall) -> largest stress error [dyn/cm];
 # the orchestrator picks one by its code (HOLD, WALLS, WALLS_UNDRAINED) for `iterate`.

@@ -116,8 +116,18 @@ def test_the_good_file_passes_every_reader(made, tmp_path):
     assert res.returncode == 0, res.stderr
 
 
-@pytest.mark.parametrize("kind", list(DAMAGE))
-def test_damage_is_refused_by_every_reader_naming_it(made, tmp_path, kind):
+#: the kinds every reader is given in the default run (one of each family: a flipped bit,
+#: a value behind a forged checksum, a part removed, a contradicting index); the others
+#: go to `info --verify` there and to every reader in the slow run
+EVERY_READER = ("bit in grains/x", "NaN, checksum forged", "radii removed",
+                "counter beyond the data")
+
+
+@pytest.mark.parametrize("kind,every", [
+    *[(k, True) for k in EVERY_READER],
+    *[(k, False) for k in DAMAGE if k not in EVERY_READER],
+    *[pytest.param(k, True, marks=pytest.mark.slow) for k in DAMAGE if k not in EVERY_READER]])
+def test_damage_is_refused_by_every_reader_naming_it(made, tmp_path, kind, every):
     scene, good = made
     bad = tmp_path / "bad.h5"
     shutil.copy(good, bad)
@@ -130,6 +140,8 @@ def test_damage_is_refused_by_every_reader_naming_it(made, tmp_path, kind):
                "report": ["report", bad, "--out", tmp_path / "rep"],
                # --from reads its last step: damage there or in what every step shares
                "run --from": ["run", scene, "--from", bad, "--out", tmp_path / "from.h5"]}
+    if not every:
+        readers = {"info --verify": readers["info --verify"]}
     for name, argv in readers.items():
         res = gemlab(*argv)
         if name == "run --from" and res.returncode == 0:
