@@ -31,7 +31,8 @@ from granular.boundary import step_boundary
 from granular.contact import kernels as C
 from granular.contact.pairs import rebuild
 from granular.protocols import programme
-from granular.state import N_WALLS, default_skin, law_table, state_from_run
+from granular.contact.law import law_table
+from granular.state import N_WALLS, default_skin, state_from_run
 
 WHOLE = 200  # iterations per call of the whole kernel
 

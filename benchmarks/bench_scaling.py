@@ -39,7 +39,8 @@ from granular.errors import ConvergenceError
 from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.variant import scene_variant
-from granular.state import law_table, state_from_run
+from granular.contact.law import law_table
+from granular.state import state_from_run
 import results_io
 
 SOLVERS = ("jacobi", "twolevel", "dem")

@@ -26,7 +26,8 @@ import numpy as np
 from granular import analysis
 from granular.contact.kernels import reset_forces
 from granular.solvers import SOLVERS
-from granular.state import State, law_table
+from granular.contact.law import law_table
+from granular.state import State
 
 __all__ = ["evaluate", "evaluate_run", "stress_difference"]
 

@@ -23,6 +23,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from granular.contact.law import COHESION, KN, KT, TAN_PHI
 from granular.boundary.kernels import WALL_STEP_MAX, boundary_update, strain_move
 from granular.contact.kernels import (DISSIP, SLIP, UT, WALL_NX, WALL_NY, contact_class,
                                       contact_update, disc_geometry, outdated,
@@ -155,8 +156,8 @@ def update_and_resultants(g, c, b, mo, dX, x_ref, dcn, dct, wk, energy, tangenti
         nx[c] = gx
         ny[c] = gy
         delta[c] = d
-        pn_, pt_, sl, opening = contact_update(d, du, ft[c], law[kc, 0], law[kc, 1],
-                                               law[kc, 2], law[kc, 3])
+        pn_, pt_, sl, opening = contact_update(d, du, ft[c], law[kc, KN], law[kc, KT],
+                                               law[kc, TAN_PHI], law[kc, COHESION])
         if energy and (sl != 0.0 or opening != 0.0):  # adding zeros changes nothing
             acc[c, DISSIP] += opening
             acc[c, SLIP] += abs(sl)
@@ -167,8 +168,8 @@ def update_and_resultants(g, c, b, mo, dX, x_ref, dcn, dct, wk, energy, tangenti
             continue
         # its forces on the resultants
         cls = contact_class(j, N)
-        kn = law[cls, 0]
-        kt = law[cls, 1]
+        kn = law[cls, KN]
+        kt = law[cls, KT]
         # the values just stored, from registers: numba cannot tell the arrays apart, so
         # a load after a store is made again (8% of this pass)
         cx = gx
@@ -194,7 +195,7 @@ def update_and_resultants(g, c, b, mo, dX, x_ref, dcn, dct, wk, energy, tangenti
             if pn + dn < 0.0:
                 dn = -pn
             dtg = 0.0
-            cap = pn_ * law[cls, 2] + law[cls, 3]
+            cap = pn_ * law[cls, TAN_PHI] + law[cls, COHESION]
             if kt > 0.0 and abs(pt_) < cap:
                 if j < N:
                     vt = rvx * tx + rvy * ty + r[i] * om[i] + r[j] * om[j]
@@ -274,8 +275,8 @@ def dashpot_coefficients(pi, pj, n_pairs, m, law, visc, dcn, dct):
             meff = m[i] * m[j] / (m[i] + m[j])
         else:
             meff = m[i]
-        dcn[c] = 2.0 * visc * np.sqrt(meff * law[cls, 0])
-        dct[c] = 2.0 * visc * np.sqrt(meff * law[cls, 1])
+        dcn[c] = 2.0 * visc * np.sqrt(meff * law[cls, KN])
+        dct[c] = 2.0 * visc * np.sqrt(meff * law[cls, KT])
 
 
 @njit(cache=True, error_model="numpy")
@@ -363,8 +364,9 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
     """Up to stop.max_steps time steps of one loading step, on grains `g`, contacts `c` and
     boundary `b` (b.kind the boundary kernel's code), with the time integration `mo`
     (`Motion`), the strain ramp `ramp` (`Ramp`), the test `stop` (`Stop`) and the work
-    arrays `wk` (`Work`); returns a status and writes wk.info = (steps done, unbalanced ratio, kinetic energy, stress error, residual [dyn],
-    worst grain, damping energy [erg], elastic energy [erg], servo-capped steps,
+    arrays `wk` (`Work`); returns a status and writes wk.info = (steps done, unbalanced
+    ratio, kinetic energy, stress error, residual [dyn], worst grain, damping energy
+    [erg], elastic energy [erg], servo-capped steps,
     ramp steps left); energy = False ([output] energy off): no energy bookkeeping, the
     damping energy stays 0; tangential = `has_tangential(law, ft, n_pairs, energy)`.
 

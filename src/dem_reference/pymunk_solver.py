@@ -32,8 +32,9 @@ from granular.errors import ConvergenceError, InputError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.solvers import DYNAMIC_COLUMNS
+from granular.contact.law import law_table
 from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_increment,
-                            default_skin, drainage_inplace, law_table)
+                            default_skin, drainage_inplace)
 
 AXIS = ((1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, 1.0))  # direction each wall moves along
 

@@ -31,8 +31,8 @@ from granular.errors import ConvergenceError, InputError, SolverError
 from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.solvers import DYNAMIC_COLUMNS
-from granular.state import (N_WALLS, State, add_step_strain_inplace, default_skin,
-                            drainage_inplace, law_table)
+from granular.contact.law import law_table
+from granular.state import N_WALLS, State, add_step_strain_inplace, default_skin, drainage_inplace
 
 BLOCK = 20_000  # time steps per numba call between progress reports
 

@@ -15,6 +15,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from granular.contact.law import KN, KT
 from granular.boundary.kernels import (HOLD, WALLS, WALLS_UNDRAINED, WALL_STEP_MAX,  # noqa: F401
                                       boundary_update)
 from granular.contact.kernels import DISSIP, contact_class, list_outdated, move_and_update
@@ -67,8 +68,8 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
         i = pi[c]
         j = pj[c]
         cls = contact_class(j, N)
-        kn = law[cls, 0]
-        kt = law[cls, 1]
+        kn = law[cls, KN]
+        kt = law[cls, KT]
         cx = nx[c]
         sy = ny[c]
         pn = fn[c]

@@ -33,8 +33,9 @@ from granular.guards import OVERLAP_MAX, largest_overlap
 from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.boundary import step_boundary
+from granular.contact.law import law_table
 from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_increment,
-                            default_skin, drainage_inplace, law_table)
+                            default_skin, drainage_inplace)
 
 BLOCK = 4096  # iterations per numba call between progress reports
 CYCLE_ALPHA = 0.9  # factor on alpha when the release is caught in a two-cycle

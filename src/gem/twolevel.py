@@ -48,6 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from granular.contact.law import COHESION, KN, KT, TAN_PHI
 from gem import kernels as K
 from granular.arrays import contacts_of, grains_of
 from granular.boundary.kernels import A_SOLID, KW, log_strain_moves, water_stiffness
@@ -144,8 +145,8 @@ class CoarseModel:
         self.contacts = blocks(state, law)
         a, i, j, Bi, Bj, D, wall = self.contacts
         cls = wall.astype(int)
-        self.kn, self.kt = law[cls, 0], law[cls, 1]
-        self.tan_phi, self.coh = law[cls, 2], law[cls, 3]
+        self.kn, self.kt = law[cls, KN], law[cls, KT]
+        self.tan_phi, self.coh = law[cls, TAN_PHI], law[cls, COHESION]
         fn, ft = p.fn[a], p.ft[a]
         sliding = np.abs(ft) >= (fn * self.tan_phi + self.coh) * (1.0 - SLIDE_TOL)
         self._factorise(state, Minv, sliding)

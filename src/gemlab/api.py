@@ -27,7 +27,8 @@ from granular.protocols import programme, until_met
 from granular.files import RunLock, check_output_file
 from granular.runfile import RunWriter, open_run, require_record
 from granular.scene import Scene, load_scene
-from granular.state import initial_state, law_table, restore_state
+from granular.contact.law import law_table
+from granular.state import initial_state, restore_state
 
 __all__ = ["load_scene", "run", "open_run", "make_solver"]
 

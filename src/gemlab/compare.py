@@ -45,7 +45,8 @@ from granular.protocols import programme
 from granular.runfile import open_run
 from granular.scene import Scene, load_scene, parse_scene, release_keys
 from granular.variant import write_scene
-from granular.state import law_table, state_from_run
+from granular.contact.law import law_table
+from granular.state import state_from_run
 
 PAPER_SCENE = Path("scenes/undrained_cyclic_paper.toml")
 D_GAMMA_TRIAL = 1e-5     # shear strain of the unbalanced state of item 1(a)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from granular.contact.law import KN, KT
 from granular.analysis import boundary_forces
 from granular.boundary.kernels import A_SOLID, U
 from granular.contact.kernels import DISSIP, SLIP, UT
@@ -68,7 +69,7 @@ def contact_energy(state: State, law: np.ndarray) -> float:
     p = state.pairs
     a = p.active()
     cls = (p.j[a] >= state.n).astype(int)
-    kn, kt = law[cls, 0], law[cls, 1]
+    kn, kt = law[cls, KN], law[cls, KT]
     e = np.sum(p.fn[a] ** 2 / (2.0 * kn))
     t = kt > 0
     return float(e + np.sum(p.ft[a][t] ** 2 / (2.0 * kt[t])))

@@ -14,6 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from granular.contact.law import COHESION, TAN_PHI
 from granular import analysis, solvers
 from granular.boundary.kernels import U, V_REF
 from granular.errors import SolverError
@@ -203,7 +204,7 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
     act = p.active()
     N = state.n
     cls = (p.j[act] >= N).astype(int)
-    cap = p.fn[act] * law[cls, 2] + law[cls, 3]
+    cap = p.fn[act] * law[cls, TAN_PHI] + law[cls, COHESION]
     sliding = int(np.sum((np.abs(p.ft[act]) >= cap * (1 - 1e-12)) & (cap > 0)))
     eps = state.eps
     own = solver_scalars(scene)

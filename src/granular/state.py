@@ -13,6 +13,7 @@ import numpy as np
 
 from granular import packing as packing_mod
 from granular.boundary.kernels import strain_move
+from granular.contact.law import law_table
 from granular.contact.kernels import reset_forces
 from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
@@ -92,17 +93,6 @@ def hull_area(pts: np.ndarray) -> float:
 def default_skin(r: np.ndarray) -> float:
     """Neighbour-list skin [cm]: a fifth of the smallest radius."""
     return 0.2 * float(r.min())
-
-
-def law_table(scene: Scene, friction: str = "test") -> np.ndarray:
-    """(2, 4) law table (kn, kt, tan_phi, c) for disc-disc and disc-wall contacts."""
-    m = scene.materials
-    dd, dw = m.disc_disc, m.disc_wall
-    phi = dd.friction_deg
-    if friction == "preparation":
-        phi = m.preparation_friction_deg
-    return np.array([[dd.kn, dd.kt, math.tan(math.radians(phi)), dd.cohesion],
-                     [dw.kn, dw.kt, dw.tan_phi, dw.cohesion]])
 
 
 def frame_discs(box, diameter: float) -> np.ndarray:

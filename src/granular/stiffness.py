@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from granular.contact.law import COHESION, KN, KT, TAN_PHI
 from granular.contact.kernels import stiffness_triplets
 from granular.state import State
 
@@ -30,11 +31,11 @@ def blocks(state: State, law, a=None, slide_free=True):
     nx, ny = p.nx[a], p.ny[a]
     wall = j >= N
     cls = wall.astype(int)
-    kn, kt = law[cls, 0], law[cls, 1]
+    kn, kt = law[cls, KN], law[cls, KT]
     # a contact with no Coulomb strength (tan phi = c = 0, e.g. the paper's frictionless
     # walls) slides at any tangential load: no tangential stiffness
     if slide_free:
-        kt = np.where((law[cls, 2] == 0.0) & (law[cls, 3] == 0.0), 0.0, kt)
+        kt = np.where((law[cls, TAN_PHI] == 0.0) & (law[cls, COHESION] == 0.0), 0.0, kt)
     Bi = np.zeros((len(a), 2, 3))
     Bi[:, 0, 0], Bi[:, 0, 1] = nx, ny
     Bi[:, 1, 0], Bi[:, 1, 1], Bi[:, 1, 2] = -ny, nx, 1.0

@@ -14,7 +14,8 @@ from conftest import shipped, solve_all
 from dem_reference.solver import DEMSolver
 from gem import kernels as GK
 from granular.scene import parse_scene
-from granular.state import N_WALLS, law_table
+from granular.contact.law import law_table
+from granular.state import N_WALLS
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -23,7 +23,7 @@ from dem_reference.solver import DEMSolver
 from gem.solver import GEMSolver
 from granular import analysis
 from granular.protocols import programme
-from granular.state import law_table
+from granular.contact.law import law_table
 
 R, N_SIDE, OVERLAP = 0.5, 6, 1e-4
 INC = '[[stages]]\nkind = "strain"\nd_eps_x = 1e-6\nd_eps_y = 2e-6\nsteps = 1\n'

@@ -14,7 +14,7 @@ from granular import analysis
 from granular.contact.kernels import DISSIP, reset_forces
 from granular.protocols import LoadStep
 from granular.scene import parse_scene
-from granular.state import law_table
+from granular.contact.law import law_table
 
 ROOT = Path(__file__).resolve().parents[2]
 D_GAMMA = 2e-4

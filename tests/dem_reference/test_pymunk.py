@@ -51,7 +51,7 @@ def test_a_stack_of_two_discs_passes_the_upper_weight_down():
 
 def test_friction_of_each_contact_class_is_the_scenes():
     s, st, sol = _pm([[2.0, 2.0]], [0.5], (0.0, 4.0, 0.0, 4.0), phi=25.0, phi_w=10.0)
-    from granular.state import law_table
+    from granular.contact.law import law_table
     sol._build(st)
     sol._set_friction(law_table(s))
     disc, wall = sol.discs[0].friction, sol.wall_shapes[0].friction

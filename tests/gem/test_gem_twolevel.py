@@ -19,7 +19,7 @@ from comparisons.evaluate import evaluate
 from granular.arrays import contacts_of, grains_of
 from granular.errors import InputError
 from granular.scene import parse_scene
-from granular.state import law_table
+from granular.contact.law import law_table
 
 from conftest import UNDRAINED_BASE, continue_from, solve_all
 

@@ -10,7 +10,7 @@ from gem.solver import GEMSolver
 from granular import energy
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import law_table
+from granular.contact.law import law_table
 
 
 def _solve_with_energy(scene, st, steps, solver=None):

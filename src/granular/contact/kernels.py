@@ -7,8 +7,9 @@ Pair encoding: a pair (i, j) with 0 <= i < j < N is two discs; j >= N is disc i 
 straight wall j - N. Walls are, in this order, left, right, bottom, top; `wall_pos` holds
 their inside-face coordinates [x_left, x_right, y_bottom, y_top] [cm].
 
-Law table: `law[k] = (kn, kt, tan_phi, c)` for contact class k, class 0 disc-disc,
-class 1 disc-wall; kn, kt [dyn/cm], c [dyn].
+Law table (`granular.contact.law`): `law[k] = (kn, kt, tan_phi, c)` for contact class k,
+class 0 disc-disc, class 1 disc-wall; kn, kt [dyn/cm], c [dyn]; its columns KN, KT,
+TAN_PHI, COHESION.
 
 Sign conventions (shared/paper/NOTES.md): n points from disc i's centre to the contact
 point, t = (-n_y, n_x); the stored forces are p_n = -p.n and p_t = -p.t for the force p
@@ -16,6 +17,8 @@ on disc i, so a compressive normal force is positive.
 """
 import numpy as np
 from numba import njit
+
+from granular.contact.law import COHESION, DISC_DISC, DISC_WALL, KN, KT, TAN_PHI
 
 # columns of a pair's per-step accumulator `acc` (pairs, 3)
 SLIP = 0     # Coulomb slip |du_t| removed by the cap [cm]
@@ -265,8 +268,8 @@ def contact_update(delta, du_t, ft, kn, kt, tan_phi, coh):
 
 @njit(cache=True, error_model="numpy")
 def contact_class(j, N):
-    """Law-table row of a pair: 0 disc-disc, 1 disc-wall."""
-    return 1 if j >= N else 0
+    """Law-table row of a pair: DISC_DISC (0) or DISC_WALL (1)."""
+    return DISC_WALL if j >= N else DISC_DISC
 
 
 @njit(cache=True, error_model="numpy")
@@ -309,7 +312,8 @@ def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
     """
     for c in range(n_pairs):
         k = contact_class(pj[c], N)
-        pn, pt, s = apply_law(delta[c], 0.0, ft[c], law[k, 0], law[k, 1], law[k, 2], law[k, 3])
+        pn, pt, s = apply_law(delta[c], 0.0, ft[c], law[k, KN], law[k, KT], law[k, TAN_PHI],
+                              law[k, COHESION])
         fn[c] = pn
         ft[c] = pt
 
@@ -351,8 +355,8 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
         nx[c] = gx
         ny[c] = gy
         delta[c] = d
-        pn, pt, s, opening = contact_update(d, du, ft[c], law[k, 0], law[k, 1], law[k, 2],
-                                            law[k, 3])
+        pn, pt, s, opening = contact_update(d, du, ft[c], law[k, KN], law[k, KT], law[k, TAN_PHI],
+                                            law[k, COHESION])
         if energy and (s != 0.0 or opening != 0.0):  # adding zeros changes nothing
             acc[c, DISSIP] += opening
             acc[c, SLIP] += abs(s)
