@@ -29,7 +29,7 @@ from granular import record
 from granular.boundary.kernels import HOLD, WALLS, WALLS_UNDRAINED, boundary_update
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
-from granular.protocols import LoadStep
+from granular.protocols import STAGE_KINDS, LoadStep
 from granular.scene import Scene
 from granular.solvers import DYNAMIC_COLUMNS
 from granular.contact.law import law_table
@@ -82,7 +82,7 @@ class PymunkSolver:
             raise InputError(f"{src}: materials.density: required by pymunk (grain density "
                              "[g/cm^3]; the paper's grains: 2.53)")
         mat = scene.materials
-        undrained = [k for k, st in enumerate(scene.stages) if st.kind == "undrained_shear"]
+        undrained = [k for k, st in enumerate(scene.stages) if STAGE_KINDS[st.kind].undrained]
         if undrained:
             raise InputError(f"{src}: stages[{undrained[0]}].kind: pymunk's rigid contacts "
                              "cannot carry the undrained test's volume changes (about 1e-5 cm "

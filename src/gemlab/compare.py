@@ -41,7 +41,7 @@ from gemlab.compare_report import REFERENCE_A, REFERENCE_STRESS_TOL, write_repor
 from gemlab.report import cyclic_table, events
 from granular.contact.kernels import reset_forces
 from granular.errors import GemlabError, InputError
-from granular.protocols import programme
+from granular.protocols import STAGE_KINDS, programme
 from granular.runfile import open_run
 from granular.scene import Scene, load_scene, parse_scene, release_keys
 from granular.variant import write_scene
@@ -116,7 +116,7 @@ class Scenes:
 
     def __init__(self, paper: Scene, plan: Plan, folder: Path):
         self.paper, self.plan, self.folder = paper, plan, folder
-        cyc = [s for s in paper.stages if s.kind == "undrained_shear"][0].values
+        cyc = [s for s in paper.stages if STAGE_KINDS[s.kind].undrained][0].values
         self.sigma0 = float(cyc["p"])
         c = cyc["cyclic"]
         self.cyclic = dict(increment=c["increment"], amplitude=c["amplitude"],
@@ -153,7 +153,7 @@ class Scenes:
     def cyclic_stage(self, kind, steps=None) -> dict:
         c = self.cyclic
         st = {"kind": kind}
-        if kind == "undrained_shear":
+        if STAGE_KINDS[kind].undrained:
             st["p"] = self.sigma0
         if steps is not None:
             from granular.protocols import cyclic_targets
@@ -661,7 +661,7 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
     results. Completed sections' tables stay on disk if a later one fails."""
     out = Path(out)
     paper = load_scene(scene_path)
-    if paper.pore_water is None or not any(s.kind == "undrained_shear" for s in paper.stages):
+    if paper.pore_water is None or not any(STAGE_KINDS[s.kind].undrained for s in paper.stages):
         raise InputError(f"{scene_path}: gemlab compare needs the paper's undrained cyclic "
                          "scene (pore water and an undrained_shear stage)")
     out.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from granular.errors import InputError
-from granular.protocols import cycle_of_steps, double_amplitude
+from granular.protocols import STAGE_KINDS, cycle_of_steps, double_amplitude
 from granular.runfile import open_run
 
 
@@ -37,7 +37,8 @@ def _plt():
     return plt
 
 
-SHEAR_KINDS = ("undrained_shear", "constant_volume_shear")
+#: the stage kinds whose steps a cyclic report reads (a programme of shear targets)
+SHEAR_KINDS = tuple(name for name, kind in STAGE_KINDS.items() if kind.shear)
 
 
 def cyclic_table(rf) -> pd.DataFrame:

@@ -38,6 +38,7 @@ from pathlib import Path
 import pandas as pd
 
 from granular.errors import GemlabError, InputError
+from granular.protocols import STAGE_KINDS
 from granular.runfile import open_run
 from granular.scene import METHODS, parse_scene, release_keys
 from granular.solvers import SOLVERS
@@ -179,7 +180,8 @@ def run_id(params: dict) -> str:
 
 def _shear_stage(data, src) -> dict:
     stages = [s for s in data.get("stages", [])
-              if s.get("kind") in ("undrained_shear", "constant_volume_shear")]
+              if isinstance(s.get("kind"), str) and s["kind"] in STAGE_KINDS
+              and STAGE_KINDS[s["kind"]].shear]
     if not stages or "cyclic" not in stages[-1]:
         _fail(src, "csr and cycles need a shear stage with a cyclic = {...} programme")
     return stages[-1]

@@ -15,11 +15,12 @@ Solvers take the same steps; nothing here knows which solver runs them.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterator
+from typing import TYPE_CHECKING, Callable, Iterator
 
 import numpy as np
 
-from granular.scene import Scene, Stage
+if TYPE_CHECKING:
+    from granular.scene import Scene, Stage
 
 AXES = np.eye(2)
 PQ = np.array([[1.0, 1.0], [-1.0, 1.0]])
@@ -53,39 +54,175 @@ class LoadStep:
         return np.linalg.solve(self.M, np.where(self.stress_mode, 0.0, self.dz))
 
 
+# --------------------------------------------------------------------------- stage kinds
+# Each kind of stage is one row of STAGE_KINDS: the parser of its scene keys (from
+# granular.scene's table reader: t.get, t.positive, t.has, t.fail, t.int_in) and its
+# loading steps, and what the shared code asks of a stage instead of matching its name.
+
+
+def _stage_steps_count(t) -> int:
+    return t.int_in("steps", 1, 1_000_000)
+
+
+UNTIL = {"ru": "pore pressure ratio u / sigma_0 (undrained_shear only) [-]",
+         "double_amplitude": "double-amplitude shear strain within one cycle [-]"}
+
+
+def _until(u, kind: str) -> dict:
+    """A shear stage's stop trigger: the stage ends after the first recorded step by which
+    every listed criterion has been met (each at some step of the stage, not necessarily
+    the same one), e.g. until = { ru = 0.9, double_amplitude = 0.05 }."""
+    out = {}
+    for key in UNTIL:
+        if u.has(key):
+            v = u.positive(key)
+            if key == "ru" and not STAGE_KINDS[kind].undrained:
+                u.fail(key, "a pore pressure ratio needs an undrained_shear stage")
+            if v > 1:
+                u.fail(key, f"must be at most 1, got {v:g}")
+            out[key] = v
+    u.done()
+    if not out:
+        u.fail("ru", f"give at least one of {', '.join(UNTIL)}")
+    return out
+
+
+def _parse_isotropic(t) -> dict:
+    v = {"pressures": t.get("pressures", "floats")}
+    if any(p <= 0 for p in v["pressures"]):
+        t.fail("pressures", "every pressure must be positive [dyn/cm]")
+    return v
+
+
+def _parse_stress(t) -> dict:
+    v = {"sigma_x": t.get("sigma_x", "floats"), "sigma_y": t.get("sigma_y", "floats")}
+    if len(v["sigma_x"]) != len(v["sigma_y"]):
+        t.fail("sigma_y", "must have as many entries as sigma_x")
+    if any(s <= 0 for s in v["sigma_x"] + v["sigma_y"]):
+        t.fail("sigma_x", "stresses must be positive (compression) [dyn/cm]")
+    return v
+
+
+def _parse_strain(t) -> dict:
+    v = {"d_eps_x": t.get("d_eps_x", float, 0.0), "d_eps_y": t.get("d_eps_y", float, 0.0),
+         "steps": _stage_steps_count(t)}
+    for k in ("d_eps_x", "d_eps_y"):
+        if abs(v[k]) > 0.01:
+            t.fail(k, f"a loading step's strain increment must be at most 0.01, got {v[k]:g}")
+    return v
+
+
+def _parse_mixed_shear(t) -> dict:
+    v = {"d_gamma": t.get("d_gamma", float), "p": t.positive("p"),
+         "steps": _stage_steps_count(t)}
+    if abs(v["d_gamma"]) > 0.01:
+        t.fail("d_gamma", f"a loading step's strain increment must be at most 0.01, got {v['d_gamma']:g}")
+    return v
+
+
+def _parse_shear(kind: str) -> Callable:
+    """The parser of a stress-controlled shear stage: q targets or a cyclic programme,
+    the mean stress p when undrained, an optional until."""
+    def parse(t) -> dict:
+        v = {}
+        if STAGE_KINDS[kind].undrained:
+            v["p"] = t.positive("p")
+        if t.has("q") == t.has("cyclic"):
+            t.fail("q", "give either q = [...] (targets) or a cyclic = {...} table, not both or neither")
+        if t.has("q"):
+            v["q"] = t.get("q", "floats")
+        else:
+            c = t.get("cyclic", "table")
+            inc = c.positive("increment")
+            amp = c.positive("amplitude")
+            cyc = c.get("cycles", int)
+            m = amp / inc
+            if abs(m - round(m)) > 1e-9 * m:
+                c.fail("amplitude", f"must be a whole number of increments ({amp:g} / {inc:g} = {m:g})")
+            if not 1 <= round(m) <= 10_000:
+                c.fail("increment", f"gives {m:g} steps to the amplitude; 1 to 10,000 allowed")
+            if not 1 <= cyc <= 10_000:
+                c.fail("cycles", f"must be between 1 and 10,000, got {cyc}")
+            c.done()
+            v["cyclic"] = {"increment": inc, "amplitude": amp, "cycles": cyc}
+        if t.has("until"):
+            v["until"] = _until(t.get("until", "table"), kind)
+        return v
+    return parse
+
+
+# the steps of each kind: (M, stress-controlled modes, targets, strain increments,
+# undrained) of each loading step, from the stage's values
+def _isotropic_steps(v):
+    return [(AXES, (True, True), (p, p), (0.0, 0.0), False) for p in v["pressures"]]
+
+
+def _stress_steps(v):
+    return [(AXES, (True, True), (sx, sy), (0.0, 0.0), False)
+            for sx, sy in zip(v["sigma_x"], v["sigma_y"])]
+
+
+def _strain_steps(v):
+    return [(AXES, (False, False), (0.0, 0.0), (v["d_eps_x"], v["d_eps_y"]), False)] * \
+        v["steps"]
+
+
+def _mixed_shear_steps(v):
+    return [(PQ, (True, False), (v["p"], 0.0), (0.0, v["d_gamma"]), False)] * v["steps"]
+
+
+def _constant_volume_shear_steps(v):
+    return [(PQ, (False, True), (0.0, q), (0.0, 0.0), False) for q in shear_programme(v)]
+
+
+def _undrained_shear_steps(v):
+    return [(PQ, (True, True), (v["p"], q), (0.0, 0.0), True) for q in shear_programme(v)]
+
+
+@dataclass(frozen=True)
+class StageKind:
+    """One kind of loading stage.
+
+    name: its `kind` in a scene; meaning: one line of what it does; parse: its scene keys'
+    parser (a stage's table -> its values); steps: its loading steps (values -> (M,
+    stress_mode, target, dz, undrained) each); strain: every step strain-controlled on
+    both axes (the only kind boundary discs and a periodic box can run); shear: a
+    programme of shear-stress targets q, given or cyclic, that `until` can end early;
+    undrained: the pore water takes its share (needs the scene's [pore_water]).
+    """
+    name: str
+    meaning: str
+    parse: Callable
+    steps: Callable
+    strain: bool = False
+    shear: bool = False
+    undrained: bool = False
+
+
+STAGE_KINDS = {k.name: k for k in (
+    StageKind("isotropic", "stress-controlled isotropic consolidation through the listed "
+              "pressures", _parse_isotropic, _isotropic_steps),
+    StageKind("stress", "stress-controlled biaxial path: sigma_x[k], sigma_y[k] per step",
+              _parse_stress, _stress_steps),
+    StageKind("strain", "strain-controlled: d_eps_x, d_eps_y per step for `steps` steps",
+              _parse_strain, _strain_steps, strain=True),
+    StageKind("mixed_shear", "strain-controlled shear d_gamma per step at constant mean "
+              "stress p", _parse_mixed_shear, _mixed_shear_steps),
+    StageKind("constant_volume_shear", "stress-controlled shear q at constant volume (q list "
+              "or cyclic)", _parse_shear("constant_volume_shear"),
+              _constant_volume_shear_steps, shear=True),
+    StageKind("undrained_shear", "stress-controlled shear q at constant total mean stress p, "
+              "undrained", _parse_shear("undrained_shear"), _undrained_shear_steps,
+              shear=True, undrained=True),
+)}
+
+
 def stage_steps(stage: Stage, k: int) -> Iterator[LoadStep]:
-    """The loading steps of one stage."""
-    v = stage.values
-
-    def step(n, total, M, mode, target, dz, undrained=False):
-        return LoadStep(k, n, stage.kind, M, np.array(mode, bool), np.asarray(target, float),
-                        np.asarray(dz, float), stage.friction, n == total - 1, undrained)
-
-    if stage.kind == "isotropic":
-        ps = v["pressures"]
-        for n, p in enumerate(ps):
-            yield step(n, len(ps), AXES, (True, True), (p, p), (0.0, 0.0))
-    elif stage.kind == "stress":
-        sx, sy = v["sigma_x"], v["sigma_y"]
-        for n in range(len(sx)):
-            yield step(n, len(sx), AXES, (True, True), (sx[n], sy[n]), (0.0, 0.0))
-    elif stage.kind == "strain":
-        for n in range(v["steps"]):
-            yield step(n, v["steps"], AXES, (False, False), (0.0, 0.0),
-                       (v["d_eps_x"], v["d_eps_y"]))
-    elif stage.kind == "mixed_shear":
-        for n in range(v["steps"]):
-            yield step(n, v["steps"], PQ, (True, False), (v["p"], 0.0), (0.0, v["d_gamma"]))
-    elif stage.kind == "constant_volume_shear":
-        qs = shear_programme(v)
-        for n, q in enumerate(qs):
-            yield step(n, len(qs), PQ, (False, True), (0.0, q), (0.0, 0.0))
-    elif stage.kind == "undrained_shear":
-        qs = shear_programme(v)
-        for n, q in enumerate(qs):
-            yield step(n, len(qs), PQ, (True, True), (v["p"], q), (0.0, 0.0), undrained=True)
-    else:  # scene validation admits only the kinds above
-        raise ValueError(f"unknown stage kind {stage.kind!r}")
+    """The loading steps of one stage (its kind's row of STAGE_KINDS)."""
+    rows = STAGE_KINDS[stage.kind].steps(stage.values)
+    for n, (M, mode, target, dz, undrained) in enumerate(rows):
+        yield LoadStep(k, n, stage.kind, M, np.array(mode, bool), np.asarray(target, float),
+                       np.asarray(dz, float), stage.friction, n == len(rows) - 1, undrained)
 
 
 def cyclic_targets(increment: float, amplitude: float, cycles: int) -> list[float]:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from granular import solvers
+from granular.protocols import STAGE_KINDS
 from granular.errors import InputError
 
 _MISSING = object()
@@ -364,17 +365,6 @@ class Scene:
         return m.disc_disc.kt > 0 or m.disc_wall.kt > 0
 
 
-STAGE_KINDS = {
-    # kind: (required list fields, scalar fields with defaults)
-    "isotropic": "stress-controlled isotropic consolidation through the listed pressures",
-    "stress": "stress-controlled biaxial path: sigma_x[k], sigma_y[k] per step",
-    "strain": "strain-controlled: d_eps_x, d_eps_y per step for `steps` steps",
-    "mixed_shear": "strain-controlled shear d_gamma per step at constant mean stress p",
-    "constant_volume_shear": "stress-controlled shear q at constant volume (q list or cyclic)",
-    "undrained_shear": "stress-controlled shear q at constant total mean stress p, undrained",
-}
-
-
 def load_scene(path) -> Scene:
     """Read and validate a scene file; relative packing paths are taken from its folder."""
     p = Path(path)
@@ -447,14 +437,15 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
             raise InputError(f"{src}: specimen.boundary_disc_diameter: required when "
                              "boundary.kind is \"discs\" and the specimen is generated")
         for n, s in enumerate(stages):
-            if s.kind != "strain":
+            if not STAGE_KINDS[s.kind].strain:
                 raise InputError(f"{src}: stages[{n}].kind: boundary discs are moved by strain "
                                  f"control only (Eq. 16); \"{s.kind}\" needs walls")
     if boundary.kind == "periodic":
         # NOTE: the periodic box is fixed (a relaxation cell for benchmarks and studies)
         for n, s in enumerate(stages):
             v = s.values
-            if s.kind != "strain" or v.get("d_eps_x", 0.0) or v.get("d_eps_y", 0.0):
+            moves = v.get("d_eps_x", 0.0) or v.get("d_eps_y", 0.0)
+            if not STAGE_KINDS[s.kind].strain or moves:
                 raise InputError(f"{src}: stages[{n}]: a periodic box is fixed; only \"strain\" "
                                  "stages with d_eps_x = d_eps_y = 0 (relaxation) can run in it")
         if body is not None or water is not None:
@@ -463,7 +454,7 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
     if any(s.friction == "preparation" for s in stages) and materials.preparation_friction_deg is None:
         raise InputError(f"{src}: materials.preparation_friction_deg: required by a stage with "
                          "friction = \"preparation\"")
-    undrained = [n for n, s in enumerate(stages) if s.kind == "undrained_shear"]
+    undrained = [n for n, s in enumerate(stages) if STAGE_KINDS[s.kind].undrained]
     if undrained and water is None:
         raise InputError(f"{src}: stages[{undrained[0]}].kind: an undrained stage needs the "
                          "scene's [pore_water] (bulk_modulus)")
@@ -582,83 +573,9 @@ def _stage(t: _Table) -> Stage:
     friction = t.get("friction", str, "test")
     if friction not in ("test", "preparation"):
         t.fail("friction", f"must be \"test\" or \"preparation\", got \"{friction}\"")
-    v = {}
-    if kind == "isotropic":
-        v["pressures"] = t.get("pressures", "floats")
-        if any(p <= 0 for p in v["pressures"]):
-            t.fail("pressures", "every pressure must be positive [dyn/cm]")
-    elif kind == "stress":
-        v["sigma_x"] = t.get("sigma_x", "floats")
-        v["sigma_y"] = t.get("sigma_y", "floats")
-        if len(v["sigma_x"]) != len(v["sigma_y"]):
-            t.fail("sigma_y", "must have as many entries as sigma_x")
-        if any(s <= 0 for s in v["sigma_x"] + v["sigma_y"]):
-            t.fail("sigma_x", "stresses must be positive (compression) [dyn/cm]")
-    elif kind == "strain":
-        v["d_eps_x"] = t.get("d_eps_x", float, 0.0)
-        v["d_eps_y"] = t.get("d_eps_y", float, 0.0)
-        v["steps"] = _steps(t)
-        for k in ("d_eps_x", "d_eps_y"):
-            if abs(v[k]) > 0.01:
-                t.fail(k, f"a loading step's strain increment must be at most 0.01, got {v[k]:g}")
-    elif kind in ("constant_volume_shear", "undrained_shear"):
-        if kind == "undrained_shear":
-            v["p"] = t.positive("p")
-        if t.has("q") == t.has("cyclic"):
-            t.fail("q", "give either q = [...] (targets) or a cyclic = {...} table, not both or neither")
-        if t.has("q"):
-            v["q"] = t.get("q", "floats")
-        else:
-            c = t.get("cyclic", "table")
-            inc = c.positive("increment")
-            amp = c.positive("amplitude")
-            cyc = c.get("cycles", int)
-            m = amp / inc
-            if abs(m - round(m)) > 1e-9 * m:
-                c.fail("amplitude", f"must be a whole number of increments ({amp:g} / {inc:g} = {m:g})")
-            if not 1 <= round(m) <= 10_000:
-                c.fail("increment", f"gives {m:g} steps to the amplitude; 1 to 10,000 allowed")
-            if not 1 <= cyc <= 10_000:
-                c.fail("cycles", f"must be between 1 and 10,000, got {cyc}")
-            c.done()
-            v["cyclic"] = {"increment": inc, "amplitude": amp, "cycles": cyc}
-        if t.has("until"):
-            v["until"] = _until(t.get("until", "table"), kind)
-    elif kind == "mixed_shear":
-        v["d_gamma"] = t.get("d_gamma", float)
-        v["p"] = t.positive("p")
-        v["steps"] = _steps(t)
-        if abs(v["d_gamma"]) > 0.01:
-            t.fail("d_gamma", f"a loading step's strain increment must be at most 0.01, got {v['d_gamma']:g}")
+    v = STAGE_KINDS[kind].parse(t)
     t.done()
     return Stage(kind, v, friction)
-
-
-UNTIL = {"ru": "pore pressure ratio u / sigma_0 (undrained_shear only) [-]",
-         "double_amplitude": "double-amplitude shear strain within one cycle [-]"}
-
-
-def _until(u: _Table, kind: str) -> dict:
-    """A shear stage's stop trigger: the stage ends after the first recorded step by which
-    every listed criterion has been met (each at some step of the stage, not necessarily
-    the same one), e.g. until = { ru = 0.9, double_amplitude = 0.05 }."""
-    out = {}
-    for key in UNTIL:
-        if u.has(key):
-            v = u.positive(key)
-            if key == "ru" and kind != "undrained_shear":
-                u.fail(key, "a pore pressure ratio needs an undrained_shear stage")
-            if v > 1:
-                u.fail(key, f"must be at most 1, got {v:g}")
-            out[key] = v
-    u.done()
-    if not out:
-        u.fail("ru", f"give at least one of {', '.join(UNTIL)}")
-    return out
-
-
-def _steps(t: _Table) -> int:
-    return t.int_in("steps", 1, 1_000_000)
 
 
 def _solver(t: _Table | None) -> SolverSettings:
