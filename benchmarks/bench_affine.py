@@ -19,7 +19,7 @@ from granular.analysis import boundary_stress
 from granular.contact.kernels import SLIP
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 import results_io
 
 SCENE = """

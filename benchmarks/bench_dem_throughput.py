@@ -25,7 +25,7 @@ from dem_reference.solver import DEMSolver
 from granular.packing import Packing, polydisperse
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 SCENE = """
 [specimen]

@@ -44,7 +44,7 @@ from dem_reference.solver import DEMSolver
 from granular import analysis
 from granular.packing import Packing, polydisperse
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 import results_io
 
 R, DELTA, RHO, KN, ZETA, V_RMS = 0.3, 1e-3, 2.53, 1e8, 0.1, 5.0

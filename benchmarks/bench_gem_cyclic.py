@@ -35,7 +35,7 @@ from bench_gem_methods import from_run, method_changes
 from gem.solver import GEMSolver
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import state_from_run
+from granular.start import state_from_run
 from granular.variant import scene_variant
 import results_io
 

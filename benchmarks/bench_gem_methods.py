@@ -29,7 +29,7 @@ import numpy as np
 from gem.solver import GEMSolver
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import state_from_run
+from granular.start import state_from_run
 from granular.variant import scene_variant
 import results_io
 

@@ -26,7 +26,7 @@ from granular.errors import ConvergenceError
 from granular.packing import Packing, polydisperse
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 import results_io
 
 SCENE = """

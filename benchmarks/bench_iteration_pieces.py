@@ -32,7 +32,8 @@ from granular.contact import kernels as C
 from granular.contact.pairs import rebuild
 from granular.protocols import programme
 from granular.contact.law import law_table
-from granular.state import N_WALLS, default_skin, state_from_run
+from granular.start import state_from_run
+from granular.state import N_WALLS, default_skin
 
 WHOLE = 200  # iterations per call of the whole kernel
 

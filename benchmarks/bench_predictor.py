@@ -29,7 +29,8 @@ from gem import kernels as K
 from gem.solver import GEMSolver
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import boundary_increment, state_from_run
+from granular.start import state_from_run
+from granular.state import boundary_increment
 from granular.variant import scene_variant
 import results_io
 

@@ -40,7 +40,7 @@ from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.variant import scene_variant
 from granular.contact.law import law_table
-from granular.state import state_from_run
+from granular.start import state_from_run
 import results_io
 
 SOLVERS = ("jacobi", "twolevel", "dem")

@@ -4,7 +4,7 @@ import pytest
 
 from granular.packing import Packing
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 KN = 1e8
 KT = 7e7
@@ -202,3 +202,23 @@ def small_cyclic_run(folder, discs=40, cycles=1):
                           "--quiet"], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stderr
     return scene, out
+
+
+@pytest.fixture(scope="session")
+def shared_cyclic_run(tmp_path_factory):
+    """(scene, run file) of `small_cyclic_run` at its defaults, made once for the whole
+    test run, every xdist worker included (under a lock, in the run's common temporary
+    folder). Read only: a test that changes it works on a copy."""
+    import fcntl
+    import os
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the folder the workers' own folders share
+    folder = root / "shared_cyclic_run"
+    with open(root / "shared_cyclic_run.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (folder / "made").exists():
+            folder.mkdir(exist_ok=True)
+            small_cyclic_run(folder)
+            (folder / "made").write_text("")
+    return folder / "c.toml", folder / "c.h5"

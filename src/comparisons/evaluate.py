@@ -84,7 +84,7 @@ def evaluate_run(path, k: int = -1) -> dict:
     the law of the stage that step belongs to."""
     from granular.runfile import open_run
     from granular.scene import parse_scene
-    from granular.state import state_from_run
+    from granular.start import state_from_run
     with open_run(path) as rf:
         scene = parse_scene(rf.scene_text, src=str(path))
         row = rf.steps.iloc[k]

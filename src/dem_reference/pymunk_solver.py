@@ -109,7 +109,7 @@ class PymunkSolver:
         NOTE: built afresh for every loading step, so that a step depends on the state
         alone: pymunk's contact cache (its warm-start impulses) is not kept from one
         loading step to the next, and a run resumed from its file goes on exactly as the
-        uninterrupted run (granular.state.restore_state)."""
+        uninterrupted run (granular.start.restore_state)."""
         pymunk = self._pm
         ps, scene = self.settings, self.scene
         rho = scene.materials.density

@@ -28,7 +28,7 @@ from granular.files import RunLock, check_output_file
 from granular.runfile import RunWriter, open_run, require_record
 from granular.scene import Scene, load_scene
 from granular.contact.law import law_table
-from granular.state import initial_state, restore_state
+from granular.start import initial_state, restore_state
 
 __all__ = ["load_scene", "run", "open_run", "make_solver"]
 
@@ -89,7 +89,7 @@ def run(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, progress: b
         loading steps); for progress shown by another process
 
     Every step starts from its state as read back from the run file
-    (granular.state.restore_state), in an uninterrupted run too: that is what makes a
+    (granular.start.restore_state), in an uninterrupted run too: that is what makes a
     resumed run the same. Bad input raises InputError before any file is written. A
     solver failure raises after marking the run file "failed" with its reason; completed
     steps stay readable. A file that cannot be written (a full disk, a read-only file

@@ -266,7 +266,7 @@ def _run(args) -> int:
 def _check(args) -> int:
     from granular.protocols import count_steps
     from granular.scene import load_scene
-    from granular.state import initial_state
+    from granular.start import initial_state
     from granular import analysis
     scene = load_scene(args.scene)
     st = initial_state(scene)

@@ -46,7 +46,7 @@ from granular.runfile import open_run
 from granular.scene import Scene, load_scene, parse_scene, release_keys
 from granular.variant import write_scene
 from granular.contact.law import law_table
-from granular.state import state_from_run
+from granular.start import state_from_run
 
 PAPER_SCENE = Path("scenes/undrained_cyclic_paper.toml")
 D_GAMMA_TRIAL = 1e-5     # shear strain of the unbalanced state of item 1(a)
@@ -520,7 +520,7 @@ def run_suite(plan: Plan, folder: Path, progress) -> pd.DataFrame:
             progress=False, overwrite=True)
     for c, name in _bar(jobs, progress, "stiff and extreme cases"):
         if c.name not in scenes:
-            from granular.state import initial_state
+            from granular.start import initial_state
             scene = load_scene(S.write_case(c, folder, base_run=base_run,
                                             method=plan.method))
             scenes[c.name] = (scene, initial_state(scene))

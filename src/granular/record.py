@@ -146,7 +146,7 @@ def fields(scene: Scene, state: State) -> dict:
         contacts = {k: ((), dtype) for k, dtype in TOUCHING_FIELDS.items()}
     elif scene.needs_rotation:
         # NOTE: without [output] contacts the tangential forces are still kept: they are
-        # the contact history a run goes on from (granular.state.restore_state)
+        # the contact history a run goes on from (granular.start.restore_state)
         contacts = {"i": ((), np.int64), "j": ((), np.int64), "ft": ((), np.float64)}
     walls = {}
     if state.has_walls:

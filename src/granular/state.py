@@ -1,8 +1,10 @@
-"""The assembly state, and building the initial state from a scene.
+"""The assembly state, and the state of a packing.
 
 `State` holds everything needed to go on from a loading step: positions, rotations, the
 pair list with tangential history, the walls, the accumulated strain and counters.
-Functions that change a state in place say so with `_inplace` in their name.
+Functions that change a state in place say so with `_inplace` in their name. The states a
+run starts from (a scene's first, another run's recorded step, the exact state after a
+recorded step) are built in `granular.start`.
 """
 from __future__ import annotations
 
@@ -14,7 +16,6 @@ import numpy as np
 from granular import packing as packing_mod
 from granular.boundary.kernels import strain_move
 from granular.contact.law import law_table
-from granular.contact.kernels import reset_forces
 from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
 from granular.scene import Scene
@@ -119,11 +120,10 @@ def specimen_packing(scene: Scene) -> packing_mod.Packing:
     return packing_mod.cell_order(pk) if sp.numbering == "cells" else pk
 
 
-def initial_state(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
-    """Build the state a run starts from: packing, boundary, body forces, pair list (or
-    the recorded state of `specimen.from_run`)."""
-    if pk is None and scene.specimen.from_run is not None:
-        return state_from_run(scene, scene.specimen.from_run, scene.specimen.from_step)
+def state_from_packing(scene: Scene, pk: packing_mod.Packing | None = None) -> State:
+    """The state of a packing (the scene's own when None): boundary, body forces, pair
+    list. `granular.start.initial_state` is what a run starts from (a packing, or the
+    recorded state of `specimen.from_run`)."""
     pk = specimen_packing(scene) if pk is None else pk
     x = np.array(pk.x, dtype=float)
     r = np.array(pk.r, dtype=float)
@@ -199,20 +199,6 @@ def _water(scene: Scene, r: np.ndarray, kin: np.ndarray, v_ref: float, u: float)
     return np.array([scene.pore_water.bulk_modulus, solid, v_ref, u])
 
 
-def _match_ft_inplace(pairs: Pairs, N: int, i, j, ft) -> None:
-    """Give each pair of `pairs` the recorded tangential force of the same (i, j), if any."""
-    keys = np.asarray(i, np.int64) * (N + 4) + np.asarray(j, np.int64)
-    ft = np.asarray(ft, float)
-    if not len(keys):
-        return
-    order = np.argsort(keys, kind="stable")
-    keys, ft = keys[order], ft[order]
-    mine = pairs.keys(N)
-    pos = np.searchsorted(keys, mine)
-    hit = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == mine)
-    pairs.ft[:pairs.n][hit] = ft[pos[hit]]
-
-
 def drainage_inplace(state: State, undrained: bool) -> None:
     """Pore water between steps: a drained step lets u go to zero; the first undrained step
     after it takes the current void area as the reference where u = 0 (paper: zero pore
@@ -246,96 +232,6 @@ def boundary_increment(state: State, d_eps: np.ndarray, affine: bool = False
     if not state.has_walls:
         dwall[:] = 0.0
     return dX, dwall
-
-
-def state_from_run(scene: Scene, path, k: int = -1) -> State:
-    """The state of recorded step `k` of a run file, for a new run of `scene` by any solver.
-
-    Positions, rotations, wall positions, strains and every recorded contact's tangential
-    force (matched by (i, j)) are taken as recorded; the pore water, if the scene has it,
-    starts drained (u = 0), and the step counter at 0. Velocities are not recorded: a
-    dynamic solver starts from rest. Raises InputError when the file cannot be used.
-    """
-    from granular.runfile import open_run, require_record
-    src = scene.path or scene.name
-    try:
-        rf = open_run(path)
-    except InputError as e:
-        raise InputError(f"{src}: specimen.from_run: {e}") from None
-    with rf:
-        require_record(rf)
-        if rf.n_steps == 0:
-            raise InputError(f"{src}: specimen.from_run: {path} has no complete step")
-        data = rf.step(k)
-        r = np.asarray(rf.static["r"], float)
-        kin = np.asarray(rf.static["boundary"], bool)
-        g, walls, contacts = data["grains"], data["walls"], data["contacts"]
-        if not contacts or "ft" not in contacts:
-            raise InputError(f"{src}: specimen.from_run: {path} was written without contacts "
-                             "([output] contacts = false); its tangential forces are lost")
-        box = tuple(float(v) for v in walls["position"]) if "position" in walls else None
-        if (box is None) != (scene.boundary.kind != "walls"):
-            raise InputError(f"{src}: specimen.from_run: {path} has "
-                             f"{'no walls' if box is None else 'walls'}, the scene's boundary "
-                             f"is \"{scene.boundary.kind}\"")
-        pk = packing_mod.Packing(np.asarray(g["x"], float), r, kin, box)
-        sc = data["scalars"]
-        st = initial_state(_without_from_run(scene), pk)
-        if "w" in g:
-            st.w[:] = g["w"]
-        st.eps[:] = (float(sc["eps_x"]), float(sc["eps_y"]))
-        _match_ft_inplace(st.pairs, st.n, contacts["i"], contacts["j"], contacts["ft"])
-    return st
-
-
-def restore_state(scene: Scene, static: dict, data: dict, friction: str) -> State:
-    """The state a run goes on from after a recorded step, exactly: what `--resume` starts
-    from, and what every run starts its next step from (gemlab.api.run), so that a resumed
-    run is the uninterrupted one bit for bit.
-
-    static: the run file's static data (r, boundary, centre, box, period); data: one
-    complete step as `RunFile.step` or `RunWriter.read_step` returns it, written by
-    `granular.record.measure`; friction: the law of that step ("test" or "preparation").
-
-    NOTE: the pair list is rebuilt from the recorded positions and the recorded tangential
-    forces are matched to it by (i, j); geometry and normal forces are computed again from
-    the positions (they are functions of them), and the law's limits are applied to the
-    tangential forces. A recorded state therefore goes on as the in-memory one would, up to
-    rounding, and the run and its resumption go on identically.
-    """
-    g, walls, sc, contacts = data["grains"], data["walls"], data["scalars"], data["contacts"]
-    r = np.asarray(static["r"], float)
-    kin = np.asarray(static["boundary"], bool)
-    N = len(r)
-    x = np.array(g["x"], dtype=float)
-    w = np.array(g["w"], dtype=float) if "w" in g else np.zeros(N)
-    box = np.array(static["box"], dtype=float)
-    period = np.array(static["period"], dtype=float)
-    has_walls = scene.boundary.kind == "walls"
-    wall_pos = np.array(walls["position"], dtype=float) if has_walls else box.copy()
-    water = None if scene.pore_water is None else \
-        _water(scene, r, kin, float(sc["v_ref"]), float(sc["u"]))
-    law = law_table(scene, friction)
-    skin = scene.solver.skin or default_skin(r)
-    pairs = rebuild(None, x, r, wall_pos, N_WALLS if has_walls else 0, skin, law,
-                    period if period[0] > 0 else None)
-    if contacts and "ft" in contacts:
-        _match_ft_inplace(pairs, N, contacts["i"], contacts["j"], contacts["ft"])
-        reset_forces(pairs.delta, pairs.j, pairs.n, N, law, pairs.fn, pairs.ft)
-    state = State(x, w, r, kin, _body_forces(scene, r, kin), wall_pos, has_walls, pairs,
-                  np.array([float(sc["eps_x"]), float(sc["eps_y"])]), int(sc["loading_step"]),
-                  np.array(static["centre"], dtype=float), water, period, friction)
-    if "v" in g:
-        state.v = np.array(g["v"], dtype=float)
-        state.om = np.array(g["om"], dtype=float)
-        state.wall_vel = (np.array(walls["velocity"], dtype=float) if "velocity" in walls
-                          else np.zeros(N_WALLS))
-    return state
-
-
-def _without_from_run(scene: Scene) -> Scene:
-    from dataclasses import replace
-    return replace(scene, specimen=replace(scene.specimen, from_run=None))
 
 
 def add_step_strain_inplace(state: State, size0, d_eps) -> None:

@@ -18,7 +18,7 @@ from gemlab.api import make_solver
 from granular.packing import Packing, write_csv
 from granular.protocols import programme
 from granular.scene import load_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 G = 0.02            # [cm] gap between each lower disc and its side wall
 R_LOW, R_UP = 0.3, 0.45

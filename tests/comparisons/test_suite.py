@@ -5,7 +5,7 @@ import pytest
 from comparisons import suite as S
 from gemlab.api import run
 from granular.scene import load_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from gem.solver import GEMSolver
 from granular.errors import ConvergenceError
 from granular.protocols import programme
 from granular.scene import load_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 HERE = Path(__file__).parent
 

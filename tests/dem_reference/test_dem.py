@@ -101,7 +101,7 @@ def test_dem_relaxation_matches_the_gem_equilibrium_of_the_same_state():
     from granular import analysis
     from granular.protocols import programme
     from granular.scene import parse_scene
-    from granular.state import initial_state
+    from granular.start import initial_state
     from pathlib import Path
     text = (Path(__file__).resolve().parents[2] / "scenes" / "isotropic_paper.toml").read_text()
     text = text.replace("n_discs = 400 ", "n_discs = 100 ").replace(

@@ -11,7 +11,7 @@ from granular.analysis import boundary_stress
 from granular.packing import Packing
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 from conftest import UNDRAINED_BASE, solve_all
 

@@ -16,7 +16,7 @@ from gem.solver import Diverged, GEMSolver
 from granular.errors import InputError, SolverError
 from granular.protocols import programme
 from granular.scene import load_scene, parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 
 def _first_step(tmp_path, name, **solver):

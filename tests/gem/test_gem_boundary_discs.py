@@ -9,7 +9,7 @@ from gem.solver import GEMSolver
 from granular.analysis import boundary_stress, body_force_stress, contact_stress
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 
 def test_disc_squeezed_by_two_boundary_discs_exact_force_and_eq19_stress():

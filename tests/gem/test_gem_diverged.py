@@ -10,7 +10,7 @@ from gem.solver import GEMSolver
 from granular.errors import SolverError
 from granular.protocols import programme
 from granular.scene import parse_scene
-from granular.state import initial_state
+from granular.start import initial_state
 
 from conftest import shipped
 

@@ -19,7 +19,7 @@ def _text(solver=""):
 
 def _run(scene_text, tmp_path, name):
     from conftest import run_steps
-    from granular.state import initial_state
+    from granular.start import initial_state
     scene = parse_scene(scene_text)
     st = initial_state(scene)
     return scene, st, run_steps(scene, st)
@@ -30,7 +30,7 @@ def test_prepare_with_paper_consolidates_exactly_as_the_jacobi_release(tmp_path)
     bit; the cyclic stage is FIRE's (restarts counted, landing on)."""
     from gem.solver import GEMSolver
     from granular.protocols import programme
-    from granular.state import initial_state
+    from granular.start import initial_state
     fire = parse_scene(_text('method = "fire"\nlanding = true\nprepare_with = "paper"\n'))
     jac = parse_scene(_text())
     a, b = initial_state(fire), initial_state(jac)

@@ -66,7 +66,7 @@ def _stored_state(name, guard, max_iter):
 
     from granular.packing import Packing
     from granular.scene import load_scene
-    from granular.state import initial_state
+    from granular.start import initial_state
 
     data = Path(__file__).resolve().parents[1] / "data"
     scene = load_scene(data / f"{name}_scene.toml")

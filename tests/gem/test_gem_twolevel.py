@@ -53,7 +53,7 @@ def _steps(state, scene):
     from gem.solver import GEMSolver
     from granular.packing import Packing
     from granular.protocols import programme
-    from granular.state import initial_state
+    from granular.start import initial_state
     st = copy.deepcopy(state)
     pk = Packing(st.x, st.r, st.kinematic, tuple(st.wall_pos))
     st.water = initial_state(scene, pk).water

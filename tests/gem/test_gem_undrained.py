@@ -9,7 +9,7 @@ from granular.analysis import boundary_stress
 from granular.protocols import cyclic_targets, programme
 from granular.scene import parse_scene
 from granular.packing import Packing
-from granular.state import initial_state
+from granular.start import initial_state
 
 from conftest import UNDRAINED_BASE, continue_from, solve_all
 

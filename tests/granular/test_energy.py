@@ -112,7 +112,7 @@ def test_energy_identity_undrained_with_water_energy(dense):
     scene = parse_scene(CYCLE.format(water="[pore_water]\nbulk_modulus = 1e8\n", stages=stages))
     import copy
     from granular.packing import Packing
-    from granular.state import initial_state
+    from granular.start import initial_state
     st = copy.deepcopy(dense)
     st.water = initial_state(scene, Packing(st.x, st.r, st.kinematic, tuple(st.wall_pos))).water
     out = _solve_with_energy(scene, st, [s for s in programme(scene) if s.stage > 0])

@@ -329,7 +329,7 @@ def test_cell_order_renumbers_the_same_discs_row_by_row():
 def test_scene_numbering_cells_gives_the_same_packing_and_forces_renumbered():
     from granular import analysis
     from granular.scene import parse_scene
-    from granular.state import initial_state
+    from granular.start import initial_state
     from conftest import shipped
     plain = parse_scene(shipped("isotropic_paper", {"specimen.n_discs": 200}))
     cells = parse_scene(shipped("isotropic_paper", {"specimen.n_discs": 200,

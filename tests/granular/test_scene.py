@@ -84,7 +84,7 @@ def test_scene_file_errors(tmp_path):
 
 def test_walls_that_overlap_are_rejected(tmp_path):
     from granular.packing import Packing
-    from granular.state import initial_state
+    from granular.start import initial_state
     import numpy as np
     s = parse_scene(GOOD)
     pk = Packing(np.array([[0.5, 0.5]]), np.array([0.3]), np.zeros(1, bool), (1.0, 1.0, 0.0, 2.0))

@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import gemlab_here, small_cyclic_run
+from conftest import gemlab_here
 from granular.kernels import row_hashes, step_hash
 from granular.runfile import RunDamageError, open_run
 
@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
-def made(tmp_path_factory):
-    return small_cyclic_run(tmp_path_factory.mktemp("damage"))
+def made(shared_cyclic_run):
+    return shared_cyclic_run  # read only: the damage is done to copies
 
 
 def flip_byte(path: Path, dataset: str, byte: int) -> None:

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import shipped, small_cyclic_run
+from conftest import shipped
 from gemlab.cli import main
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -148,8 +148,8 @@ def test_discs_outside_the_walls_and_duplicates_are_named(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def cyclic_run(tmp_path_factory):
-    return small_cyclic_run(tmp_path_factory.mktemp("hostile"))[1]
+def cyclic_run(shared_cyclic_run):
+    return shared_cyclic_run[1]
 
 
 @st.composite
