@@ -230,8 +230,8 @@ class DEMSolver:
         while True:
             block = min(BLOCK, d.max_steps - total)
             status = self._steps(state, law, skin, refs, boundary, water, Minv,
-                                 step.stress_mode, step.target, ramp_de, int(info[K.RAMP_LEFT]), block,
-                                 d.check_every, (d.unbalanced_tol, d.kinetic_tol,
+                                 step.stress_mode, step.target, ramp_de,
+                                 int(info[K.RAMP_LEFT]), block, d.check_every, (d.unbalanced_tol, d.kinetic_tol,
                                                  scene.solver.stress_tol))
             total += int(info[K.STEPS])
             if progress is not None:
@@ -254,14 +254,14 @@ class DEMSolver:
                 raise ConvergenceError(
                     f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", "
                     f"step {step.index + 1}): not quasi-static after {total} time steps: "
-                    f"unbalanced ratio {info[K.RATIO]:.3g} (tol {d.unbalanced_tol:g}), kinetic / "
-                    f"elastic energy {info[K.KINETIC] / max(info[K.ELASTIC], 1e-300):.3g} (tol "
+                    f"unbalanced ratio {info[K.RATIO]:.3g} (tol {d.unbalanced_tol:g}), "
+                    f"kinetic / elastic energy {info[K.KINETIC] / max(info[K.ELASTIC], 1e-300):.3g} (tol "
                     f"{d.kinetic_tol:g}), stress error {info[K.SERR]:.4g} dyn/cm, max |F| "
                     f"{info[K.RESIDUAL]:.4g} dyn at grain {int(info[K.WORST])}")
         add_step_strain_inplace(state, size0, de)
         kin = float(info[K.KINETIC])
-        return DEMStepStats(total, float(info[K.RESIDUAL]), int(info[K.WORST]), float(info[K.SERR]), rebuilds,
-                            time.perf_counter() - t0, self.dt, total * self.dt,
-                            d.mass_scale, float(info[K.RATIO]), kin,
-                            kin / max(float(info[K.ELASTIC]), 1e-300), float(info[K.DAMPING]) / A0,
-                            int(info[K.CAPPED]))
+        return DEMStepStats(total, float(info[K.RESIDUAL]), int(info[K.WORST]),
+                            float(info[K.SERR]), rebuilds, time.perf_counter() - t0, self.dt,
+                            total * self.dt, d.mass_scale, float(info[K.RATIO]), kin,
+                            kin / max(float(info[K.ELASTIC]), 1e-300),
+                            float(info[K.DAMPING]) / A0, int(info[K.CAPPED]))

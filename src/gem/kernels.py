@@ -154,12 +154,12 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
     (energy = False: not counted).
     """
     N = F.shape[0]
-    alpha = params[0]
-    alpha1 = params[1]
-    beta = params[2]
-    beta1 = params[3]
-    tol = params[4]
-    kn_ref = params[5]
+    alpha = params[ALPHA]
+    alpha1 = params[ALPHA1]
+    beta = params[BETA]
+    beta1 = params[BETA1]
+    tol = params[RCOND_TOL]
+    kn_ref = params[KN_REF]
     for a in range(N):
         dX[a, 0] = 0.0
         dX[a, 1] = 0.0

@@ -224,7 +224,7 @@ class GEMSolver:
         self._landing = ((np.zeros(1, np.int64), np.zeros(len(self.scale), np.int64))
                          if scene.solver.landing and not paper else None)
         params = self.params.copy()
-        params[0] = alpha
+        params[K.ALPHA] = alpha
         cycles = 0
         total = 0
         cap = scene.solver.max_iter
@@ -270,7 +270,7 @@ class GEMSolver:
                 # says so (columns alpha, cycles).
                 cycles += 1
                 if scene.solver.cycle_guard:
-                    params[0] = max(params[0] * CYCLE_ALPHA, 0.25 * alpha)
+                    params[K.ALPHA] = max(params[K.ALPHA] * CYCLE_ALPHA, 0.25 * alpha)
                 continue
             if status == K.NEEDS_REBUILD:
                 p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos, n_walls, skin, law,
@@ -284,8 +284,9 @@ class GEMSolver:
         add_step_strain_inplace(state, size0, step.d_eps)
         residual = float(np.sqrt(self.info[K.FMAX]))
         ctl = fire.ctl if fire is not None else np.zeros(K.FIRE_SLOTS)
-        return StepStats(total, residual, int(self.info[K.WORST]), float(self.info[K.SERR]), rebuilds,
-                         time.perf_counter() - t0, cases=cases, alpha=float(params[0]),
+        return StepStats(total, residual, int(self.info[K.WORST]), float(self.info[K.SERR]),
+                         rebuilds, time.perf_counter() - t0, cases=cases,
+                         alpha=float(params[K.ALPHA]),
                          cycles=cycles, corrections=0 if two is None else two.corrections,
                          tried=0 if two is None else two.tried,
                          factorisations=0 if two is None else two.factorisations,

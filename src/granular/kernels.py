@@ -8,10 +8,10 @@ h <- (h xor w) * P with P odd, so that each step of a lane is a bijection. Lanes
 values are folded by rotation and xor with the byte count: any change confined to one 64-bit
 word changes the result for certain, and any other change escapes with probability about
 2^-64. The 64 lanes are what lets the compiler use the vector unit (4 bytes a lane, eight
-lanes an instruction): 20 GB/s and more on this machine, three times the 8-lane 64-bit chain
-of the first checksum (``gemlab-h64-1``, `step_hash(..., version=1)`), which files written
-before it carry and readers still check. It is an error check, not a cryptographic digest
-(`RunFile.digest` is the SHA-256 of the content).
+lanes an instruction): 15 to 20 GB/s on this machine, three times the 8-lane 64-bit
+chain of the first checksum (``gemlab-h64-1``, `step_hash(..., version=1)`), which files
+written before it carry and readers still check. It is an error check, not a
+cryptographic digest (`RunFile.digest` is the SHA-256 of the content).
 """
 from __future__ import annotations
 
