@@ -22,19 +22,17 @@ ROOT = Path(__file__).resolve().parents[3]
 DRIVER = Path(__file__).with_name("slow_writes.py")
 
 
-def small_cyclic(tmp_path, solver="gem", discs=50, cycles=1, short=False) -> Path:
+def small_cyclic(tmp_path, solver="gem", discs=50, cycles=1) -> Path:
     """The paper's undrained cyclic scene at `discs` discs and `cycles` cycles (5 + 40 a
     cycle loading steps). For pymunk, whose rigid contacts cannot carry the undrained
     test, its Kw -> infinity limit (constant volume) at an amplitude of 5e3 dyn/cm
-    (5 + 8 a cycle loading steps), so that the series stays within the suite's budget;
-    short: the amplitude of 5e3 dyn/cm for the other solvers too."""
+    (5 + 8 a cycle loading steps), so that the series stays within the suite's budget."""
     text = (ROOT / "scenes" / "undrained_cyclic_paper.toml").read_text()
     edits = [("n_discs = 400 ", f"n_discs = {discs} "), ("cycles = 4 }", f"cycles = {cycles} }}")]
     if solver == "pymunk":
         edits += [('kind = "undrained_shear"\np = 1.5e5', 'kind = "constant_volume_shear"'),
-                  ("[pore_water]\nbulk_modulus = 1e10", "")]
-    if solver == "pymunk" or short:
-        edits += [("amplitude = 2.5e4", "amplitude = 5e3")]
+                  ("[pore_water]\nbulk_modulus = 1e10", ""),
+                  ("amplitude = 2.5e4", "amplitude = 5e3")]
     for old, new in edits:
         assert old in text, old
         text = text.replace(old, new)
@@ -174,24 +172,23 @@ def check_kill_series(tmp_path, solver, kills, seed, delay, **scene_kw):
     assert in_write >= max(1, (kills // 2 + 1) // 2) and ended >= 1
 
 
-# (solver, kills, seed, write delay [s], discs, short). The delay is the window a kill aims at
+# (solver, kills, seed, write delay [s], discs). The delay is the window a kill aims at
 # inside a write (before and after the write proper); pymunk's is wider since its steps
 # take about 15 times GEM's (0.6 s at 30 discs against 0.04 s at 50), and it runs 30 discs
 # so that its series stays within the suite's budget. Six kills a solver (half of them
 # aimed inside a write), 12 to 16 s each kill with its restart; the long series (-m soak,
 # LONG_SERIES: solver, kills, write delay) makes 60, 60 and 48 on a larger packing.
-SERIES = [pytest.param("gem", 6, 1, 0.001, 50, False, marks=pytest.mark.slow),
-          pytest.param("dem", 6, 2, 0.001, 50, False, marks=pytest.mark.slow),
-          pytest.param("pymunk", 6, 3, 0.004, 30, False, marks=pytest.mark.slow),
-          # the small twin: one kill by time, one inside a write, on 13 loading steps
-          ("gem", 2, 4, 0.001, 30, True)]
+SERIES = [pytest.param("gem", 6, 1, 0.001, 50, marks=pytest.mark.slow),
+          pytest.param("dem", 6, 2, 0.001, 50, marks=pytest.mark.slow),
+          pytest.param("pymunk", 6, 3, 0.004, 30, marks=pytest.mark.slow),
+          ("gem", 2, 4, 0.001, 30)]  # the small twin: one kill by time, one inside a write
 LONG_SERIES = [("gem", 60, 0.001), ("dem", 60, 0.001), ("pymunk", 48, 0.004)]
 
 
-@pytest.mark.parametrize("solver, kills, seed, delay, discs, short", SERIES)
+@pytest.mark.parametrize("solver, kills, seed, delay, discs", SERIES)
 def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_run(
-        tmp_path, solver, kills, seed, delay, discs, short):
-    check_kill_series(tmp_path, solver, kills, seed, delay, discs=discs, short=short)
+        tmp_path, solver, kills, seed, delay, discs):
+    check_kill_series(tmp_path, solver, kills, seed, delay, discs=discs)
 
 
 @pytest.mark.soak
