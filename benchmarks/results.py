@@ -230,6 +230,11 @@ SECTIONS = [
      "the case (docs/comparison.md).", suite_methods),
     ("runfile_checks", "Cost of the run file's checksums", "Writing and reading with the "
      "checksums of docs/runfile.md against without.", runfile_checks),
+    ("cell_cost", "The periodic cell's cost per DEM time step",
+     "A shaken hexagonal crystal stepped with the boundary held (benchmarks/bench_cell.py) in "
+     "the fixed periodic box, the cell, and the cell tilted by a quarter of its width (the "
+     "same crystal); interleaved, medians of the repeats. A file measured with the code "
+     "before the cell holds its box only.", generic),
 ]
 
 

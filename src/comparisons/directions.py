@@ -105,7 +105,7 @@ def increment(before: State, after: State) -> np.ndarray:
     (the same grains; periodic wrapping undone)."""
     d = after.x - before.x
     if before.periodic:
-        L = before.period
+        L = before.period[:2]  # a fixed box: the cell's affine moves are increments
         d -= L * np.floor(d / L + 0.5)
     return np.column_stack([d, (after.w - before.w) * before.r])
 

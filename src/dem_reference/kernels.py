@@ -26,8 +26,8 @@ from numba import njit
 from granular.contact.law import COHESION, KN, KT, TAN_PHI
 from granular.boundary.kernels import WALL_STEP_MAX, boundary_update, strain_move
 from granular.contact.kernels import (DISSIP, SLIP, UT, WALL_NX, WALL_NY, contact_class,
-                                      contact_update, disc_geometry, outdated,
-                                      tangential_increment, wall_geometry)
+                                      cell_affine_move, contact_update, disc_geometry,
+                                      outdated, tangential_increment, wall_geometry)
 
 #: slots of the time steps' `info`: steps done, the unbalanced ratio, the kinetic energy
 #: [erg], the stress error [dyn/cm], the residual max |F| [dyn], the worst grain, the
@@ -54,8 +54,9 @@ Motion = namedtuple("Motion", ["m", "v", "om", "wall_vel", "dt", "local", "visc"
 
 #: a strain increment ramped over time steps: de (2,) the log strain of a time step, centre
 #: (2,) the boundary's centre (boundary discs move about it, Eq. 16), left its time steps
-#: still to make
-Ramp = namedtuple("Ramp", ["de", "centre", "left"])
+#: still to make; F (2, 2) a periodic cell's deformation gradient of a time step (every
+#: grain moved with the cell, granular.contact.kernels.cell_affine_move), zeros for none
+Ramp = namedtuple("Ramp", ["de", "centre", "left", "F"])
 
 #: the convergence test and the budget of one call: max_steps, check_every, the tolerances
 #: (unbalanced ratio, kinetic over elastic energy, stress error [dyn/cm]), and the pair
@@ -141,7 +142,7 @@ def update_and_resultants(g, c, b, mo, dX, x_ref, dcn, dct, wk, energy, tangenti
                 du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
                                           dX[j, 2], nx[c], ny[c])
             gx, gy, d = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i], r[j],
-                                      period[0], period[1])
+                                      period[0], period[1], period[2])
             kc = 0
         else:
             if tangential:
@@ -413,9 +414,12 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
             # boundary discs' moves after integrate, which holds them)
             for k in range(ramp_dwall.shape[0]):
                 ramp_dwall[k] = 0.0
-            strain_move(wall_pos, x, centre, kinematic, ramp_de, dX, ramp_dwall)
-            for k in range(dwall.shape[0]):
-                dwall[k] += ramp_dwall[k]
+            if ramp.F[0, 0] > 0.0:  # a periodic cell: it and every grain deform now
+                cell_affine_move(x, g.w, r, c, wall_pos, b.period, ramp.F, energy)
+            else:
+                strain_move(wall_pos, x, centre, kinematic, ramp_de, dX, ramp_dwall)
+                for k in range(dwall.shape[0]):
+                    dwall[k] += ramp_dwall[k]
             ramp_left -= 1
         if energy:
             for k in range(dwall.shape[0]):  # the dashpots' reaction on moving walls

@@ -32,7 +32,8 @@ from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.solvers import DYNAMIC_COLUMNS
 from granular.contact.law import law_table
-from granular.state import N_WALLS, State, add_step_strain_inplace, default_skin, drainage_inplace
+from granular.state import (N_WALLS, State, add_step_strain_inplace, cell_gradient, cell_shear,
+                            default_skin, drainage_inplace)
 
 BLOCK = 20_000  # time steps per numba call between progress reports
 
@@ -102,6 +103,7 @@ class DEMSolver:
         if scene.settings_of("dem") is None:
             scene = scene.with_settings("dem", DEMSettings())
         self.scene = scene
+        self._ramp_F = np.zeros((2, 2))  # a periodic cell's move of a ramp's time step
         d = scene.settings_of("dem")
         src = scene.path or scene.name
         self.m = masses(scene, state.r)
@@ -164,7 +166,7 @@ class DEMSolver:
                      state.period),
             K.Motion(self.m, state.v, state.om, state.wall_vel, self.dt, self.local,
                      self.visc),
-            K.Ramp(ramp_de, state.centre, ramp_left),
+            K.Ramp(ramp_de, state.centre, ramp_left, self._ramp_F),
             K.Stop(steps, check_every, tols[0], tols[1], tols[2], refs[0], refs[1],
                    0.5 * skin),
             K.Work(self.F, self.Fd, self.wall_fd, self.wall_force, self.wall_k, self.nc,
@@ -213,11 +215,16 @@ class DEMSolver:
             drainage_inplace(state, step.undrained)
         size0 = state.box_size() if state.has_walls else None
         de = step.d_eps
-        ramp = d.ramp_steps if de.any() else 0
+        moves = de.any() or (state.cell and step.d_gamma_xy != 0.0)
+        ramp = d.ramp_steps if moves else 0
         # NOTE: the increment as ramp equal log-strain parts from the current box, so that
         # the servo's moves in between do not change the strain it applies (GEM applies
-        # the same increment at once)
+        # the same increment at once); a periodic cell and every grain with it deform by
+        # ramp equal parts of the deformation gradient (granular.state.cell_gradient), the
+        # grains' velocities kept as their departure from that affine motion
         ramp_de = de / max(ramp, 1)
+        self._ramp_F = (cell_gradient(de, step.d_gamma_xy, ramp) if state.cell and moves
+                        else np.zeros((2, 2)))
         boundary, water = step_boundary(state, step)
         Minv = np.linalg.inv(step.M)
         rebuilds = 1
@@ -258,6 +265,8 @@ class DEMSolver:
                     f"kinetic / elastic energy {info[K.KINETIC] / max(info[K.ELASTIC], 1e-300):.3g} (tol "
                     f"{d.kinetic_tol:g}), stress error {info[K.SERR]:.4g} dyn/cm, max |F| "
                     f"{info[K.RESIDUAL]:.4g} dyn at grain {int(info[K.WORST])}")
+        if state.cell and moves:
+            state.gamma_xy = cell_shear(state.gamma_xy, self._ramp_F, ramp)
         add_step_strain_inplace(state, size0, de)
         kin = float(info[K.KINETIC])
         return DEMStepStats(total, float(info[K.RESIDUAL]), int(info[K.WORST]),

@@ -18,7 +18,8 @@ from numba import njit
 from granular.contact.law import KN, KT
 from granular.boundary.kernels import (HOLD, WALLS, WALLS_UNDRAINED, WALL_STEP_MAX,  # noqa: F401
                                       boundary_update)
-from granular.contact.kernels import DISSIP, contact_class, list_outdated, move_and_update
+from granular.contact.kernels import (DISSIP, contact_class, list_outdated, move_and_update,
+                                      nearest_image)
 
 #: slots of the iteration's `info`: iterations done, max F^t F over the free grains
 #: [dyn^2], the worst grain, the stress error [dyn/cm]
@@ -516,6 +517,7 @@ def land_inplace(g, c, wall_pos, period, nc, S, dX, dwall, kn_ref, half_skin, sc
                 scale[a] = half_skin / m
     Lx = period[0]
     Ly = period[1]
+    T = period[2]
     for k in range(c.n):
         if c.delta[k] > 0.0:  # a contact already made: the grain is on it
             continue
@@ -529,8 +531,7 @@ def land_inplace(g, c, wall_pos, period, nc, S, dX, dwall, kn_ref, half_skin, sc
             dx = g.x[i, 0] - g.x[j, 0]
             dy = g.x[i, 1] - g.x[j, 1]
             if Lx > 0.0:
-                dx -= Lx * np.floor(dx / Lx + 0.5)
-                dy -= Ly * np.floor(dy / Ly + 0.5)
+                dx, dy = nearest_image(dx, dy, Lx, Ly, T)
             bi = np.sqrt(g.body[i, 0] ** 2 + g.body[i, 1] ** 2)
             bj = np.sqrt(g.body[j, 0] ** 2 + g.body[j, 1] ** 2)
             ov = LANDING_SHARE * (max(bi, bj) if fi and fj else (bi if fi else bj)) / kn_ref

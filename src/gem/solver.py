@@ -34,7 +34,8 @@ from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.boundary import step_boundary
 from granular.contact.law import law_table
-from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_increment,
+from granular.state import (N_WALLS, State, add_step_strain_inplace,
+                            apply_cell_gradient_inplace, boundary_increment, cell_gradient,
                             default_skin, drainage_inplace)
 
 BLOCK = 4096  # iterations per numba call between progress reports
@@ -395,6 +396,14 @@ class GEMSolver:
         """Move strain-controlled boundaries by the step's increment (Eq. 16-17), and update
         contact forces from that motion as from any other."""
         de = step.d_eps
+        if state.cell:
+            # NOTE: a periodic cell has no boundary to move alone: the increment deforms
+            # the cell and moves every grain with it (the affine start, whatever
+            # solver.predictor says), and the release finds the grains' departure from it
+            if de.any() or step.d_gamma_xy:
+                apply_cell_gradient_inplace(state, cell_gradient(de, step.d_gamma_xy), law,
+                                            self.scene.output.energy)
+            return
         if not de.any():
             return
         # NOTE: solver.predictor = "affine" moves the free grains by the increment's affine

@@ -27,7 +27,7 @@ from granular.protocols import programme, until_met
 from granular.files import RunLock, check_output_file
 from granular.runfile import RunWriter, open_run, require_record
 from granular.scene import Scene, load_scene
-from granular.contact.law import law_table
+from granular.contact.law import DISC_DISC, KN, law_table
 from granular.start import initial_state, restore_state
 
 __all__ = ["load_scene", "run", "open_run", "make_solver"]
@@ -171,7 +171,8 @@ def _walk(scene, out: Path, steps, opened, progress, monitor) -> Path:
             # over dt), so its energy balance is no guard; its velocities are checked
             guards.check_state(state, state.step,
                                en[1] if en is not None
-                               and solvers.kind_of(scene).elastic_contacts else None)
+                               and solvers.kind_of(scene).elastic_contacts else None,
+                               guards.stopping_energy(state, stats.residual, law[DISC_DISC, KN]))
             if (state.step % scene.output.every == 0) or step.last_of_stage:
                 rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)

@@ -11,6 +11,8 @@ binary, so that no VTK package is needed):
   `dissipation` (Eq. 24, of the step) [dyn cm] and `kind` (0 kept, 1 new, 2 opened, 3
   touched and opened in the step), when the run records contacts;
 - `walls_k.vtp`: the four walls as lines with their `force` [dyn], when there are walls;
+- `cell_k.vtp`: the periodic cell's outline (its four sides) as the step left it, in a
+  run with a periodic cell;
 - `NAME.pvd`: the collection ParaView opens, one time value a step (its loading step).
 Glyph the grains with a sphere scaled by `radius` to see discs, as with a YADE export.
 """
@@ -24,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granular.analysis import nearest_images
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.errors import InputError
 from granular.files import same_file
@@ -92,9 +95,8 @@ def _contact_lines(x, r, c, period):
     branch = np.zeros_like(xi)
     jj = np.where(wall, 0, j)
     branch[~wall] = x[jj[~wall]] - xi[~wall]
-    for ax in range(2):  # the nearest image across a periodic cell
-        if period[ax] > 0:
-            branch[:, ax] -= period[ax] * np.round(branch[:, ax] / period[ax])
+    if period[0] > 0:  # the nearest image across a periodic box or cell
+        branch[:, 0], branch[:, 1] = nearest_images(branch[:, 0], branch[:, 1], period)
     k = np.where(wall, j - n_grains, 0)
     nw = np.column_stack([WALL_NX[k], WALL_NY[k]])
     branch[wall] = r[i[wall], None] * nw[wall]
@@ -103,6 +105,15 @@ def _contact_lines(x, r, c, period):
     ends = np.empty((2 * len(i), 2))
     ends[0::2], ends[1::2] = xi, xi + branch
     return ends, n
+
+
+def _cell_lines(corner, period):
+    """(8, 2) ends of the four sides of a periodic cell: lower-left corner, a1 = (Lx, 0),
+    a2 = (tilt, Ly)."""
+    o = np.asarray(corner, float)
+    a1 = np.array([period[0], 0.0])
+    a2 = np.array([period[2], period[1]])
+    return np.array([o, o + a1, o + a1, o + a1 + a2, o + a1 + a2, o + a2, o + a2, o])
 
 
 def _wall_lines(position):
@@ -141,7 +152,7 @@ def export_vtk(run_path, out_dir) -> tuple[Path, int]:
     pvd = _not_the_run(out / f"{name}.pvd", run_path)
     body = "".join(f'<DataSet timestep="{t}" group="{part}" part="{n}" file="{f}"/>\n'
                    for t, part, f in entries
-                   for n in [("grains", "contacts", "walls").index(part)])
+                   for n in [("grains", "contacts", "walls", "cell").index(part)])
     _write(pvd, '<?xml version="1.0"?>\n<VTKFile type="Collection" version="1.0" '
                 f'byte_order="LittleEndian">\n<Collection>\n{body}</Collection>\n</VTKFile>\n')
     return pvd, rf.n_steps
@@ -153,6 +164,8 @@ def _write_steps(rf, out: Path) -> list:
     static = dict(rf.static)
     r = np.asarray(static["r"], float)
     period = np.asarray(static.get("period", np.zeros(2)), float)
+    period = np.append(period, 0.0) if len(period) == 2 else period
+    corner = np.asarray(static["box"], float)[[0, 2]]
     loading = rf.steps["loading_step"].to_numpy() if "loading_step" in rf.steps \
         else np.arange(1, rf.n_steps + 1)
     x0 = None
@@ -172,6 +185,10 @@ def _write_steps(rf, out: Path) -> list:
         if "om" in g:
             pd_["angular_velocity"] = (np.asarray(g["om"], float), 1)
         files = {"grains": _polydata(x, "verts", pd_, {})}
+        sc = s["scalars"]
+        if "h_xx" in sc:  # a periodic cell: this step's cell
+            period = np.array([float(sc["h_xx"]), float(sc["h_yy"]), float(sc["h_xy"])])
+            files["cell"] = _polydata(_cell_lines(corner, period), "lines", {}, {})
         c = s["contacts"]
         if "fn" in c:
             ends, n = _contact_lines(x, r, c, period)

@@ -29,6 +29,20 @@ def _sym(txx, tyy, txy, tyx):
     return np.array([txx, tyy, 0.5 * (txy + tyx)])
 
 
+def nearest_images(lx: np.ndarray, ly: np.ndarray, period: np.ndarray):
+    """The nearest images of separations in a periodic cell (Lx, Ly, tilt), as the contact
+    kernels take them (granular.contact.kernels.nearest_image): along a2 = (tilt, Ly)
+    first, then along a1 = (Lx, 0)."""
+    Lx, Ly, T = period[0], period[1], (period[2] if len(period) > 2 else 0.0)
+    lx = np.array(lx, dtype=float)
+    ly = np.array(ly, dtype=float)
+    k = np.where(np.abs(ly) >= 0.5 * Ly, np.floor(ly / Ly + 0.5), 0.0)
+    ly = ly - k * Ly
+    lx = lx - k * T
+    lx = lx - np.where(np.abs(lx) >= 0.5 * Lx, Lx * np.floor(lx / Lx + 0.5), 0.0)
+    return lx, ly
+
+
 def contact_stress(state: State) -> np.ndarray:
     """Average stress over the contacts of all elements (Love-Weber) [dyn/cm].
 
@@ -46,9 +60,7 @@ def contact_stress(state: State) -> np.ndarray:
     lx[disc] = state.x[jd, 0] - state.x[i[disc], 0]
     ly[disc] = state.x[jd, 1] - state.x[i[disc], 1]
     if state.periodic:  # the nearest image, as the contact has it
-        L = state.period
-        lx -= L[0] * np.floor(lx / L[0] + 0.5)
-        ly -= L[1] * np.floor(ly / L[1] + 0.5)
+        lx, ly = nearest_images(lx, ly, state.period)
     k = j[~disc] - N
     gap = state.r[i[~disc]] - state.pairs.delta[a][~disc]  # centre to wall face
     lx[~disc] = WALL_NX[k] * gap

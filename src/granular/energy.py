@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from granular.contact.law import KN, KT
-from granular.analysis import boundary_forces
+from granular.analysis import boundary_forces, nearest_images
 from granular.boundary.kernels import A_SOLID, U
 from granular.contact.kernels import DISSIP, SLIP, UT
 from granular.state import State
@@ -45,7 +45,7 @@ class Snapshot:
     x: (N, 2) [cm]; w: (N,) [rad]; wall_pos: (4,) [cm]; bforce: boundary forces (walls:
     (4,) normal force the grains push each wall with [dyn]; boundary discs: (N, 2) external
     force holding each disc [dyn]); keys, fn, ft, nx, ny: the pairs in contact [dyn]; area
-    [cm^2]; e_contacts [dyn cm]; u [dyn/cm^2], void area [cm^2] and e_water [dyn cm] (None
+    [cm^2]; period: the periodic cell (Lx, Ly, tilt) [cm]; e_contacts [dyn cm]; u [dyn/cm^2], void area [cm^2] and e_water [dyn cm] (None
     when dry).
     """
     x: np.ndarray
@@ -58,6 +58,7 @@ class Snapshot:
     nx: np.ndarray
     ny: np.ndarray
     area: float
+    period: np.ndarray
     e_contacts: float
     u: float | None
     void: float | None
@@ -93,6 +94,45 @@ def water_energy(state: State) -> float:
     return float(kw * (vref - V) - u * V)
 
 
+def _image_shift(s0: Snapshot, state: State, i: np.ndarray, j: np.ndarray):
+    """(dx, dy) [cm] by which the cell's deformation over the step moved the image of j
+    that i meets at the step's start, beyond j's own move: (h1 - h0) k, with k the image's
+    cell index (the nearest image at the start, x_j + h0 k - x_i)."""
+    raw_x = s0.x[j, 0] - s0.x[i, 0]
+    raw_y = s0.x[j, 1] - s0.x[i, 1]
+    lx, ly = nearest_images(raw_x, raw_y, s0.period)
+    k2 = np.round((ly - raw_y) / s0.period[1])
+    k1 = np.round((lx - raw_x - k2 * s0.period[2]) / s0.period[0])
+    dLx = state.period[0] - s0.period[0]
+    dLy = state.period[1] - s0.period[1]
+    dT = state.period[2] - s0.period[2]
+    # the tilt's remap changes a2 by a whole a1, which changes no image
+    dT -= state.period[0] * np.round(dT / state.period[0]) if state.period[0] > 0 else 0.0
+    return k1 * dLx + k2 * dT, k2 * dLy
+
+
+def _cell_work(s0: Snapshot, state: State) -> float:
+    """Work of a deforming periodic cell on the grains over the step [dyn cm]: through each
+    contact with an image across the cell's edge, minus the mean of the start and end
+    forces on the image times its move with the cell, (h1 - h0) k (as a wall's force
+    times its travel). Contacts touching at the start or the end; the force on j is
+    p_n n + p_t t."""
+    N = state.n
+    p = state.pairs
+    act = np.flatnonzero(p.delta[:p.n] > 0.0)
+    k0, k1 = s0.keys, p.keys(N)[act]
+    keys = np.union1d(k0, k1)
+    g = np.zeros((len(keys), 2))
+    for kk, fn, ft, nx, ny in ((k0, s0.fn, s0.ft, s0.nx, s0.ny),
+                               (k1, p.fn[act], p.ft[act], p.nx[act], p.ny[act])):
+        at = np.searchsorted(keys, kk)
+        g[at, 0] += 0.5 * (fn * nx - ft * ny)
+        g[at, 1] += 0.5 * (fn * ny + ft * nx)
+    i, j = keys // (N + 4), keys % (N + 4)
+    sx, sy = _image_shift(s0, state, i, j)
+    return float(-np.sum(g[:, 0] * sx + g[:, 1] * sy))
+
+
 def snapshot(state: State, law: np.ndarray) -> Snapshot:
     """What `step_energy` needs from the state at a step's start."""
     p = state.pairs
@@ -102,7 +142,7 @@ def snapshot(state: State, law: np.ndarray) -> Snapshot:
     return Snapshot(state.x.copy(), state.w.copy(), state.wall_pos.copy(),
                     boundary_forces(state), p.keys(state.n)[a], p.fn[a].copy(),
                     p.ft[a].copy(), p.nx[a].copy(), p.ny[a].copy(), state.area(),
-                    contact_energy(state, law), u, void, ew)
+                    state.period.copy(), contact_energy(state, law), u, void, ew)
 
 
 def step_energy(s0: Snapshot, state: State, law: np.ndarray):
@@ -183,6 +223,9 @@ def step_energy(s0: Snapshot, state: State, law: np.ndarray):
         disc = b_ < N
         bd = b_[disc]
         dxb = state.x[bd] - s0.x[bd]
+        if state.cell:  # j's image moves with the cell as well: (h1 - h0) k
+            sx, sy = _image_shift(s0, state, i[per][disc], bd)
+            dxb = dxb + np.column_stack([sx, sy])
         du[disc] += -(dxb[:, 0] * tx[disc] + dxb[:, 1] * ty[disc]) \
             + state.r[bd] * (state.w[bd] - s0.w[bd])
         du_t[per] = du
@@ -198,6 +241,8 @@ def step_energy(s0: Snapshot, state: State, law: np.ndarray):
         work = float(np.sum(0.5 * (s0.bforce + f1) * travel))
     else:
         work = float(np.sum(0.5 * (s0.bforce + f1) * (state.x - s0.x)))
+    if state.cell:
+        work += _cell_work(s0, state)
     free = ~state.kinematic
     work_body = float(np.sum(state.body[free] * (state.x[free] - s0.x[free])))
     e1 = contact_energy(state, law)

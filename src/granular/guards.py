@@ -38,11 +38,13 @@ def _first_bad(a: np.ndarray) -> int | None:
     return int(idx[0]) if idx.size else None
 
 
-def check_state(state, step: int, energy_scalars: dict | None = None) -> None:
+def check_state(state, step: int, energy_scalars: dict | None = None,
+                tolerated: float = 0.0) -> None:
     """Raise GuardError when the state after loading step `step` (1-based) is not sound.
 
     energy_scalars: the step's energy terms (granular.energy.step_energy), for the energy
-    guard; None skips it.
+    guard; None skips it. tolerated: energy [dyn/cm] the step may make within its solver's
+    stopping test (`stopping_energy`), added to the guard's floor.
     """
     where = f"loading step {step}"
     for name, arr, what in (("position", state.x, "grain"), ("rotation", state.w, "grain"),
@@ -75,7 +77,7 @@ def check_state(state, step: int, energy_scalars: dict | None = None) -> None:
         start = max(e["e_contacts"] - e["de_contacts"], 0.0) + \
             max(e.get("e_water", 0.0) - e.get("de_water", 0.0), 0.0)
         made = -e["dD_balance"]
-        floor = 1e-9 * max(abs(e["e_contacts"]), 1e-300)
+        floor = 1e-9 * max(abs(e["e_contacts"]), 1e-300) + tolerated
         if not np.isfinite(made):
             raise GuardError(f"{where}: the step's energy balance is not finite")
         if made > ENERGY_GROWTH * (work + start) + floor:
@@ -83,6 +85,17 @@ def check_state(state, step: int, energy_scalars: dict | None = None) -> None:
                              f"nothing, {made / max(work + start, 1e-300):.3g} times its work "
                              f"in plus its stored energy (at most {ENERGY_GROWTH:g}): the "
                              "solver has diverged")
+
+
+def stopping_energy(state, residual: float, kn: float) -> float:
+    """The elastic energy [dyn/cm] a step's stopping test leaves unaccounted at most: a
+    contact whose force is no larger than the residual max |F| may be one that nothing
+    balances (a grain held by it alone), residual^2 / 2 kn each, over the touching
+    contacts. NOTE: without it a loose packing compressed in a periodic cell, whose first
+    contact is left at a force below GEM's accuracy, was refused as energy from nothing
+    (3e-9 dyn/cm made, with no work in)."""
+    n = int(np.sum(state.pairs.delta[:state.pairs.n] > 0.0))
+    return n * residual * residual / (2.0 * kn) / state.area()
 
 
 def largest_overlap(state) -> tuple[int, float]:

@@ -47,6 +47,7 @@ class LoadStep:
     friction: str
     last_of_stage: bool
     undrained: bool = False
+    d_gamma_xy: float = 0.0  # a periodic cell's shear strain increment (strain stages) [-]
 
     @property
     def d_eps(self) -> np.ndarray:
@@ -106,7 +107,9 @@ def _parse_stress(t) -> dict:
 def _parse_strain(t) -> dict:
     v = {"d_eps_x": t.get("d_eps_x", float, 0.0), "d_eps_y": t.get("d_eps_y", float, 0.0),
          "steps": _stage_steps_count(t)}
-    for k in ("d_eps_x", "d_eps_y"):
+    if t.has("d_gamma_xy"):  # a periodic cell's shear (the scene checks the boundary)
+        v["d_gamma_xy"] = t.get("d_gamma_xy", float)
+    for k in [k for k in ("d_eps_x", "d_eps_y", "d_gamma_xy") if k in v]:
         if abs(v[k]) > 0.01:
             t.fail(k, f"a loading step's strain increment must be at most 0.01, got {v[k]:g}")
     return v
@@ -163,8 +166,8 @@ def _stress_steps(v):
 
 
 def _strain_steps(v):
-    return [(AXES, (False, False), (0.0, 0.0), (v["d_eps_x"], v["d_eps_y"]), False)] * \
-        v["steps"]
+    return [(AXES, (False, False), (0.0, 0.0), (v["d_eps_x"], v["d_eps_y"]), False,
+             v.get("d_gamma_xy", 0.0))] * v["steps"]
 
 
 def _mixed_shear_steps(v):
@@ -185,8 +188,9 @@ class StageKind:
 
     name: its `kind` in a scene; meaning: one line of what it does; parse: its scene keys'
     parser (a stage's table -> its values); steps: its loading steps (values -> (M,
-    stress_mode, target, dz, undrained) each); strain: every step strain-controlled on
-    both axes (the only kind boundary discs and a periodic box can run); shear: a
+    stress_mode, target, dz, undrained[, d_gamma_xy]) each); strain: every step
+    strain-controlled on both axes (the only kind boundary discs and a periodic box or
+    cell can run); shear: a
     programme of shear-stress targets q, given or cyclic, that `until` can end early;
     undrained: the pore water takes its share (needs the scene's [pore_water]).
     """
@@ -204,7 +208,8 @@ STAGE_KINDS = {k.name: k for k in (
               "pressures", _parse_isotropic, _isotropic_steps),
     StageKind("stress", "stress-controlled biaxial path: sigma_x[k], sigma_y[k] per step",
               _parse_stress, _stress_steps),
-    StageKind("strain", "strain-controlled: d_eps_x, d_eps_y per step for `steps` steps",
+    StageKind("strain", "strain-controlled: d_eps_x, d_eps_y (and a periodic cell's "
+              "d_gamma_xy) per step for `steps` steps",
               _parse_strain, _strain_steps, strain=True),
     StageKind("mixed_shear", "strain-controlled shear d_gamma per step at constant mean "
               "stress p", _parse_mixed_shear, _mixed_shear_steps),
@@ -220,9 +225,10 @@ STAGE_KINDS = {k.name: k for k in (
 def stage_steps(stage: Stage, k: int) -> Iterator[LoadStep]:
     """The loading steps of one stage (its kind's row of STAGE_KINDS)."""
     rows = STAGE_KINDS[stage.kind].steps(stage.values)
-    for n, (M, mode, target, dz, undrained) in enumerate(rows):
+    for n, (M, mode, target, dz, undrained, *shear) in enumerate(rows):
         yield LoadStep(k, n, stage.kind, M, np.array(mode, bool), np.asarray(target, float),
-                       np.asarray(dz, float), stage.friction, n == len(rows) - 1, undrained)
+                       np.asarray(dz, float), stage.friction, n == len(rows) - 1, undrained,
+                       *shear)
 
 
 def cyclic_targets(increment: float, amplitude: float, cycles: int) -> list[float]:

@@ -88,6 +88,16 @@ WATER_SCALARS = {
     "v_ref": ("cm^2", "void area at which u = 0 (NaN while drained): what an undrained run goes on from"),
 }
 
+# only in scenes with a periodic cell (boundary.kind = "periodic_cell"): its matrix h, columns
+# the cell vectors a1 = (h_xx, h_yx), a2 = (h_xy, h_yy), and its shear strain
+CELL_SCALARS = {
+    "h_xx": ("cm", "the periodic cell's matrix h: x of its first vector a1"),
+    "h_xy": ("cm", "x of its second vector a2 (the tilt, kept within +-h_xx / 2)"),
+    "h_yx": ("cm", "y of a1 (0: the cell is kept upper triangular)"),
+    "h_yy": ("cm", "y of a2 (the cell's height)"),
+    "gamma_xy": ("-", "the cell's shear strain: its tilt over its height, counted through the tilt's remaps"),
+}
+
 
 CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
 
@@ -128,6 +138,8 @@ def fields(scene: Scene, state: State) -> dict:
     scalars.update({k: v[2] for k, v in solver_scalars(scene).items()})
     if scene.output.energy:
         scalars.update({k: np.float64 for k in ENERGY_SCALARS})
+    if state.cell:
+        scalars.update({k: np.float64 for k in CELL_SCALARS})
     if state.water is not None:
         scalars.update({k: np.float64 for k in WATER_SCALARS})
         if scene.output.energy:
@@ -154,7 +166,8 @@ def fields(scene: Scene, state: State) -> dict:
         if solvers.kind_of(scene).wall_velocity:
             walls["velocity"] = ((4,), np.float64)
     static = {"r": state.r, "boundary": state.kinematic.astype(np.int8),
-              "centre": state.centre, "box": state.wall_pos.copy(), "period": state.period}
+              "centre": state.centre, "box": state.wall_pos.copy(),
+              "period": state.period[:2].copy()}  # a cell's tilt and h: step scalars
     # what a reader checks of every value it reads (granular.runfile.RunFile): the floats
     # finite but for NAN_MEANS, contact members within the grains and the four walls
     ranges = {"i": (0, state.n), "j": (0, state.n + N_WALLS)} if contacts else {}
@@ -229,6 +242,10 @@ def measure(scene: Scene, state: State, step: LoadStep, stats, law, energy) -> d
         s.update(esc)
     else:
         rows = contact_rows(state)
+    if state.cell:
+        h = state.h
+        s.update({"h_xx": h[0, 0], "h_xy": h[0, 1], "h_yx": h[1, 0], "h_yy": h[1, 1],
+                  "gamma_xy": state.gamma_xy})
     if state.water is not None:
         u = float(state.water[U])
         s["u"] = u

@@ -175,8 +175,10 @@ class Specimen:
 @dataclass(frozen=True)
 class Boundary:
     """kind: "walls" (four straight walls, paper Fig. 5), "discs" (boundary elements with
-    the shape of grains, paper Fig. 4, moved by Eq. 16) or "periodic" (a fixed periodic
-    box: the packing's box, discs meeting their nearest images; relaxation only)."""
+    the shape of grains, paper Fig. 4, moved by Eq. 16), "periodic" (a fixed periodic
+    box: the packing's box, discs meeting their nearest images; relaxation only) or
+    "periodic_cell" (the packing's box as a periodic cell that strain stages deform,
+    d_eps_x, d_eps_y and the shear d_gamma_xy, every grain moved with it)."""
     kind: str = "walls"
 
 
@@ -447,10 +449,26 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
             moves = v.get("d_eps_x", 0.0) or v.get("d_eps_y", 0.0)
             if not STAGE_KINDS[s.kind].strain or moves:
                 raise InputError(f"{src}: stages[{n}]: a periodic box is fixed; only \"strain\" "
-                                 "stages with d_eps_x = d_eps_y = 0 (relaxation) can run in it")
+                                 "stages with d_eps_x = d_eps_y = 0 (relaxation) can run in it "
+                                 "(boundary.kind = \"periodic_cell\" deforms)")
+    if boundary.kind == "periodic_cell":
+        # NOTE: the cell is strain-controlled so far (issue 21): its stress-controlled and
+        # undrained modes are not built, and stages that need them are refused here
+        for n, s in enumerate(stages):
+            if not STAGE_KINDS[s.kind].strain:
+                raise InputError(f"{src}: stages[{n}].kind: a periodic cell is deformed by "
+                                 f"\"strain\" stages only so far; \"{s.kind}\" needs its "
+                                 "stress control, which is not built")
+    if boundary.kind in ("periodic", "periodic_cell"):
         if body is not None or water is not None:
-            raise InputError(f"{src}: boundary.kind: a periodic box takes no "
+            what = "cell" if boundary.kind == "periodic_cell" else "box"
+            raise InputError(f"{src}: boundary.kind: a periodic {what} takes no "
                              f"{'[body_force]' if body is not None else '[pore_water]'}")
+    else:
+        for n, s in enumerate(stages):
+            if "d_gamma_xy" in s.values:
+                raise InputError(f"{src}: stages[{n}].d_gamma_xy: a shear of the cell needs "
+                                 f"boundary.kind = \"periodic_cell\", got \"{boundary.kind}\"")
     if any(s.friction == "preparation" for s in stages) and materials.preparation_friction_deg is None:
         raise InputError(f"{src}: materials.preparation_friction_deg: required by a stage with "
                          "friction = \"preparation\"")
@@ -560,8 +578,9 @@ def _boundary(t: _Table | None) -> Boundary:
     if t is None:
         return Boundary()
     kind = t.get("kind", str, "walls")
-    if kind not in ("walls", "discs", "periodic"):
-        t.fail("kind", f"must be \"walls\", \"discs\" or \"periodic\", got \"{kind}\"")
+    if kind not in ("walls", "discs", "periodic", "periodic_cell"):
+        t.fail("kind", "must be \"walls\", \"discs\", \"periodic\" or \"periodic_cell\", "
+               f"got \"{kind}\"")
     t.done()
     return Boundary(kind)
 

@@ -18,7 +18,7 @@ from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
 from granular.runfile import open_run, require_record
 from granular.scene import Scene
-from granular.state import (N_WALLS, State, _body_forces, _water, default_skin,
+from granular.state import (N_WALLS, PERIODIC_KINDS, State, _body_forces, _water, default_skin,
                             state_from_packing)
 
 
@@ -54,6 +54,9 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
         if not contacts or "ft" not in contacts:
             raise InputError(f"{src}: specimen.from_run: {path} was written without contacts "
                              "([output] contacts = false); its tangential forces are lost")
+        if scene.boundary.kind in PERIODIC_KINDS:
+            raise InputError(f"{src}: specimen.from_run: a periodic box or cell starts from "
+                             "its packing only (from_run is not built for it)")
         box = tuple(float(v) for v in walls["position"]) if "position" in walls else None
         if (box is None) != (scene.boundary.kind != "walls"):
             raise InputError(f"{src}: specimen.from_run: {path} has "
@@ -94,6 +97,11 @@ def restore_state(scene: Scene, static: dict, data: dict, friction: str) -> Stat
     period = np.array(static["period"], dtype=float)
     has_walls = scene.boundary.kind == "walls"
     wall_pos = np.array(walls["position"], dtype=float) if has_walls else box.copy()
+    cell = scene.boundary.kind == "periodic_cell"
+    if cell:  # the cell as the step left it, about its fixed lower-left corner
+        period = np.array([float(sc["h_xx"]), float(sc["h_yy"]), float(sc["h_xy"])])
+        wall_pos[1] = wall_pos[0] + period[0]
+        wall_pos[3] = wall_pos[2] + period[1]
     water = None if scene.pore_water is None else \
         _water(scene, r, kin, float(sc["v_ref"]), float(sc["u"]))
     law = law_table(scene, friction)
@@ -105,7 +113,8 @@ def restore_state(scene: Scene, static: dict, data: dict, friction: str) -> Stat
         reset_forces(pairs.delta, pairs.j, pairs.n, N, law, pairs.fn, pairs.ft)
     state = State(x, w, r, kin, _body_forces(scene, r, kin), wall_pos, has_walls, pairs,
                   np.array([float(sc["eps_x"]), float(sc["eps_y"])]), int(sc["loading_step"]),
-                  np.array(static["centre"], dtype=float), water, period, friction)
+                  np.array(static["centre"], dtype=float), water, period, friction,
+                  cell=cell, gamma_xy=float(sc["gamma_xy"]) if cell else 0.0)
     if "v" in g:
         state.v = np.array(g["v"], dtype=float)
         state.om = np.array(g["om"], dtype=float)

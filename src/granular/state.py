@@ -14,7 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from granular import packing as packing_mod
+from granular.arrays import contacts_of
 from granular.boundary.kernels import strain_move
+from granular.contact.kernels import cell_affine_move
 from granular.contact.law import law_table
 from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
@@ -22,6 +24,8 @@ from granular.scene import Scene
 
 N_WALLS = 4
 WALL_NAMES = ("left", "right", "bottom", "top")
+#: the periodic boundaries: a fixed box, and a cell that the strain stages deform
+PERIODIC_KINDS = ("periodic", "periodic_cell")
 
 
 @dataclass
@@ -40,7 +44,11 @@ class State:
     obey ("test" or "preparation", None before the first step), so that a solver resets
     them only when the law changes; v: (N, 2) velocities [cm/s], om: (N,) angular
     velocities [rad/s] and wall_vel: (4,) wall velocities [cm/s] of the time-stepping
-    solvers (None: at rest, and for GEM, which has none).
+    solvers (None: at rest, and for GEM, which has none). period: (Lx, Ly, tilt) of a
+    periodic box or cell [cm] (cell vectors a1 = (Lx, 0), a2 = (tilt, Ly)), zeros when
+    there is none; cell: the periodic cell deforms (boundary.kind = "periodic_cell"), its
+    h = [a1 a2] changed by the strain stages; gamma_xy: the cell's shear strain, the
+    tilt over the height accumulated through the tilt's remaps [-].
     """
     x: np.ndarray
     w: np.ndarray
@@ -54,15 +62,24 @@ class State:
     step: int
     centre: np.ndarray
     water: np.ndarray | None = None
-    period: np.ndarray = None  # (Lx, Ly) of a periodic box [cm], zeros when there is none
+    period: np.ndarray = None  # (Lx, Ly, tilt) of a periodic cell [cm], zeros for none
     friction: str | None = None
     v: np.ndarray | None = None
     om: np.ndarray | None = None
     wall_vel: np.ndarray | None = None
+    cell: bool = False
+    gamma_xy: float = 0.0
 
     def __post_init__(self):
         if self.period is None:
-            self.period = np.zeros(2)
+            self.period = np.zeros(3)
+        elif len(self.period) == 2:  # (Lx, Ly) of a rectangular box
+            self.period = np.append(np.asarray(self.period, float), 0.0)
+
+    @property
+    def h(self) -> np.ndarray:
+        """(2, 2) the periodic cell's matrix, columns its vectors a1, a2 [cm]."""
+        return np.array([[self.period[0], self.period[2]], [0.0, self.period[1]]])
 
     @property
     def periodic(self) -> bool:
@@ -130,10 +147,10 @@ def state_from_packing(scene: Scene, pk: packing_mod.Packing | None = None) -> S
     kin = np.array(pk.boundary, dtype=bool)
     src = scene.path or scene.name
     period = np.zeros(2)
-    if scene.boundary.kind == "periodic":
+    if scene.boundary.kind in PERIODIC_KINDS:
         if kin.any() or pk.box is None:
-            raise InputError(f"{src}: boundary.kind: \"periodic\" needs a packing with a box "
-                             "and no boundary discs")
+            raise InputError(f"{src}: boundary.kind: \"{scene.boundary.kind}\" needs a packing "
+                             "with a box and no boundary discs")
         wall = np.array(pk.box, dtype=float)
         period = np.array([wall[1] - wall[0], wall[3] - wall[2]])
         h = 3.0 * (2.0 * float(r.max()) + (scene.solver.skin or default_skin(r)))
@@ -142,7 +159,8 @@ def state_from_packing(scene: Scene, pk: packing_mod.Packing | None = None) -> S
                              f"(3 (2 r_max + skin)) each way, got {period.min():.3g}")
         state = State(x, np.zeros(len(r)), r, kin, np.zeros_like(x), wall, False, None,
                       np.zeros(2), 0, np.array([(wall[0] + wall[1]) / 2,
-                                                (wall[2] + wall[3]) / 2]), None, period)
+                                                (wall[2] + wall[3]) / 2]), None, period,
+                      cell=scene.boundary.kind == "periodic_cell")
         law = law_table(scene, scene.stages[0].friction)
         state.pairs = rebuild(None, x, r, wall, 0, scene.solver.skin or default_skin(r), law,
                               period)
@@ -232,6 +250,47 @@ def boundary_increment(state: State, d_eps: np.ndarray, affine: bool = False
     if not state.has_walls:
         dwall[:] = 0.0
     return dX, dwall
+
+
+def cell_gradient(d_eps, d_gamma: float, parts: int = 1) -> np.ndarray:
+    """(2, 2) the deformation gradient of a periodic cell's increment: log strains
+    d_eps = (de_x, de_y) (compression positive) and the shear strain d_gamma (the change
+    of the tilt over the height, x displaced along +x as y grows),
+    F = [[exp(-de_x), d_gamma exp(-de_y)], [0, exp(-de_y)]], or with `parts` = n the
+    equal part P of it whose n-th power is F (the DEM's ramp): P = [[a, b], [0, c]] with
+    a = exp(-de_x / n), c = exp(-de_y / n), b = F_xy (a - c) / (a^n - c^n), or F_xy / (n
+    c^(n-1)) when a = c.
+    NOTE: the cell is kept upper triangular (a1 along x), the Lees-Edwards form; any
+    homogeneous deformation is one of these up to a rigid rotation of the whole
+    assembly, which changes no contact force."""
+    n = max(int(parts), 1)
+    a = math.exp(-float(d_eps[0]) / n)
+    c = math.exp(-float(d_eps[1]) / n)
+    fxy = float(d_gamma) * math.exp(-float(d_eps[1]))
+    if n == 1:
+        b = fxy
+    elif abs(a - c) > 1e-9 * c:
+        b = fxy * (a - c) / (a ** n - c ** n)
+    else:  # the limit a -> c (the relative error of the form above would be 1e-16 / |a - c|)
+        b = fxy / (n * c ** (n - 1))
+    return np.array([[a, b], [0.0, c]])
+
+
+def apply_cell_gradient_inplace(state: State, F: np.ndarray, law, energy: bool) -> None:
+    """Deform the state's periodic cell and every grain with it by F (`cell_gradient`),
+    the contacts updated from that motion (granular.contact.kernels.cell_affine_move),
+    and count the shear strain: gamma_xy -> (F_xx gamma_xy + F_xy) / F_yy."""
+    cell_affine_move(state.x, state.w, state.r, contacts_of(state.pairs, law), state.wall_pos,
+                     state.period, F, energy)
+    state.gamma_xy = cell_shear(state.gamma_xy, F)
+
+
+def cell_shear(gamma_xy: float, F: np.ndarray, parts: int = 1) -> float:
+    """The cell's shear strain after `parts` moves by F: gamma -> (F_xx gamma + F_xy) / F_yy
+    each (the tilt over the height, counted through the tilt's remaps)."""
+    for _ in range(parts):
+        gamma_xy = (F[0, 0] * gamma_xy + F[0, 1]) / F[1, 1]
+    return float(gamma_xy)
 
 
 def add_step_strain_inplace(state: State, size0, d_eps) -> None:

@@ -72,13 +72,32 @@ def test_a_guard_stops_a_run_and_keeps_the_steps_before(tmp_path, monkeypatch):
     f.write_text(text)
     real = guards.check_state
 
-    def third_fails(state, step, energy_scalars=None):
+    def third_fails(state, step, energy_scalars=None, tolerated=0.0):
         if step == 3:
             state.x[5, 1] = np.nan
-        real(state, step, energy_scalars)
+        real(state, step, energy_scalars, tolerated)
     monkeypatch.setattr(api.guards, "check_state", third_fails)
     with pytest.raises(GuardError, match="loading step 3: grain 5's position is not finite"):
         api.run(f, tmp_path / "r.h5", progress=False)
     with open_run(tmp_path / "r.h5") as rf:
         assert rf.n_steps == 2 and rf.status == "failed"
         assert "grain 5's position" in rf.reason
+
+
+def test_the_energy_guard_tolerates_what_the_stopping_test_leaves_and_no_more():
+    """A contact whose force is below the step's residual may be one that nothing balances:
+    its energy r^2 / 2 kn is tolerated, and energy beyond it from nothing is still refused."""
+    from granular.guards import check_state, stopping_energy
+    from conftest import make
+    s, st = make("[[stages]]\nkind = \"strain\"\nd_eps_x = 0.0\nd_eps_y = 0.0\nsteps = 1\n",
+                 [[1.0, 1.0], [1.999, 1.0]], [0.5, 0.5], box=(0.0, 5.0, 0.0, 5.0))
+    kn = 1e8
+    f = kn * 1e-3                                    # the pair's force, 1e5 dyn
+    A = st.area()
+    e = 0.5 * f * f / kn / A                         # its energy density
+    made = {"dW": 0.0, "dW_body": 0.0, "e_contacts": e, "de_contacts": e, "dD_balance": -e}
+    tol = stopping_energy(st, f, kn)
+    assert tol == pytest.approx(e, rel=1e-9)
+    check_state(st, 1, made, tol)                     # within the stopping test: accepted
+    with pytest.raises(GuardError, match="energy from nothing"):
+        check_state(st, 1, made, stopping_energy(st, 0.1 * f, kn))

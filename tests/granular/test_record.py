@@ -30,6 +30,6 @@ def test_every_recorded_scalar_is_documented():
     from pathlib import Path
     doc = (Path(__file__).resolve().parents[2] / "docs" / "runfile.md").read_text()
     every = {**record.SCALARS, **record.WATER_SCALARS, **record.ENERGY_SCALARS,
-             **record.ENERGY_WATER_SCALARS}
+             **record.ENERGY_WATER_SCALARS, **record.CELL_SCALARS}
     missing = [k for k in every if f"| `{k}` |" not in doc]
     assert not missing, missing

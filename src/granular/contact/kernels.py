@@ -35,9 +35,10 @@ WALL_NY = np.array([0.0, 0.0, -1.0, 1.0])
 def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j, period):
     """Candidate pairs closer than r_i + r_j + skin (discs) or r_i + skin (walls).
 
-    period: (Lx, Ly) of a periodic box whose lower-left corner is (wall_pos[0],
-    wall_pos[2]), or zeros: discs then meet their nearest images (positions are never
-    wrapped; the box must be at least 3 (2 r_max + skin) wide in each direction).
+    period: (Lx, Ly, tilt) of a periodic cell whose lower-left corner is (wall_pos[0],
+    wall_pos[2]), cell vectors a1 = (Lx, 0) and a2 = (tilt, Ly) (`nearest_image`), or
+    zeros: discs then meet their nearest images (positions are never wrapped; the cell
+    must be at least 3 (2 r_max + skin) wide across each pair of its sides).
 
     A cell list on the discs' bounding box, cost linear in N. Writes at most
     `len(out_i)` pairs and returns the number found: a count above the capacity is the
@@ -124,30 +125,34 @@ def find_pairs(x, r, skin, wall_pos, n_walls, out_i, out_j, period):
 
 @njit(cache=True, error_model="numpy")
 def _find_pairs_periodic(x, r, skin, wall_pos, out_i, out_j, period):
-    """find_pairs in a periodic box: a cell grid over the box, wrapped."""
+    """find_pairs in a periodic cell: a grid over the cell in reduced coordinates
+    (s1 along a1, s2 along a2), wrapped. A grid cell is at least 2 r_max + skin wide
+    across each pair of its sides (the cell's widths: Ly across a1, Lx Ly / |a2| across
+    a2), so every pair within reach is in neighbouring grid cells."""
     N = x.shape[0]
     cap = out_i.shape[0]
     Lx = period[0]
     Ly = period[1]
+    T = period[2]
     rmax = 0.0
     for a in range(N):
         rmax = max(rmax, r[a])
     h = 2.0 * rmax + skin
-    nx = max(1, int(Lx / h))
+    nx = max(1, int(Lx * Ly / np.sqrt(Ly * Ly + T * T) / h))
     ny = max(1, int(Ly / h))
     if nx < 3 or ny < 3:  # too few cells to wrap without double counting: one cell
         nx = 1
         ny = 1
-    hx = Lx / nx
-    hy = Ly / ny
     head = -np.ones(nx * ny, dtype=np.int64)
     nxt = -np.ones(N, dtype=np.int64)
     cell = np.empty(N, dtype=np.int64)
     for a in range(N - 1, -1, -1):
-        ux = (x[a, 0] - wall_pos[0]) % Lx
-        uy = (x[a, 1] - wall_pos[2]) % Ly
-        cx = min(int(ux / hx), nx - 1)
-        cy = min(int(uy / hy), ny - 1)
+        s2 = (x[a, 1] - wall_pos[2]) / Ly
+        s1 = (x[a, 0] - wall_pos[0] - T * s2) / Lx
+        s1 -= np.floor(s1)
+        s2 -= np.floor(s2)
+        cx = min(int(s1 * nx), nx - 1)
+        cy = min(int(s2 * ny), ny - 1)
         c = cy * nx + cx
         cell[a] = c
         nxt[a] = head[c]
@@ -164,10 +169,8 @@ def _find_pairs_periodic(x, r, skin, wall_pos, out_i, out_j, period):
                 b = head[yy * nx + xx]
                 while b >= 0:
                     if b > a:
-                        ddx = x[b, 0] - x[a, 0]
-                        ddy = x[b, 1] - x[a, 1]
-                        ddx -= Lx * np.floor(ddx / Lx + 0.5)
-                        ddy -= Ly * np.floor(ddy / Ly + 0.5)
+                        ddx, ddy = nearest_image(x[b, 0] - x[a, 0], x[b, 1] - x[a, 1], Lx, Ly,
+                                                 T)
                         lim = r[a] + r[b] + skin
                         if ddx * ddx + ddy * ddy < lim * lim:
                             if count < cap:
@@ -176,6 +179,24 @@ def _find_pairs_periodic(x, r, skin, wall_pos, out_i, out_j, period):
                             count += 1
                     b = nxt[b]
     return count
+
+
+@njit(cache=True, error_model="numpy")
+def nearest_image(dx, dy, Lx, Ly, T):
+    """The nearest image (dx, dy) of a separation in a periodic cell with cell vectors
+    a1 = (Lx, 0) and a2 = (T, Ly) (Lees-Edwards form; T = 0 a rectangular box): first
+    along a2 (the image rows), then along a1. The same numbers for every separation
+    already nearest (all pairs in a list are): the floors are taken only where an image
+    is needed (taken for every pair they cost a quarter of the DEM's time step).
+    NOTE: exact for a tilt |T| <= Lx / 2 and separations under half the cell's widths,
+    which the cell keeps (granular.cell remaps the tilt, the scene check the widths)."""
+    if abs(dy) >= 0.5 * Ly:
+        k = np.floor(dy / Ly + 0.5)
+        dy -= k * Ly
+        dx -= k * T
+    if abs(dx) >= 0.5 * Lx:
+        dx -= Lx * np.floor(dx / Lx + 0.5)
+    return dx, dy
 
 
 @njit(cache=True, error_model="numpy")
@@ -195,8 +216,8 @@ def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period):
     """Contact normal n (from disc i to the contact) and overlap delta [cm] of every pair.
 
     delta > 0 means the two elements overlap (are in contact); the branch length of a disc
-    pair is r_i + r_j - delta. period: (Lx, Ly) of a periodic box (nearest images), or
-    zeros.
+    pair is r_i + r_j - delta. period: (Lx, Ly, tilt) of a periodic cell (nearest
+    images, `nearest_image`), or zeros.
     """
     N = x.shape[0]
     for c in range(n_pairs):
@@ -204,7 +225,7 @@ def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period):
         j = pj[c]
         if j < N:
             nx[c], ny[c], delta[c] = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i],
-                                                   r[j], period[0], period[1])
+                                                   r[j], period[0], period[1], period[2])
         else:
             k = j - N
             nx[c], ny[c], delta[c] = wall_geometry(x[i, 0], x[i, 1], r[i], wall_pos[k], k)
@@ -215,18 +236,13 @@ def pair_geometry(x, r, wall_pos, pi, pj, n_pairs, nx, ny, delta, period):
 # DEM's fused one) is built from these.
 
 @njit(cache=True, error_model="numpy")
-def disc_geometry(xi, yi, xj, yj, ri, rj, Lx, Ly):
-    """(n_x, n_y, delta) of two discs; Lx > 0: a periodic box (nearest image)."""
+def disc_geometry(xi, yi, xj, yj, ri, rj, Lx, Ly, T):
+    """(n_x, n_y, delta) of two discs; Lx > 0: a periodic cell (Lx, Ly, tilt T), the
+    nearest image (`nearest_image`)."""
     dx = xj - xi
     dy = yj - yi
     if Lx > 0.0:
-        # the nearest image; the floor only where an image is needed (it costs a quarter
-        # of the DEM's time step when taken for every pair); the same numbers for every
-        # pair closer than half the box (all pairs in a list are)
-        if abs(dx) >= 0.5 * Lx:
-            dx -= Lx * np.floor(dx / Lx + 0.5)
-        if abs(dy) >= 0.5 * Ly:
-            dy -= Ly * np.floor(dy / Ly + 0.5)
+        dx, dy = nearest_image(dx, dy, Lx, Ly, T)
     d = np.sqrt(dx * dx + dy * dy)
     if d > 0.0:
         return dx / d, dy / d, ri + rj - d
@@ -341,7 +357,7 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
             du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
                                       dX[j, 2], nx[c], ny[c])
             gx, gy, d = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i], r[j],
-                                      period[0], period[1])
+                                      period[0], period[1], period[2])
             k = 0
         else:
             du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], 0.0, 0.0, 0.0, nx[c],
@@ -363,6 +379,75 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
             acc[c, DISSIP] += abs(pt) * abs(s)
         fn[c] = pn
         ft[c] = pt
+
+
+@njit(cache=True, error_model="numpy")
+def cell_affine_move(x, w, r, c, wall_pos, period, F, energy=True):
+    """Deform a periodic cell by F (2, 2), the deformation gradient of an increment (upper
+    triangular: F[1, 0] = 0, the Lees-Edwards form the cell keeps), about its lower-left
+    corner (wall_pos[0], wall_pos[2]), every grain with it (x -> o + F (x - o), rotations
+    kept), and update every contact (`Contacts` c) from that motion as `move_and_update`
+    does from any other.
+
+    The relative displacement of j's nearest image against i is (F - I) l for the branch
+    l from i to that image, the same for a pair across the cell's edge as for one inside
+    it. The cell becomes a1 = F a1, a2 = F a2: period (Lx, Ly, tilt) and the faces
+    wall_pos[1] = o_x + Lx, wall_pos[3] = o_y + Ly are updated, and the tilt is brought
+    back into [-Lx / 2, Lx / 2] by a2 -> a2 - round(tilt / Lx) a1 (the same lattice of
+    images). energy = False: no accumulators, as in `move_and_update`.
+    """
+    N = x.shape[0]
+    ox = wall_pos[0]
+    oy = wall_pos[2]
+    Lx = period[0]
+    Ly = period[1]
+    T = period[2]
+    g00 = F[0, 0] - 1.0
+    g01 = F[0, 1]
+    g10 = F[1, 0]
+    g11 = F[1, 1] - 1.0
+    du = np.empty(c.n)
+    for k in range(c.n):  # the branches before the move
+        i = c.i[k]
+        j = c.j[k]
+        lx, ly = nearest_image(x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], Lx, Ly, T)
+        du[k] = tangential_increment(0.0, 0.0, 0.0, g00 * lx + g01 * ly, g10 * lx + g11 * ly,
+                                     0.0, c.nx[k], c.ny[k])
+    for a in range(N):
+        px = x[a, 0] - ox
+        py = x[a, 1] - oy
+        x[a, 0] = ox + F[0, 0] * px + F[0, 1] * py
+        x[a, 1] = oy + F[1, 0] * px + F[1, 1] * py
+    Lx = F[0, 0] * Lx
+    T = F[0, 0] * T + F[0, 1] * Ly
+    Ly = F[1, 1] * Ly
+    if abs(T) > 0.5 * Lx:
+        T -= Lx * np.floor(T / Lx + 0.5)
+    period[0] = Lx
+    period[1] = Ly
+    period[2] = T
+    wall_pos[1] = ox + Lx
+    wall_pos[3] = oy + Ly
+    for k in range(c.n):
+        i = c.i[k]
+        j = c.j[k]
+        gx, gy, d = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i], r[j], Lx, Ly, T)
+        if energy:
+            c.du[k] = du[k]
+            if c.delta[k] > 0.0:
+                c.acc[k, UT] += du[k]
+        c.nx[k] = gx
+        c.ny[k] = gy
+        c.delta[k] = d
+        pn, pt, s, opening = contact_update(d, du[k], c.ft[k], c.law[DISC_DISC, KN],
+                                            c.law[DISC_DISC, KT], c.law[DISC_DISC, TAN_PHI],
+                                            c.law[DISC_DISC, COHESION])
+        if energy and (s != 0.0 or opening != 0.0):
+            c.acc[k, DISSIP] += opening
+            c.acc[k, SLIP] += abs(s)
+            c.acc[k, DISSIP] += abs(pt) * abs(s)
+        c.fn[k] = pn
+        c.ft[k] = pt
 
 
 @njit(cache=True, error_model="numpy")

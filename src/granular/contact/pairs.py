@@ -70,13 +70,15 @@ class Pairs:
 def rebuild(old: Pairs | None, x, r, wall_pos, n_walls: int, skin: float, law,
             period=None) -> Pairs:
     """A new pair list from the current positions, history matched by (i, j); period:
-    (Lx, Ly) of a periodic box (granular.state.State.period), None or zeros for none.
+    (Lx, Ly, tilt) of a periodic cell (granular.state.State.period), None or zeros for none.
 
     Grows the capacity when `find_pairs` signals overflow. Recomputes geometry and normal
     forces; tangential forces of pairs that are still in contact are kept.
     """
     N = x.shape[0]
-    period = np.zeros(2) if period is None else np.asarray(period, float)
+    period = np.zeros(3) if period is None else np.asarray(period, float)
+    if period.shape[0] == 2:  # (Lx, Ly) of a rectangular box
+        period = np.append(period, 0.0)
     cap = max(16, 4 * N if old is None else old.capacity)
     while True:
         bi = np.empty(cap, np.int64)
