@@ -32,6 +32,7 @@ from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.solvers import DYNAMIC_COLUMNS
 from granular.contact.law import law_table
+from granular.boundary.cell import CellControl
 from granular.state import (N_WALLS, State, add_step_strain_inplace, cell_gradient, cell_shear,
                             default_skin, drainage_inplace)
 
@@ -225,6 +226,10 @@ class DEMSolver:
         ramp_de = de / max(ramp, 1)
         self._ramp_F = (cell_gradient(de, step.d_gamma_xy, ramp) if state.cell and moves
                         else np.zeros((2, 2)))
+        ramps = [(self._ramp_F, ramp)] if state.cell and moves else []
+        # a periodic cell's stress-controlled modes: met between quasi-static states, each
+        # correction ramped as a strain increment (granular.boundary.cell)
+        cell = CellControl(state, step, law) if state.cell and step.stress_mode.any() else None
         boundary, water = step_boundary(state, step)
         Minv = np.linalg.inv(step.M)
         rebuilds = 1
@@ -244,6 +249,21 @@ class DEMSolver:
             if progress is not None:
                 progress(total, float(info[K.RESIDUAL]), float(info[K.SERR]))
             if status == K.CONVERGED:
+                if cell is not None:
+                    err, cell_err = cell.error(state)
+                    if cell_err > scene.solver.stress_tol:
+                        if total >= d.max_steps:
+                            raise ConvergenceError(
+                                f"loading step {state.step + 1} (stage {step.stage + 1} "
+                                f"\"{step.kind}\", step {step.index + 1}): the periodic cell "
+                                f"missed its stress target by {cell_err:.4g} dyn/cm "
+                                f"(stress_tol {scene.solver.stress_tol:g}) after {total} time "
+                                f"steps and {cell.corrections} corrections")
+                        n_ramp = max(d.ramp_steps, 1)
+                        self._ramp_F = cell_gradient(cell.correction(state, err), 0.0, n_ramp)
+                        ramps.append((self._ramp_F, n_ramp))
+                        info[K.RAMP_LEFT] = n_ramp
+                        continue
                 break
             if status in (K.NOT_FINITE, K.TOO_FAST):
                 what = ("a value stopped being finite" if status == K.NOT_FINITE else
@@ -265,12 +285,16 @@ class DEMSolver:
                     f"kinetic / elastic energy {info[K.KINETIC] / max(info[K.ELASTIC], 1e-300):.3g} (tol "
                     f"{d.kinetic_tol:g}), stress error {info[K.SERR]:.4g} dyn/cm, max |F| "
                     f"{info[K.RESIDUAL]:.4g} dyn at grain {int(info[K.WORST])}")
-        if state.cell and moves:
-            state.gamma_xy = cell_shear(state.gamma_xy, self._ramp_F, ramp)
+        for F, n in ramps:
+            state.gamma_xy = cell_shear(state.gamma_xy, F, n)
         add_step_strain_inplace(state, size0, de)
+        serr = float(info[K.SERR])
+        if cell is not None:
+            state.eps += cell.applied
+            serr = cell_err
         kin = float(info[K.KINETIC])
         return DEMStepStats(total, float(info[K.RESIDUAL]), int(info[K.WORST]),
-                            float(info[K.SERR]), rebuilds, time.perf_counter() - t0, self.dt,
+                            serr, rebuilds, time.perf_counter() - t0, self.dt,
                             total * self.dt, d.mass_scale, float(info[K.RATIO]), kin,
                             kin / max(float(info[K.ELASTIC]), 1e-300),
                             float(info[K.DAMPING]) / A0, int(info[K.CAPPED]))

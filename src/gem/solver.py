@@ -33,6 +33,7 @@ from granular.guards import OVERLAP_MAX, largest_overlap
 from granular.protocols import LoadStep
 from granular.scene import Scene
 from granular.boundary import step_boundary
+from granular.boundary.cell import CellControl
 from granular.contact.law import law_table
 from granular.state import (N_WALLS, State, add_step_strain_inplace,
                             apply_cell_gradient_inplace, boundary_increment, cell_gradient,
@@ -236,6 +237,8 @@ class GEMSolver:
             two = TwoLevel(self, state, step, law, Minv, boundary, water, 0.5 * skin)
         if method == "fire":
             fire = self._fire_state()
+        # a periodic cell's stress-controlled modes: met between relaxations
+        cell = CellControl(state, step, law) if state.cell and step.stress_mode.any() else None
         while True:
             block = min(BLOCK if two is None else two.begin_inplace(), cap - total)
             if fire is not None and two is not None and two.pending is not None:
@@ -257,6 +260,22 @@ class GEMSolver:
             if progress is not None:
                 progress(total, residual, serr)
             if status == K.CONVERGED:
+                if cell is not None:  # the relaxed cell against its stress targets
+                    err, cell_err = cell.error(state)
+                    if cell_err > scene.solver.stress_tol:
+                        apply_cell_gradient_inplace(
+                            state, cell_gradient(cell.correction(state, err), 0.0), law,
+                            scene.output.energy)
+                        p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos,
+                                                  n_walls, skin, law, state.period)
+                        x_ref[:] = state.x
+                        wall_ref[:] = state.wall_pos
+                        rebuilds += 1
+                        if fire is not None:
+                            self._fire_rest(fire)
+                        if total >= cap:
+                            self._not_converged(state, step, total)
+                        continue
                 break
             if status == K.NOT_FINITE:
                 raise Diverged(f"loading step {state.step + 1}: a force stopped being finite "
@@ -283,10 +302,14 @@ class GEMSolver:
             if total >= cap:
                 self._not_converged(state, step, total)
         add_step_strain_inplace(state, size0, step.d_eps)
+        serr = float(self.info[K.SERR])
+        if cell is not None:
+            state.eps += cell.applied
+            serr = cell_err
         residual = float(np.sqrt(self.info[K.FMAX]))
         ctl = fire.ctl if fire is not None else np.zeros(K.FIRE_SLOTS)
-        return StepStats(total, residual, int(self.info[K.WORST]), float(self.info[K.SERR]),
-                         rebuilds, time.perf_counter() - t0, cases=cases,
+        return StepStats(total, residual, int(self.info[K.WORST]), serr, rebuilds,
+                         time.perf_counter() - t0, cases=cases,
                          alpha=float(params[K.ALPHA]),
                          cycles=cycles, corrections=0 if two is None else two.corrections,
                          tried=0 if two is None else two.tried,

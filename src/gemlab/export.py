@@ -28,7 +28,7 @@ import numpy as np
 
 from granular.analysis import nearest_images
 from granular.contact.kernels import WALL_NX, WALL_NY
-from granular.errors import InputError
+from granular.errors import InputError, RunFileError
 from granular.files import same_file
 from granular.runfile import open_run, require_record
 
@@ -165,7 +165,7 @@ def _write_steps(rf, out: Path) -> list:
     r = np.asarray(static["r"], float)
     period = np.asarray(static.get("period", np.zeros(2)), float)
     period = np.append(period, 0.0) if len(period) == 2 else period
-    corner = np.asarray(static["box"], float)[[0, 2]]
+    corner = np.asarray(static["box"], float)[[0, 2]] if "box" in static else None
     loading = rf.steps["loading_step"].to_numpy() if "loading_step" in rf.steps \
         else np.arange(1, rf.n_steps + 1)
     x0 = None
@@ -187,6 +187,9 @@ def _write_steps(rf, out: Path) -> list:
         files = {"grains": _polydata(x, "verts", pd_, {})}
         sc = s["scalars"]
         if "h_xx" in sc:  # a periodic cell: this step's cell
+            if corner is None:
+                raise RunFileError(f"{rf.path}: static/box is missing: the periodic cell's "
+                                   "corner is unknown")
             period = np.array([float(sc["h_xx"]), float(sc["h_yy"]), float(sc["h_xy"])])
             files["cell"] = _polydata(_cell_lines(corner, period), "lines", {}, {})
         c = s["contacts"]

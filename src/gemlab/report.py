@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from granular.analysis import nearest_images
 from granular.errors import InputError
 from granular.protocols import STAGE_KINDS, cycle_of_steps, double_amplitude
 from granular.runfile import open_run
@@ -151,10 +152,16 @@ def _force_network(ax, rf, idx, title):
     i, j, fn = c["i"][keep], c["j"][keep], c["fn"][keep]
     ax.add_collection(PatchCollection([Circle(p, q) for p, q in zip(x, r)], facecolor="none",
                                       edgecolor="0.7", linewidth=0.4))
+    sc = s["scalars"]
+    cell = "h_xx" in sc  # a periodic cell: nearest images, and its outline
+    period = (np.array([float(sc["h_xx"]), float(sc["h_yy"]), float(sc["h_xy"])]) if cell
+              else None)
     segs = []
     for a, b in zip(i, j):
         if b < N:
             d = x[b] - x[a]
+            if cell:
+                d = np.array(nearest_images(d[0], d[1], period), float)
             L = np.hypot(*d)
             n = d / L
             cp = x[a] + n * (r[a] - 0.5 * (r[a] + r[b] - L))
@@ -169,8 +176,16 @@ def _force_network(ax, rf, idx, title):
             segs.append([cp - np.array(nv) * r[a], cp])
     fmax = fn.max() if fn.size else 1.0
     ax.add_collection(LineCollection(segs, linewidths=0.2 + 3.0 * fn / fmax, colors="k"))
-    w = s["walls"]["position"]
-    ax.plot([w[0], w[1], w[1], w[0], w[0]], [w[2], w[2], w[3], w[3], w[2]], "k-", lw=1)
+    if cell:
+        o = np.asarray(rf.static["box"], float)[[0, 2]]
+        a1, a2 = np.array([period[0], 0.0]), np.array([period[2], period[1]])
+        corners = np.array([o, o + a1, o + a1 + a2, o + a2, o])
+        ax.plot(corners[:, 0], corners[:, 1], "k--", lw=1)
+        w = [corners[:, 0].min(), corners[:, 0].max(), corners[:, 1].min(),
+             corners[:, 1].max()]
+    else:
+        w = s["walls"]["position"]
+        ax.plot([w[0], w[1], w[1], w[0], w[0]], [w[2], w[2], w[3], w[3], w[2]], "k-", lw=1)
     ax.set_aspect("equal")
     ax.set_xlim(w[0] - 0.5, w[1] + 0.5)
     ax.set_ylim(w[2] - 0.5, w[3] + 0.5)

@@ -177,8 +177,9 @@ class Boundary:
     """kind: "walls" (four straight walls, paper Fig. 5), "discs" (boundary elements with
     the shape of grains, paper Fig. 4, moved by Eq. 16), "periodic" (a fixed periodic
     box: the packing's box, discs meeting their nearest images; relaxation only) or
-    "periodic_cell" (the packing's box as a periodic cell that strain stages deform,
-    d_eps_x, d_eps_y and the shear d_gamma_xy, every grain moved with it)."""
+    "periodic_cell" (the packing's box as a periodic cell that the stages deform: strain
+    increments d_eps_x, d_eps_y and the shear d_gamma_xy, or stress targets met between
+    relaxations; every grain moved with it)."""
     kind: str = "walls"
 
 
@@ -451,20 +452,13 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
                 raise InputError(f"{src}: stages[{n}]: a periodic box is fixed; only \"strain\" "
                                  "stages with d_eps_x = d_eps_y = 0 (relaxation) can run in it "
                                  "(boundary.kind = \"periodic_cell\" deforms)")
-    if boundary.kind == "periodic_cell":
-        # NOTE: the cell is strain-controlled so far (issue 21): its stress-controlled and
-        # undrained modes are not built, and stages that need them are refused here
-        for n, s in enumerate(stages):
-            if not STAGE_KINDS[s.kind].strain:
-                raise InputError(f"{src}: stages[{n}].kind: a periodic cell is deformed by "
-                                 f"\"strain\" stages only so far; \"{s.kind}\" needs its "
-                                 "stress control, which is not built")
-    if boundary.kind in ("periodic", "periodic_cell"):
-        if body is not None or water is not None:
-            what = "cell" if boundary.kind == "periodic_cell" else "box"
-            raise InputError(f"{src}: boundary.kind: a periodic {what} takes no "
-                             f"{'[body_force]' if body is not None else '[pore_water]'}")
-    else:
+    if boundary.kind == "periodic" and (body is not None or water is not None):
+        raise InputError(f"{src}: boundary.kind: a periodic box takes no "
+                         f"{'[body_force]' if body is not None else '[pore_water]'}")
+    if boundary.kind == "periodic_cell" and body is not None:
+        raise InputError(f"{src}: boundary.kind: a periodic cell takes no [body_force] (a "
+                         "weight has no floor to rest on)")
+    if boundary.kind != "periodic_cell":
         for n, s in enumerate(stages):
             if "d_gamma_xy" in s.values:
                 raise InputError(f"{src}: stages[{n}].d_gamma_xy: a shear of the cell needs "

@@ -24,7 +24,7 @@ from granular.scene import Scene
 
 N_WALLS = 4
 WALL_NAMES = ("left", "right", "bottom", "top")
-#: the periodic boundaries: a fixed box, and a cell that the strain stages deform
+#: the periodic boundaries: a fixed box, and a cell that the stages deform
 PERIODIC_KINDS = ("periodic", "periodic_cell")
 
 
@@ -47,7 +47,7 @@ class State:
     solvers (None: at rest, and for GEM, which has none). period: (Lx, Ly, tilt) of a
     periodic box or cell [cm] (cell vectors a1 = (Lx, 0), a2 = (tilt, Ly)), zeros when
     there is none; cell: the periodic cell deforms (boundary.kind = "periodic_cell"), its
-    h = [a1 a2] changed by the strain stages; gamma_xy: the cell's shear strain, the
+    h = [a1 a2] changed by the stages; gamma_xy: the cell's shear strain, the
     tilt over the height accumulated through the tilt's remaps [-].
     """
     x: np.ndarray
@@ -159,7 +159,8 @@ def state_from_packing(scene: Scene, pk: packing_mod.Packing | None = None) -> S
                              f"(3 (2 r_max + skin)) each way, got {period.min():.3g}")
         state = State(x, np.zeros(len(r)), r, kin, np.zeros_like(x), wall, False, None,
                       np.zeros(2), 0, np.array([(wall[0] + wall[1]) / 2,
-                                                (wall[2] + wall[3]) / 2]), None, period,
+                                                (wall[2] + wall[3]) / 2]),
+                      _water(scene, r, kin, np.nan, 0.0), period,
                       cell=scene.boundary.kind == "periodic_cell")
         law = law_table(scene, scene.stages[0].friction)
         state.pairs = rebuild(None, x, r, wall, 0, scene.solver.skin or default_skin(r), law,

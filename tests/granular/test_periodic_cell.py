@@ -326,17 +326,104 @@ def test_the_tilt_is_remapped_to_the_same_lattice_of_images():
         assert math.hypot(ix, iy) == pytest.approx(best, rel=1e-9, abs=1e-12)
 
 
-@pytest.mark.parametrize("stage,what", [
-    ("[[stages]]\nkind = \"isotropic\"\npressures = [1e4]\n", "stress control"),
-    ("[[stages]]\nkind = \"strain\"\nd_gamma_xy = 1e-4\nsteps = 1\n", None),
+def hex_pressure(dist):
+    """The exact mean stress [dyn/cm] of the hexagonal lattice at spacing `dist`: three
+    contact families of p_n = kn (2 r - dist), sum n (x) n = 3/2 I, a disc's area
+    sqrt(3)/2 dist^2: p = sqrt(3) kn (2 r - dist) / dist."""
+    return math.sqrt(3) * KN * (2 * R - dist) / dist
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "dem"])
+@pytest.mark.parametrize("undrained", [False, True])
+def test_a_stress_controlled_cell_meets_the_exact_lattice_strain(solver, undrained):
+    """The cell's stress control (granular.boundary.cell): a hexagonal lattice taken from
+    p_0 = sqrt(3) kn delta_0 / d to p_1 = 1.3 p_0 by an isotropic step, drained, or
+    undrained where the target is the total stress p + u with u = Kw ln(V_ref / V): the
+    spacing that meets it is the root of hex_pressure(d1) (+ u(d1)) = p_1, and the cell's
+    strain ln(d0 / d1) on both axes, exact to the stress tolerance over the stiffness."""
+    from scipy.optimize import brentq
+    d0 = 2 * R - DELTA0
+    p0 = hex_pressure(d0)
+    p1 = 1.3 * p0
+    kw = 5e7
+    water = f"[pore_water]\nbulk_modulus = {kw}\n" if undrained else ""
+    kind = "undrained_shear\np = {p1}\nq = [0.0]" if undrained else "isotropic\npressures = [{p1}]"
+    stage = "[[stages]]\nkind = " + ('"' + kind.split("\n")[0] + '"\n' + "\n".join(
+        kind.split("\n")[1:])).format(p1=p1) + "\n"
+    s, st, _ = cell_scene("hex", 8, 8, stage, solver, extra=water)
+    A0 = st.area()
+    solid = math.pi * R * R * st.n
+    stats, _ = solve(s, st, solver)
+
+    def total(dist):
+        p = hex_pressure(dist)
+        if undrained:  # V_ref: the void area where the undrained step starts
+            A = A0 * (dist / d0) ** 2
+            p += kw * math.log((A0 - solid) / (A - solid))
+        return p - p1
+    d1 = brentq(total, 0.995 * d0, d0)
+    e_exact = math.log(d0 / d1)
+    stiff = abs((total(d1 * (1 + 1e-6)) - total(d1)) / 1e-6)   # dp / d ln(dist)
+    tol = s.solver.stress_tol
+    np.testing.assert_allclose(st.eps, [e_exact, e_exact], atol=2 * tol / stiff)
+    assert stats.stress_error <= tol
+    assert 2 * tol / stiff < 0.01 * e_exact      # the check tells the strain apart
+
+
+@pytest.mark.parametrize("extra,what", [
+    ("[body_force]\nweight_per_area = 1.5e3\n", "body_force"),
 ])
-def test_what_a_cell_scene_refuses(stage, what):
+def test_what_a_cell_scene_refuses(extra, what):
     from granular.errors import InputError
     from granular.scene import parse_scene
     from conftest import scene_text
-    if what is None:  # a shear of the cell in a scene with walls
-        with pytest.raises(InputError, match="d_gamma_xy.*periodic_cell"):
-            parse_scene(scene_text(stage))
-        return
+    stage = "[[stages]]\nkind = \"isotropic\"\npressures = [1e4]\n"
     with pytest.raises(InputError, match=what):
-        parse_scene(scene_text(stage, boundary_kind="periodic_cell"))
+        parse_scene(scene_text(stage, boundary_kind="periodic_cell", extra=extra))
+
+
+def test_a_cell_shear_in_a_scene_with_walls_is_refused():
+    from granular.errors import InputError
+    from granular.scene import parse_scene
+    from conftest import scene_text
+    stage = "[[stages]]\nkind = \"strain\"\nd_gamma_xy = 1e-4\nsteps = 1\n"
+    with pytest.raises(InputError, match="d_gamma_xy.*periodic_cell"):
+        parse_scene(scene_text(stage))
+
+
+def test_an_undrained_cell_consolidates_shears_and_is_reported(tmp_path):
+    """End to end in a cell: a generated packing consolidated by stress control to
+    sigma_0, then undrained shear at constant total p: every step within stress_tol of its
+    targets (total stress p + u), and gemlab report draws it (force networks through the
+    cell's edges)."""
+    from gemlab import api
+    from gemlab.report import cyclic_report
+    from granular.runfile import open_run
+    text = RANDOM_CELL.format(n=60, phi=25.0, kinetic=1e-10)
+    text = text[:text.index("[[stages]]")] + """[pore_water]
+bulk_modulus = 2e7
+[[stages]]
+kind = "isotropic"
+pressures = [3.75e4, 1.5e5]
+[[stages]]
+kind = "undrained_shear"
+p = 1.5e5
+q = [5e3, 1e4]
+[solver]
+method = "fire"
+landing = true
+accuracy = 10.0
+stress_tol = 25.0
+"""
+    path = tmp_path / "cell.toml"
+    path.write_text(text)
+    out = api.run(path, tmp_path / "cell.h5", progress=False)
+    with open_run(out) as rf:
+        sc = rf.steps
+    np.testing.assert_allclose(sc["p"].iloc[:2], [3.75e4, 1.5e5], atol=25.0)
+    np.testing.assert_allclose(sc["p_total"].iloc[2:], 1.5e5, atol=25.0)
+    np.testing.assert_allclose(sc["q"].iloc[2:], [5e3, 1e4], atol=25.0)
+    assert np.all(sc["u"].iloc[2:] > 0)                   # shear makes pore pressure
+    assert np.all(sc["stress_error"] <= 25.0)
+    cyclic_report(out, tmp_path / "report")
+    assert (tmp_path / "report" / "fig5_fig8_force_networks.png").stat().st_size > 10_000

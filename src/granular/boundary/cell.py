@@ -1,0 +1,122 @@
+"""Stress control of a periodic cell, shared by every solver that relaxes grains in one.
+
+A periodic cell has no walls whose forces a servo could read within the iterations: its
+stress is the contacts' (Love-Weber), a sum over every contact. So the cell's
+stress-controlled modes are met between relaxations: the solver relaxes the grains with
+the cell held, `CellControl.error` measures the relaxed state's mode stresses against the
+step's targets, and while an error exceeds solver.stress_tol, `CellControl.correction`
+gives the next strain increment of the cell, which the solver applies as it applies a
+strain step (every grain moved with the cell), and relaxes again.
+
+The correction is a Newton step on the relaxed response, ds = D_m dz in the step's modes
+(z = M eps, s = M^-T sigma, granular.protocols), with D the affine (Voigt) stiffness of
+the current contacts, an upper bound of the relaxed one (so that a step falls short of the
+target rather than past it), divided by how much softer the last correction's observed
+response was than D predicted (a secant factor, 1 to SOFT_MAX), so that a few relaxations
+meet the target. (Broyden's rank-one update of D was tried first: on a loose packing, whose
+response is nil until the grains touch, it drove the cell the wrong way.) An undrained step's
+targets are total stresses: the pore pressure u = Kw ln(V_ref / V) of the cell's void
+area joins both axes, with its stiffness Kw / n (granular.boundary.kernels), as for walls.
+A correction is capped at CELL_STEP_MAX of strain in either axis (a loose packing has
+almost no stiffness), keeping its direction.
+
+NOTE: departure from a servo within the iterations (the walls' way, and YADE's
+`PeriodicCellDriver`): the cell moves only between relaxed states, which costs a
+relaxation per correction but makes each correction an exact measurement of the response.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from granular.analysis import contact_stress
+from granular.boundary.kernels import A_SOLID, KW, U, pore_pressure, water_stiffness
+from granular.contact.law import DISC_DISC, KN, KT
+
+#: largest strain of a correction in either axis [-]
+CELL_STEP_MAX = 5e-3
+#: largest factor by which the relaxed response is taken to be softer than the affine [-]
+SOFT_MAX = 100.0
+
+
+class CellControl:
+    """The stress-controlled modes of one loading step in a periodic cell.
+
+    step: the LoadStep (M, stress_mode, target, undrained); law: the step's law table.
+    `applied` (2,) sums the corrections' log strains (compression positive), which the
+    solver adds to the step's strain; `corrections` counts them.
+    """
+
+    def __init__(self, state, step, law):
+        self.M = np.asarray(step.M, float)
+        self.Minv = np.linalg.inv(self.M)
+        self.mode = np.asarray(step.stress_mode, bool)
+        self.target = np.asarray(step.target, float)
+        self.undrained = bool(step.undrained)
+        self.law = law
+        self.active = bool(self.mode.any())
+        self.applied = np.zeros(2)
+        self.corrections = 0
+        self._soft = 1.0    # the relaxed response's softness against the affine one
+        self._last = None   # (dz, s, the response D predicted) of the correction before
+
+    def stresses(self, state) -> np.ndarray:
+        """(2,) axis stresses the targets refer to [dyn/cm]: the contact stress, plus the
+        pore pressure when undrained (written into state.water[U])."""
+        sig = contact_stress(state)[:2].copy()
+        if self.undrained:
+            u, _ = pore_pressure(state.wall_pos, state.water)
+            state.water[U] = u
+            sig += u
+        return sig
+
+    def error(self, state) -> tuple[np.ndarray, float]:
+        """(target - s over the stress-controlled modes, zero elsewhere; the largest
+        |error| [dyn/cm])."""
+        s = self.Minv.T @ self.stresses(state)
+        err = np.where(self.mode, self.target - s, 0.0)
+        return err, float(np.max(np.abs(err)))
+
+    def correction(self, state, err: np.ndarray) -> np.ndarray:
+        """(2,) the next strain increment of the cell (log strains, compression positive),
+        counted in `applied`."""
+        f = np.flatnonzero(self.mode)
+        s = self.Minv.T @ self.stresses(state)
+        D = self._affine(state)[np.ix_(f, f)]
+        if self._last is not None:  # how much softer the relaxed response was than D's
+            dz0, s0, pred = self._last
+            obs = (s - s0)[f]
+            if float(obs @ pred) > 0.0:
+                self._soft = float(np.clip((pred @ pred) / (obs @ pred), 1.0, SOFT_MAX))
+        dz = np.zeros(2)
+        dz[f] = self._soft * np.linalg.solve(D, err[f])
+        de = self.Minv @ dz
+        big = float(np.max(np.abs(de)))
+        if big > CELL_STEP_MAX:
+            de *= CELL_STEP_MAX / big
+            dz = self.M @ de
+        self._last = (dz, s, D @ dz[f])
+        self.applied += de
+        self.corrections += 1
+        return de
+
+    def _affine(self, state) -> np.ndarray:
+        """D_m = M^-T D M^-1 from the affine (Voigt) axis stiffness of the touching contacts,
+        D_ab = d sigma_a / d eps_b = (1/A) sum (kn (n_a l_a)(n_b l_b) + kt (t_a l_a)(t_b l_b)),
+        plus Kw / n on every entry when undrained [dyn/cm]."""
+        p = state.pairs
+        act = np.flatnonzero(p.delta[:p.n] > 0.0)
+        nx, ny = p.nx[act], p.ny[act]
+        i, j = p.i[act], p.j[act]
+        length = state.r[i] + state.r[j] - p.delta[act]
+        lx, ly = nx * length, ny * length
+        tx, ty = -ny, nx
+        kn, kt = self.law[DISC_DISC, KN], self.law[DISC_DISC, KT]
+        a = np.array([nx * lx, ny * ly])       # n_a l_a, a = x, y
+        b = np.array([tx * lx, ty * ly])
+        A = state.area()
+        D = (kn * a @ a.T + kt * b @ b.T) / A
+        if self.undrained:
+            V = A - state.water[A_SOLID]
+            D += water_stiffness(state.water[KW], A, V)
+        D += 1e-12 * max(float(np.trace(D)), 1.0) * np.eye(2)  # never singular
+        return self.Minv.T @ D @ self.Minv
