@@ -230,6 +230,14 @@ SECTIONS = [
      "the case (docs/comparison.md).", suite_methods),
     ("runfile_checks", "Cost of the run file's checksums", "Writing and reading with the "
      "checksums of docs/runfile.md against without.", runfile_checks),
+    ("simple_shear", "Undrained cyclic simple shear in a periodic cell",
+     "scenes/cyclic_simple_shear.toml by GEM (FIRE with the landing) for each seed: the "
+     "paper's grains and sigma_0 consolidated in the cell, then tau = +-2.5e4 dyn/cm (CSR "
+     "0.167), 40 steps a cycle, 4 cycles (benchmarks/bench_simple_shear.py); the dem rows "
+     "run the cyclic stage by the DEM from GEM's consolidated cell (specimen.from_run, so "
+     "no e of their own), and a run that stopped keeps the steps before, its status says "
+     "why. Steps count from the start of the cyclic stage; chaotic runs, each seed one "
+     "draw.", generic),
     ("cell_cost", "The periodic cell's cost per DEM time step",
      "A shaken hexagonal crystal stepped with the boundary held (benchmarks/bench_cell.py) in "
      "the fixed periodic box, the cell, and the cell tilted by a quarter of its width (the "

@@ -229,7 +229,8 @@ class DEMSolver:
         ramps = [(self._ramp_F, ramp)] if state.cell and moves else []
         # a periodic cell's stress-controlled modes: met between quasi-static states, each
         # correction ramped as a strain increment (granular.boundary.cell)
-        cell = CellControl(state, step, law) if state.cell and step.stress_mode.any() else None
+        cell = (CellControl(state, step, law)
+                if state.cell and (step.stress_mode.any() or step.shear_stress_mode) else None)
         boundary, water = step_boundary(state, step)
         Minv = np.linalg.inv(step.M)
         rebuilds = 1
@@ -260,7 +261,7 @@ class DEMSolver:
                                 f"(stress_tol {scene.solver.stress_tol:g}) after {total} time "
                                 f"steps and {cell.corrections} corrections")
                         n_ramp = max(d.ramp_steps, 1)
-                        self._ramp_F = cell_gradient(cell.correction(state, err), 0.0, n_ramp)
+                        self._ramp_F = cell_gradient(*cell.correction(state, err), n_ramp)
                         ramps.append((self._ramp_F, n_ramp))
                         info[K.RAMP_LEFT] = n_ramp
                         continue
@@ -290,7 +291,7 @@ class DEMSolver:
         add_step_strain_inplace(state, size0, de)
         serr = float(info[K.SERR])
         if cell is not None:
-            state.eps += cell.applied
+            state.eps += cell.applied[:2]
             serr = cell_err
         kin = float(info[K.KINETIC])
         return DEMStepStats(total, float(info[K.RESIDUAL]), int(info[K.WORST]),

@@ -238,7 +238,8 @@ class GEMSolver:
         if method == "fire":
             fire = self._fire_state()
         # a periodic cell's stress-controlled modes: met between relaxations
-        cell = CellControl(state, step, law) if state.cell and step.stress_mode.any() else None
+        cell = (CellControl(state, step, law)
+                if state.cell and (step.stress_mode.any() or step.shear_stress_mode) else None)
         while True:
             block = min(BLOCK if two is None else two.begin_inplace(), cap - total)
             if fire is not None and two is not None and two.pending is not None:
@@ -264,7 +265,7 @@ class GEMSolver:
                     err, cell_err = cell.error(state)
                     if cell_err > scene.solver.stress_tol:
                         apply_cell_gradient_inplace(
-                            state, cell_gradient(cell.correction(state, err), 0.0), law,
+                            state, cell_gradient(*cell.correction(state, err)), law,
                             scene.output.energy)
                         p = state.pairs = rebuild(p, state.x, state.r, state.wall_pos,
                                                   n_walls, skin, law, state.period)
@@ -304,7 +305,7 @@ class GEMSolver:
         add_step_strain_inplace(state, size0, step.d_eps)
         serr = float(self.info[K.SERR])
         if cell is not None:
-            state.eps += cell.applied
+            state.eps += cell.applied[:2]
             serr = cell_err
         residual = float(np.sqrt(self.info[K.FMAX]))
         ctl = fire.ctl if fire is not None else np.zeros(K.FIRE_SLOTS)

@@ -39,7 +39,8 @@ def _plt():
 
 
 #: the stage kinds whose steps a cyclic report reads (a programme of shear targets)
-SHEAR_KINDS = tuple(name for name, kind in STAGE_KINDS.items() if kind.shear)
+SHEAR_KINDS = tuple(name for name, kind in STAGE_KINDS.items()
+                    if kind.shear or kind.cell_shear)
 
 
 def cyclic_table(rf) -> pd.DataFrame:
@@ -60,6 +61,14 @@ def cyclic_table(rf) -> pd.DataFrame:
     if len(d) < 2:
         raise InputError(f"{rf.path}: the last stage has fewer than two recorded steps")
     before = st[st["stage"] < last]
+    # NOTE: a periodic cell's simple shear is read as the paper's shear is: its shear
+    # stress tau = -sigma_xy as q, its shear strain gamma_xy as gamma
+    d.attrs["labels"] = (("tau = -sigma_xy", "gamma_xy") if STAGE_KINDS[kinds[-1]].cell_shear
+                         else ("q = (s1 - s2)/2", "gamma = eps1 - eps2"))
+    if STAGE_KINDS[kinds[-1]].cell_shear:
+        d["q"] = -d["sigma_xy"]
+        d["gamma"] = d["gamma_xy"]
+        before = before.assign(gamma=before["gamma_xy"])
     # shear strain from the stage's start: the step before it, or for a run whose first
     # stage is the cyclic one the state it started from (0 for a generated packing)
     g0 = (float(before["gamma"].iloc[-1]) if len(before)
@@ -287,16 +296,17 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
         fig, ax = plt.subplots(figsize=(6, 4.5))
         ax.plot(d["p"], d["q"], "-o", ms=2, lw=0.8)
         _numbered(ax, d["p"], d["q"], d["k"])
+        shear_name, strain_name = d.attrs["labels"]
         ax.set_xlabel("effective mean stress p' = (s1' + s2')/2 [dyn/cm]")
-        ax.set_ylabel("shear stress q = (s1 - s2)/2 [dyn/cm]")
+        ax.set_ylabel(f"shear stress {shear_name} [dyn/cm]")
         ax.set_title("Effective stress path (Fig. 6); numbers: loading steps")
         ax.set_xlim(left=0)
         _save(plt, fig, out / "fig6_stress_path.png")
         fig, ax = plt.subplots(figsize=(6, 4.5))
         ax.plot(100 * d["gamma_c"], d["q"], "-o", ms=2, lw=0.8)
         _numbered(ax, 100 * d["gamma_c"], d["q"], d["k"])
-        ax.set_xlabel("shear strain gamma = eps1 - eps2 from the start of cycling [%]")
-        ax.set_ylabel("shear stress q [dyn/cm]")
+        ax.set_xlabel(f"shear strain {strain_name} from the start of cycling [%]")
+        ax.set_ylabel(f"shear stress {shear_name.split(' ')[0]} [dyn/cm]")
         ax.set_title("Stress-strain relationship (Fig. 7); numbers: loading steps")
         _save(plt, fig, out / "fig7_stress_strain.png")
         # NOTE: a run whose scene left the energy out ([output] energy = false) has no

@@ -48,6 +48,8 @@ class LoadStep:
     last_of_stage: bool
     undrained: bool = False
     d_gamma_xy: float = 0.0  # a periodic cell's shear strain increment (strain stages) [-]
+    shear_stress_mode: bool = False  # a periodic cell's shear stress-controlled
+    shear_target: float = 0.0  # its target tau = -sigma_xy [dyn/cm]
 
     @property
     def d_eps(self) -> np.ndarray:
@@ -135,27 +137,75 @@ def _parse_shear(kind: str) -> Callable:
         if t.has("q"):
             v["q"] = t.get("q", "floats")
         else:
-            c = t.get("cyclic", "table")
-            inc = c.positive("increment")
-            amp = c.positive("amplitude")
-            cyc = c.get("cycles", int)
-            m = amp / inc
-            if abs(m - round(m)) > 1e-9 * m:
-                c.fail("amplitude", f"must be a whole number of increments ({amp:g} / {inc:g} = {m:g})")
-            if not 1 <= round(m) <= 10_000:
-                c.fail("increment", f"gives {m:g} steps to the amplitude; 1 to 10,000 allowed")
-            if not 1 <= cyc <= 10_000:
-                c.fail("cycles", f"must be between 1 and 10,000, got {cyc}")
-            c.done()
-            v["cyclic"] = {"increment": inc, "amplitude": amp, "cycles": cyc}
+            v["cyclic"] = _cyclic(t)
         if t.has("until"):
             v["until"] = _until(t.get("until", "table"), kind)
         return v
     return parse
 
 
+def _cyclic(t) -> dict:
+    """A stage's cyclic = { increment, amplitude, cycles } (granular.protocols.cyclic_targets)."""
+    c = t.get("cyclic", "table")
+    inc = c.positive("increment")
+    amp = c.positive("amplitude")
+    cyc = c.get("cycles", int)
+    m = amp / inc
+    if abs(m - round(m)) > 1e-9 * m:
+        c.fail("amplitude", f"must be a whole number of increments ({amp:g} / {inc:g} = {m:g})")
+    if not 1 <= round(m) <= 10_000:
+        c.fail("increment", f"gives {m:g} steps to the amplitude; 1 to 10,000 allowed")
+    if not 1 <= cyc <= 10_000:
+        c.fail("cycles", f"must be between 1 and 10,000, got {cyc}")
+    c.done()
+    return {"increment": inc, "amplitude": amp, "cycles": cyc}
+
+
+#: what a simple shear stage holds on the normal axes: constant volume (both strains
+#: zero), constant normal stress sigma_n on y with x's strain zero, or undrained (the
+#: same, sigma_n a total stress with the pore water)
+SIMPLE_SHEAR_NORMAL = ("constant_volume", "constant_stress", "undrained")
+
+
+def _parse_simple_shear(t) -> dict:
+    """A periodic cell's simple shear: the shear gamma_xy strain-controlled (d_gamma,
+    steps) or stress-controlled (tau = [...] or cyclic = {...}, the shear stress
+    tau = -sigma_xy resisting a positive gamma_xy), the normal axes as `normal` says."""
+    v = {"normal": t.get("normal", str, "constant_volume")}
+    if v["normal"] not in SIMPLE_SHEAR_NORMAL:
+        t.fail("normal", f"must be one of {', '.join(SIMPLE_SHEAR_NORMAL)}, got "
+               f"\"{v['normal']}\"")
+    if v["normal"] != "constant_volume":
+        v["sigma_n"] = t.positive("sigma_n")
+    given = [k for k in ("d_gamma", "tau", "cyclic") if t.has(k)]
+    if len(given) != 1:
+        t.fail("tau", "give one of d_gamma (with steps), tau = [...] or cyclic = {...}")
+    if given[0] == "d_gamma":
+        v["d_gamma"] = t.get("d_gamma", float)
+        v["steps"] = _stage_steps_count(t)
+        if abs(v["d_gamma"]) > 0.01:
+            t.fail("d_gamma", "a loading step's strain increment must be at most 0.01, got "
+                   f"{v['d_gamma']:g}")
+    elif given[0] == "tau":
+        v["tau"] = t.get("tau", "floats")
+    else:
+        v["cyclic"] = _cyclic(t)
+    return v
+
+
+def _simple_shear_steps(v):
+    held = v["normal"] != "constant_volume"
+    normal = (AXES, (False, held), (0.0, v.get("sigma_n", 0.0)), (0.0, 0.0),
+              v["normal"] == "undrained")
+    if "d_gamma" in v:
+        return [(*normal, v["d_gamma"], False, 0.0)] * v["steps"]
+    taus = v["tau"] if "tau" in v else cyclic_targets(**v["cyclic"])
+    return [(*normal, 0.0, True, tau) for tau in taus]
+
+
 # the steps of each kind: (M, stress-controlled modes, targets, strain increments,
-# undrained) of each loading step, from the stage's values
+# undrained[, d_gamma_xy, shear stress-controlled, its target]) of each loading step,
+# from the stage's values
 def _isotropic_steps(v):
     return [(AXES, (True, True), (p, p), (0.0, 0.0), False) for p in v["pressures"]]
 
@@ -192,7 +242,9 @@ class StageKind:
     strain-controlled on both axes (the only kind boundary discs and a periodic box or
     cell can run); shear: a
     programme of shear-stress targets q, given or cyclic, that `until` can end early;
-    undrained: the pore water takes its share (needs the scene's [pore_water]).
+    undrained: the pore water takes its share (needs the scene's [pore_water]);
+    cell_shear: the periodic cell's simple shear (tau = -sigma_xy against gamma_xy), which
+    a cyclic report reads in place of q against gamma.
     """
     name: str
     meaning: str
@@ -201,6 +253,7 @@ class StageKind:
     strain: bool = False
     shear: bool = False
     undrained: bool = False
+    cell_shear: bool = False
 
 
 STAGE_KINDS = {k.name: k for k in (
@@ -219,6 +272,10 @@ STAGE_KINDS = {k.name: k for k in (
     StageKind("undrained_shear", "stress-controlled shear q at constant total mean stress p, "
               "undrained", _parse_shear("undrained_shear"), _undrained_shear_steps,
               shear=True, undrained=True),
+    StageKind("simple_shear", "a periodic cell's simple shear gamma_xy, strain- (d_gamma) or "
+              "stress-controlled (tau list or cyclic), at constant volume, constant normal "
+              "stress sigma_n or undrained", _parse_simple_shear, _simple_shear_steps,
+              cell_shear=True),
 )}
 
 

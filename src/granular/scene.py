@@ -458,6 +458,14 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
     if boundary.kind == "periodic_cell" and body is not None:
         raise InputError(f"{src}: boundary.kind: a periodic cell takes no [body_force] (a "
                          "weight has no floor to rest on)")
+    for n, s in enumerate(stages):
+        if s.kind == "simple_shear" and boundary.kind != "periodic_cell":
+            raise InputError(f"{src}: stages[{n}].kind: \"simple_shear\" shears a periodic "
+                             f"cell; it needs boundary.kind = \"periodic_cell\", got "
+                             f"\"{boundary.kind}\"")
+        if s.kind == "simple_shear" and s.values["normal"] == "undrained" and water is None:
+            raise InputError(f"{src}: stages[{n}].normal: an undrained simple shear needs the "
+                             "scene's [pore_water] (bulk_modulus)")
     if boundary.kind != "periodic_cell":
         for n, s in enumerate(stages):
             if "d_gamma_xy" in s.values:
@@ -466,7 +474,8 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
     if any(s.friction == "preparation" for s in stages) and materials.preparation_friction_deg is None:
         raise InputError(f"{src}: materials.preparation_friction_deg: required by a stage with "
                          "friction = \"preparation\"")
-    undrained = [n for n, s in enumerate(stages) if STAGE_KINDS[s.kind].undrained]
+    undrained = [n for n, s in enumerate(stages) if STAGE_KINDS[s.kind].undrained
+                 or s.values.get("normal") == "undrained"]
     if undrained and water is None:
         raise InputError(f"{src}: stages[{undrained[0]}].kind: an undrained stage needs the "
                          "scene's [pore_water] (bulk_modulus)")

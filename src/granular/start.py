@@ -18,7 +18,7 @@ from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
 from granular.runfile import open_run, require_record
 from granular.scene import Scene
-from granular.state import (N_WALLS, PERIODIC_KINDS, State, _body_forces, _water, default_skin,
+from granular.state import (N_WALLS, State, _body_forces, _water, default_skin,
                             state_from_packing)
 
 
@@ -54,17 +54,29 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
         if not contacts or "ft" not in contacts:
             raise InputError(f"{src}: specimen.from_run: {path} was written without contacts "
                              "([output] contacts = false); its tangential forces are lost")
-        if scene.boundary.kind in PERIODIC_KINDS:
-            raise InputError(f"{src}: specimen.from_run: a periodic box or cell starts from "
-                             "its packing only (from_run is not built for it)")
-        box = tuple(float(v) for v in walls["position"]) if "position" in walls else None
-        if (box is None) != (scene.boundary.kind != "walls"):
+        sc = data["scalars"]
+        cell = scene.boundary.kind == "periodic_cell"
+        if scene.boundary.kind == "periodic" or (cell != ("h_xx" in sc)):
+            raise InputError(f"{src}: specimen.from_run: a periodic box starts from its "
+                             "packing only, and a periodic cell from a run in a periodic cell"
+                             f" ({path} {'is' if 'h_xx' in sc else 'is not'} one)")
+        if cell:  # the cell as the step left it, about the run's fixed corner
+            o = np.asarray(rf.static["box"], float)
+            box = (o[0], o[0] + float(sc["h_xx"]), o[2], o[2] + float(sc["h_yy"]))
+        else:
+            box = tuple(float(v) for v in walls["position"]) if "position" in walls else None
+        if not cell and (box is None) != (scene.boundary.kind != "walls"):
             raise InputError(f"{src}: specimen.from_run: {path} has "
                              f"{'no walls' if box is None else 'walls'}, the scene's boundary "
                              f"is \"{scene.boundary.kind}\"")
         pk = packing_mod.Packing(np.asarray(g["x"], float), r, kin, box)
-        sc = data["scalars"]
         st = state_from_packing(_without_from_run(scene), pk)
+        if cell:  # its tilt and shear, and the pairs under that tilt
+            st.period[2] = float(sc["h_xy"])
+            st.gamma_xy = float(sc["gamma_xy"])
+            st.pairs = rebuild(None, st.x, st.r, st.wall_pos, 0,
+                               scene.solver.skin or default_skin(st.r),
+                               law_table(scene, scene.stages[0].friction), st.period)
         if "w" in g:
             st.w[:] = g["w"]
         st.eps[:] = (float(sc["eps_x"]), float(sc["eps_y"]))

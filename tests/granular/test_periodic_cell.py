@@ -427,3 +427,79 @@ stress_tol = 25.0
     assert np.all(sc["stress_error"] <= 25.0)
     cyclic_report(out, tmp_path / "report")
     assert (tmp_path / "report" / "fig5_fig8_force_networks.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "dem"])
+def test_a_stress_controlled_simple_shear_meets_the_exact_lattice_shear(solver):
+    """simple_shear at constant volume with a shear stress target tau_1 = -sigma_xy on the
+    hexagonal lattice: the cell's shear gamma_xy is the root of the exact lattice stress
+    (exact_stress under F = [[1, gamma], [0, 1]]) at tau_1, within the stress tolerance
+    over the shear modulus; the normal strains stay zero."""
+    from scipy.optimize import brentq
+    x, box, branches = lattice("hex", 8, 8)
+    area = (box[1] - box[0]) * (box[3] - box[2])
+    mu = math.sqrt(3) * (KN + KT) / 4
+    tau1 = mu * 2e-4
+    stage = f"[[stages]]\nkind = \"simple_shear\"\ntau = [{tau1}]\n"
+    s, st, _ = cell_scene("hex", 8, 8, stage, solver)
+
+    def tau(g):
+        return -exact_stress(branches, len(x), area, np.array([[1.0, g], [0.0, 1.0]]))[2] - tau1
+    g1 = brentq(tau, 0.0, 1e-3)
+    stats, _ = solve(s, st, solver)
+    tol = s.solver.stress_tol
+    assert st.gamma_xy == pytest.approx(g1, abs=2 * tol / mu)
+    assert 2 * tol / mu < 0.01 * g1
+    np.testing.assert_allclose(st.eps, 0.0, atol=1e-15)
+    assert stats.stress_error <= tol
+
+
+def test_simple_shear_outside_a_cell_and_an_undrained_one_without_water_are_refused():
+    from granular.errors import InputError
+    from granular.scene import parse_scene
+    from conftest import scene_text
+    stage = "[[stages]]\nkind = \"simple_shear\"\ntau = [1e3]\n"
+    with pytest.raises(InputError, match="needs boundary.kind = \"periodic_cell\""):
+        parse_scene(scene_text(stage))
+    stage = ("[[stages]]\nkind = \"simple_shear\"\nnormal = \"undrained\"\nsigma_n = 1e5\n"
+             "tau = [1e3]\n")
+    with pytest.raises(InputError, match="pore_water"):
+        parse_scene(scene_text(stage, boundary_kind="periodic_cell"))
+
+
+def test_the_dem_shears_a_cell_that_gem_consolidated(tmp_path):
+    """specimen.from_run in a cell: GEM consolidates a generated packing in the cell (the
+    DEM cannot: a grain flying free of contacts is not damped), the DEM goes on from that
+    run's last state, cell and tilt included, and meets undrained simple shear targets."""
+    from gemlab import api
+    from granular.runfile import open_run
+    from granular.scene import parse_scene
+    from granular.start import initial_state
+    base = RANDOM_CELL.format(n=60, phi=25.0, kinetic=1e-10)
+    head = base[:base.index("[[stages]]")]
+    solver = "[solver]\nmethod = \"fire\"\nlanding = true\naccuracy = 10.0\nstress_tol = 25.0\n"
+    iso = tmp_path / "iso.toml"
+    iso.write_text(head + "[[stages]]\nkind = \"isotropic\"\npressures = [3.75e4, 1.5e5]\n"
+                   + solver)
+    first = api.run(iso, tmp_path / "iso.h5", progress=False)
+    spec = head[head.index("[specimen]"):head.index("[materials]")]
+    shear = head.replace(spec, f"[specimen]\nfrom_run = \"{first}\"\n").replace(
+        "[dem]", "[pore_water]\nbulk_modulus = 2e7\n[dem]") + """[[stages]]
+kind = "simple_shear"
+normal = "undrained"
+sigma_n = 1.5e5
+tau = [4e3, 8e3]
+""" + solver
+    sc = parse_scene(shear)
+    st = initial_state(sc)
+    with open_run(first) as rf:
+        last = rf.steps.iloc[-1]
+    assert st.period[2] == last["h_xy"] and st.period[0] == last["h_xx"]
+    path = tmp_path / "shear.toml"
+    path.write_text(shear)
+    out = api.run(path, tmp_path / "shear.h5", progress=False, solver="dem")
+    with open_run(out) as rf:
+        d = rf.steps
+    np.testing.assert_allclose(-d["sigma_xy"], [4e3, 8e3], atol=25.0)
+    np.testing.assert_allclose(d["sigma_yy"] + d["u"], 1.5e5, atol=25.0)
+    assert np.all(d["stress_error"] <= 25.0)

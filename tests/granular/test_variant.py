@@ -10,7 +10,7 @@ from granular.scene import parse_scene
 from granular.variant import scene_variant, write_scene
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENES = ["isotropic_paper.toml", "undrained_cyclic_paper.toml"]
+SCENES = sorted(p.name for p in (ROOT / "scenes").glob("*.toml"))
 
 
 @pytest.mark.parametrize("scene", SCENES)

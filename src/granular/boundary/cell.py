@@ -31,6 +31,7 @@ import numpy as np
 from granular.analysis import contact_stress
 from granular.boundary.kernels import A_SOLID, KW, U, pore_pressure, water_stiffness
 from granular.contact.law import DISC_DISC, KN, KT
+from granular.protocols import STAGE_KINDS
 
 #: largest strain of a correction in either axis [-]
 CELL_STEP_MAX = 5e-3
@@ -41,32 +42,42 @@ SOFT_MAX = 100.0
 class CellControl:
     """The stress-controlled modes of one loading step in a periodic cell.
 
-    step: the LoadStep (M, stress_mode, target, undrained); law: the step's law table.
-    `applied` (2,) sums the corrections' log strains (compression positive), which the
-    solver adds to the step's strain; `corrections` counts them.
+    Three modes: the step's two (z = M eps, s = M^-T sigma over the axes) and the cell's
+    shear gamma_xy, whose stress is tau = -sigma_xy (the shear stress that resists a
+    positive gamma_xy; sigma is compression positive). step: the LoadStep (M,
+    stress_mode, target, undrained, shear_stress_mode, shear_target); law: the step's law
+    table. `applied` (3,) sums the corrections (de_x, de_y, d gamma_xy), which the solver
+    adds to the step's strain; `corrections` counts them.
     """
 
     def __init__(self, state, step, law):
-        self.M = np.asarray(step.M, float)
+        self.M = np.eye(3)
+        self.M[:2, :2] = step.M
         self.Minv = np.linalg.inv(self.M)
-        self.mode = np.asarray(step.stress_mode, bool)
-        self.target = np.asarray(step.target, float)
+        # NOTE: a stage that says nothing of the cell's shear (all but "strain", which holds
+        # it, and "simple_shear") holds its shear stress at zero, as frictionless walls do:
+        # an isotropic consolidation held at gamma_xy left tau = 0.15 sigma_0 on 100 discs
+        free = not STAGE_KINDS[step.kind].strain and step.kind != "simple_shear"
+        self.mode = np.append(np.asarray(step.stress_mode, bool),
+                              bool(step.shear_stress_mode) or free)
+        self.target = np.append(np.asarray(step.target, float), float(step.shear_target))
         self.undrained = bool(step.undrained)
         self.law = law
         self.active = bool(self.mode.any())
-        self.applied = np.zeros(2)
+        self.applied = np.zeros(3)
         self.corrections = 0
         self._soft = 1.0    # the relaxed response's softness against the affine one
         self._last = None   # (dz, s, the response D predicted) of the correction before
 
     def stresses(self, state) -> np.ndarray:
-        """(2,) axis stresses the targets refer to [dyn/cm]: the contact stress, plus the
-        pore pressure when undrained (written into state.water[U])."""
-        sig = contact_stress(state)[:2].copy()
+        """(3,) (sigma_x, sigma_y, tau) the targets refer to [dyn/cm]: the contact stress,
+        plus the pore pressure on both axes when undrained (written into state.water[U])."""
+        c = contact_stress(state)
+        sig = np.array([c[0], c[1], -c[2]])
         if self.undrained:
             u, _ = pore_pressure(state.wall_pos, state.water)
             state.water[U] = u
-            sig += u
+            sig[:2] += u
         return sig
 
     def error(self, state) -> tuple[np.ndarray, float]:
@@ -76,9 +87,9 @@ class CellControl:
         err = np.where(self.mode, self.target - s, 0.0)
         return err, float(np.max(np.abs(err)))
 
-    def correction(self, state, err: np.ndarray) -> np.ndarray:
-        """(2,) the next strain increment of the cell (log strains, compression positive),
-        counted in `applied`."""
+    def correction(self, state, err: np.ndarray) -> tuple[np.ndarray, float]:
+        """The next increment of the cell: ((2,) log strains de_x, de_y, compression
+        positive; d gamma_xy), counted in `applied`."""
         f = np.flatnonzero(self.mode)
         s = self.Minv.T @ self.stresses(state)
         D = self._affine(state)[np.ix_(f, f)]
@@ -87,7 +98,7 @@ class CellControl:
             obs = (s - s0)[f]
             if float(obs @ pred) > 0.0:
                 self._soft = float(np.clip((pred @ pred) / (obs @ pred), 1.0, SOFT_MAX))
-        dz = np.zeros(2)
+        dz = np.zeros(3)
         dz[f] = self._soft * np.linalg.solve(D, err[f])
         de = self.Minv @ dz
         big = float(np.max(np.abs(de)))
@@ -97,12 +108,15 @@ class CellControl:
         self._last = (dz, s, D @ dz[f])
         self.applied += de
         self.corrections += 1
-        return de
+        return de[:2], float(de[2])
 
     def _affine(self, state) -> np.ndarray:
-        """D_m = M^-T D M^-1 from the affine (Voigt) axis stiffness of the touching contacts,
-        D_ab = d sigma_a / d eps_b = (1/A) sum (kn (n_a l_a)(n_b l_b) + kt (t_a l_a)(t_b l_b)),
-        plus Kw / n on every entry when undrained [dyn/cm]."""
+        """D_m = M^-T D M^-1 from the affine (Voigt) stiffness of the touching contacts over
+        (eps_x, eps_y, gamma_xy) against (sigma_x, sigma_y, tau): a strain component b moves
+        a contact's ends apart by G_b l (G_x = -e_x e_x, G_y = -e_y e_y, G_gamma = e_x e_y),
+        so d p_n = -kn n.G_b l, d p_t = -kt t.G_b l, and d sigma_a = (1/A) sum (d p_n n +
+        d p_t t) . P_a l with P_a the stress component's projection; plus Kw / n on the axes
+        when undrained [dyn/cm]."""
         p = state.pairs
         act = np.flatnonzero(p.delta[:p.n] > 0.0)
         nx, ny = p.nx[act], p.ny[act]
@@ -111,12 +125,16 @@ class CellControl:
         lx, ly = nx * length, ny * length
         tx, ty = -ny, nx
         kn, kt = self.law[DISC_DISC, KN], self.law[DISC_DISC, KT]
-        a = np.array([nx * lx, ny * ly])       # n_a l_a, a = x, y
-        b = np.array([tx * lx, ty * ly])
+
+        def parts(vx, vy):  # v . G_b l for b = x, y, gamma
+            return np.array([-vx * lx, -vy * ly, vx * ly])
+
+        def proj(gx, gy):   # (sigma_x, sigma_y, tau) of a unit force g per contact
+            return np.array([gx * lx, gy * ly, -0.5 * (gx * ly + gy * lx)])
         A = state.area()
-        D = (kn * a @ a.T + kt * b @ b.T) / A
+        D = (kn * proj(nx, ny) @ parts(nx, ny).T + kt * proj(tx, ty) @ parts(tx, ty).T) / -A
         if self.undrained:
             V = A - state.water[A_SOLID]
-            D += water_stiffness(state.water[KW], A, V)
-        D += 1e-12 * max(float(np.trace(D)), 1.0) * np.eye(2)  # never singular
+            D[:2, :2] += water_stiffness(state.water[KW], A, V)
+        D += 1e-12 * max(float(np.trace(D)), 1.0) * np.eye(3)  # never singular
         return self.Minv.T @ D @ self.Minv
