@@ -28,7 +28,7 @@ from granular.arrays import Boundary, contacts_of, grains_of
 from granular.contact.kernels import reset_forces
 from granular.contact.pairs import rebuild
 from granular.errors import ConvergenceError, InputError, SolverError
-from granular.protocols import LoadStep
+from granular.protocols import LoadStep, programme
 from granular.scene import Scene
 from granular.solvers import DYNAMIC_COLUMNS
 from granular.contact.law import law_table
@@ -65,6 +65,11 @@ class DEMStepStats(record.StepStats):
         if scene.output.energy:
             return cls.COLUMNS
         return {k: v for k, v in cls.COLUMNS.items() if k != "e_damping"}
+
+
+def _stress_controlled(scene: Scene) -> bool:
+    """Whether any loading step of the scene has a stress-controlled mode."""
+    return any(st.stress_mode.any() or st.shear_stress_mode for st in programme(scene))
 
 
 def masses(scene: Scene, r: np.ndarray, scale: float | None = None,
@@ -107,6 +112,17 @@ class DEMSolver:
         self._ramp_F = np.zeros((2, 2))  # a periodic cell's move of a ramp's time step
         d = scene.settings_of("dem")
         src = scene.path or scene.name
+        if state.cell and _stress_controlled(scene):
+            touching = int(np.sum(state.pairs.delta[:state.pairs.n] > 0.0))
+            if touching < state.n:
+                # NOTE: a grain that flies free of contacts is not slowed by local damping
+                # (its force is zero), so the cell's corrections, made between quasi-static
+                # states, never start: measured, 2e6 time steps without one on 100 discs
+                raise InputError(
+                    f"{src}: the DEM cannot consolidate a loose packing in a periodic cell "
+                    f"({touching} touching contacts for {state.n} grains; its local damping "
+                    "leaves a grain flying free of contacts undamped): consolidate it with "
+                    "GEM and start the DEM from that run (specimen.from_run, from_step)")
         self.m = masses(scene, state.r)
         self.dt_crit = critical_dt(scene, self.m)
         if d.dt is not None and d.dt > self.dt_crit:

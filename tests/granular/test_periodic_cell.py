@@ -503,3 +503,14 @@ tau = [4e3, 8e3]
     np.testing.assert_allclose(-d["sigma_xy"], [4e3, 8e3], atol=25.0)
     np.testing.assert_allclose(d["sigma_yy"] + d["u"], 1.5e5, atol=25.0)
     assert np.all(d["stress_error"] <= 25.0)
+
+
+def test_the_dem_refuses_to_consolidate_a_loose_cell_in_one_line(tmp_path):
+    """The shipped cyclic simple shear scene from its generated (loose) packing by the DEM:
+    refused before any file is written, saying what to do instead."""
+    from conftest import gemlab
+    from pathlib import Path
+    scene = Path(__file__).resolve().parents[2] / "scenes" / "cyclic_simple_shear.toml"
+    r = gemlab("run", scene, "--solver", "dem", "--out", tmp_path / "r.h5")
+    assert r.returncode == 2 and "consolidate it with GEM" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.h5").exists()
