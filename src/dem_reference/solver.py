@@ -269,7 +269,7 @@ class DEMSolver:
                 if cell is not None:
                     err, cell_err = cell.error(state)
                     if cell_err > scene.solver.stress_tol:
-                        if total >= d.max_steps:
+                        if total >= d.max_steps or cell.exhausted:
                             raise ConvergenceError(
                                 f"loading step {state.step + 1} (stage {step.stage + 1} "
                                 f"\"{step.kind}\", step {step.index + 1}): the periodic cell "

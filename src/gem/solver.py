@@ -274,7 +274,8 @@ class GEMSolver:
                         rebuilds += 1
                         if fire is not None:
                             self._fire_rest(fire)
-                        if total >= cap:
+                        if total >= cap or cell.exhausted:
+                            self.info[K.SERR] = cell_err  # the message names the cell's
                             self._not_converged(state, step, total)
                         continue
                 break

@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from granular import energy, guards, record, solvers
 from granular.errors import GemlabError, InputError, RunFileError
-from granular.protocols import programme, until_met
+from granular.protocols import STAGE_KINDS, programme, until_met
 from granular.files import RunLock, check_output_file
 from granular.runfile import RunWriter, open_run, require_record
 from granular.scene import Scene, load_scene
@@ -216,7 +216,8 @@ def _stage_history(writer, triggers) -> dict:
 
 
 def _add_history(history: dict, sc: dict) -> None:
-    h = history.setdefault(int(sc["stage"]), {"q": [], "gamma": [], "u": [], "loading_step": []})
+    h = history.setdefault(int(sc["stage"]), {"q": [], "gamma": [], "u": [], "loading_step": [],
+                                              "sigma_xy": [], "gamma_xy": []})
     for name in h:
         if name in sc:
             h[name].append(float(sc[name]))
@@ -229,6 +230,9 @@ def _until_met(scene, k: int, triggers: dict, history: dict) -> bool:
     if k not in triggers or not h or not h["q"]:
         return False
     stage = scene.stages[k]
+    if STAGE_KINDS[stage.kind].cell_shear:  # a cell's simple shear: tau against gamma_xy
+        return until_met(triggers[k], stage.values.get("sigma_n", 1.0),
+                         [-t for t in h["sigma_xy"]], h["gamma_xy"], h["u"] or None)
     sigma0 = stage.values.get("p", 1.0)
     return until_met(triggers[k], sigma0, h["q"], h["gamma"], h["u"] or None)
 

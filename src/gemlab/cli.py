@@ -106,12 +106,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("--out", required=True, help="CSV file to write")
 
-    p = sub.add_parser("report", help="figures and tables of a finished cyclic run",
+    p = sub.add_parser("report", help="figures and tables of a finished cyclic or biaxial "
+                       "run",
                        epilog=EXAMPLES["report"], formatter_class=fmt,
                        description="Rebuild the paper's figures (5-10), Table 2 and summary.md "
-                       "from a run file, without rerunning it.")
-    p.add_argument("run", help="run file (HDF5) of a scene ending in a cyclic stage, or the "
-                                "folder of a finished sweep (the liquefaction resistance curve)")
+                       "from a run file, without rerunning it; for a run whose last stage is "
+                       "biaxial, its stress ratio, volume change and summary (peak, residual, "
+                       "dilatancy).")
+    p.add_argument("run", help="run file (HDF5) of a scene ending in a cyclic or biaxial "
+                                "stage, or the folder of a finished sweep (the liquefaction "
+                                "resistance curve)")
     p.add_argument("--out", help="folder for the report (default: beside the run file)")
     p.add_argument("--seeds", nargs="+", metavar="RUN.h5", default=None,
                    help="run files of the other seeds of the same preparation, for the seed "
@@ -376,12 +380,28 @@ def _report(args) -> int:
         with open_run(f) as rf:
             require_record(rf)
             rf.verify()
+    with open_run(args.run) as rf:
+        last_kind = _last_stage_kind(rf)
+    if last_kind == "biaxial":
+        if args.seeds:
+            raise InputError("--seeds: a biaxial report is of one run")
+        from gemlab.biaxial_report import biaxial_report
+        n = biaxial_report(args.run, out)
+        print(f"{out}: report written; peak stress ratio {n['peak_ratio']:.4f} (friction "
+              f"angle {n['peak_phi_deg']:.1f} deg), residual {n['residual_ratio']:.4f}, "
+              f"dilatancy at the peak {n['dilatancy_at_peak']:.3f}")
+        return 0
     if args.seeds:
         from gemlab.paper import seed_outcome
         rows = [seed_outcome(f) for f in [args.run, *args.seeds]]
     n = cyclic_report(args.run, out, seeds=rows)
     _print_report(out, n)
     return 0
+
+
+def _last_stage_kind(rf) -> str:
+    from granular.scene import parse_scene
+    return parse_scene(rf.scene_text, src=str(rf.path)).stages[-1].kind
 
 
 def _print_report(out, n):

@@ -67,20 +67,23 @@ def _stage_steps_count(t) -> int:
     return t.int_in("steps", 1, 1_000_000)
 
 
-UNTIL = {"ru": "pore pressure ratio u / sigma_0 (undrained_shear only) [-]",
+UNTIL = {"ru": "pore pressure ratio u / sigma_0 (undrained stages only) [-]",
          "double_amplitude": "double-amplitude shear strain within one cycle [-]"}
 
 
-def _until(u, kind: str) -> dict:
+def _until(u, kind: str, undrained: bool | None = None) -> dict:
     """A shear stage's stop trigger: the stage ends after the first recorded step by which
     every listed criterion has been met (each at some step of the stage, not necessarily
-    the same one), e.g. until = { ru = 0.9, double_amplitude = 0.05 }."""
+    the same one), e.g. until = { ru = 0.9, double_amplitude = 0.05 }. undrained: whether
+    the stage is (None: its kind's flag)."""
     out = {}
+    undrained = STAGE_KINDS[kind].undrained if undrained is None else undrained
     for key in UNTIL:
         if u.has(key):
             v = u.positive(key)
-            if key == "ru" and not STAGE_KINDS[kind].undrained:
-                u.fail(key, "a pore pressure ratio needs an undrained_shear stage")
+            if key == "ru" and not undrained:
+                u.fail(key, "a pore pressure ratio needs an undrained stage (undrained_shear, "
+                       "or simple_shear with normal = \"undrained\")")
             if v > 1:
                 u.fail(key, f"must be at most 1, got {v:g}")
             out[key] = v
@@ -190,7 +193,42 @@ def _parse_simple_shear(t) -> dict:
         v["tau"] = t.get("tau", "floats")
     else:
         v["cyclic"] = _cyclic(t)
+    if t.has("until"):
+        if "d_gamma" in v:
+            t.fail("until", "ends a stress-controlled shear (tau or cyclic), not d_gamma steps")
+        v["until"] = _until(t.get("until", "table"), "simple_shear",
+                            v["normal"] == "undrained")
     return v
+
+
+def _parse_biaxial(t) -> dict:
+    """The biaxial test: y (the axial, sigma_1 axis) compressed by d_eps a step to the
+    stage's axial strain eps_end, x held at the confining stress sigma_3 (drained), or at
+    the total confining stress with the pore water taking its share (undrained = true)."""
+    v = {"sigma_3": t.positive("sigma_3"), "d_eps": t.get("d_eps", float),
+         "eps_end": t.get("eps_end", float), "undrained": t.get("undrained", bool, False)}
+    if not 0.0 < abs(v["d_eps"]) <= 0.01:
+        t.fail("d_eps", f"a loading step's strain increment must be in (0, 0.01] in size, got "
+               f"{v['d_eps']:g}")
+    n = v["eps_end"] / v["d_eps"]
+    if not 1 <= round(n) <= 1_000_000 or abs(n - round(n)) > 1e-6 * max(n, 1.0):
+        t.fail("eps_end", f"must be a whole number (1 to 1,000,000) of d_eps steps "
+               f"({v['eps_end']:g} / {v['d_eps']:g} = {n:g})")
+    v["steps"] = int(round(n))
+    return v
+
+
+def _biaxial_steps(v):
+    return [(AXES, (True, False), (v["sigma_3"], 0.0), (0.0, v["d_eps"]), v["undrained"])] \
+        * v["steps"]
+
+
+def stage_undrained(stage) -> bool:
+    """Whether a stage is undrained: its kind's flag, or its values' (simple_shear's
+    normal = "undrained", biaxial's undrained = true)."""
+    v = stage.values
+    return bool(STAGE_KINDS[stage.kind].undrained or v.get("normal") == "undrained"
+                or v.get("undrained") is True)
 
 
 def _simple_shear_steps(v):
@@ -272,6 +310,9 @@ STAGE_KINDS = {k.name: k for k in (
     StageKind("undrained_shear", "stress-controlled shear q at constant total mean stress p, "
               "undrained", _parse_shear("undrained_shear"), _undrained_shear_steps,
               shear=True, undrained=True),
+    StageKind("biaxial", "the biaxial test: y compressed by d_eps a step to the axial strain "
+              "eps_end, x held at the confining stress sigma_3, drained or undrained",
+              _parse_biaxial, _biaxial_steps),
     StageKind("simple_shear", "a periodic cell's simple shear gamma_xy, strain- (d_gamma) or "
               "stress-controlled (tau list or cyclic), at constant volume, constant normal "
               "stress sigma_n or undrained", _parse_simple_shear, _simple_shear_steps,

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from granular import solvers
-from granular.protocols import STAGE_KINDS
+from granular.protocols import STAGE_KINDS, stage_undrained
 from granular.errors import InputError
 
 _MISSING = object()
@@ -463,9 +463,6 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
             raise InputError(f"{src}: stages[{n}].kind: \"simple_shear\" shears a periodic "
                              f"cell; it needs boundary.kind = \"periodic_cell\", got "
                              f"\"{boundary.kind}\"")
-        if s.kind == "simple_shear" and s.values["normal"] == "undrained" and water is None:
-            raise InputError(f"{src}: stages[{n}].normal: an undrained simple shear needs the "
-                             "scene's [pore_water] (bulk_modulus)")
     if boundary.kind != "periodic_cell":
         for n, s in enumerate(stages):
             if "d_gamma_xy" in s.values:
@@ -474,8 +471,7 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
     if any(s.friction == "preparation" for s in stages) and materials.preparation_friction_deg is None:
         raise InputError(f"{src}: materials.preparation_friction_deg: required by a stage with "
                          "friction = \"preparation\"")
-    undrained = [n for n, s in enumerate(stages) if STAGE_KINDS[s.kind].undrained
-                 or s.values.get("normal") == "undrained"]
+    undrained = [n for n, s in enumerate(stages) if stage_undrained(s)]
     if undrained and water is None:
         raise InputError(f"{src}: stages[{undrained[0]}].kind: an undrained stage needs the "
                          "scene's [pore_water] (bulk_modulus)")

@@ -185,6 +185,26 @@ stress_tol = 0.1
 """
 
 
+CONSOLIDATE = """[[stages]]
+kind = "isotropic"
+pressures = [3.75e4, 1.5e5]
+"""
+FIRE = """[solver]
+method = "fire"
+landing = true
+accuracy = 10.0
+stress_tol = 25.0
+"""
+
+
+def consolidated_cell(then: str, n: int = 60, water: bool = True) -> str:
+    """A generated n-disc cell consolidated to 1.5e5 dyn/cm, then the stages `then`, by
+    FIRE with the landing (a = 10 dyn, stress_tol 25 dyn/cm)."""
+    text = RANDOM_CELL.format(n=n, phi=25.0, kinetic=1e-10)
+    water_part = "[pore_water]\nbulk_modulus = 2e7\n" if water else ""
+    return text[:text.index("[[stages]]")] + water_part + CONSOLIDATE + then + FIRE
+
+
 def gem_and_dem_shear_the_same_cell(n, phi=80.0, kinetic=1e-10):
     """A random packing squeezed in the cell by GEM (40 strain steps from solid fraction
     0.6 to about 0.83), then one shear increment d gamma_xy = 1e-4 by GEM and by the DEM
@@ -399,22 +419,11 @@ def test_an_undrained_cell_consolidates_shears_and_is_reported(tmp_path):
     from gemlab import api
     from gemlab.report import cyclic_report
     from granular.runfile import open_run
-    text = RANDOM_CELL.format(n=60, phi=25.0, kinetic=1e-10)
-    text = text[:text.index("[[stages]]")] + """[pore_water]
-bulk_modulus = 2e7
-[[stages]]
-kind = "isotropic"
-pressures = [3.75e4, 1.5e5]
-[[stages]]
+    text = consolidated_cell("""[[stages]]
 kind = "undrained_shear"
 p = 1.5e5
 q = [5e3, 1e4]
-[solver]
-method = "fire"
-landing = true
-accuracy = 10.0
-stress_tol = 25.0
-"""
+""")
     path = tmp_path / "cell.toml"
     path.write_text(text)
     out = api.run(path, tmp_path / "cell.h5", progress=False)
@@ -477,10 +486,8 @@ def test_the_dem_shears_a_cell_that_gem_consolidated(tmp_path):
     from granular.start import initial_state
     base = RANDOM_CELL.format(n=60, phi=25.0, kinetic=1e-10)
     head = base[:base.index("[[stages]]")]
-    solver = "[solver]\nmethod = \"fire\"\nlanding = true\naccuracy = 10.0\nstress_tol = 25.0\n"
     iso = tmp_path / "iso.toml"
-    iso.write_text(head + "[[stages]]\nkind = \"isotropic\"\npressures = [3.75e4, 1.5e5]\n"
-                   + solver)
+    iso.write_text(consolidated_cell("", water=False))
     first = api.run(iso, tmp_path / "iso.h5", progress=False)
     spec = head[head.index("[specimen]"):head.index("[materials]")]
     shear = head.replace(spec, f"[specimen]\nfrom_run = \"{first}\"\n").replace(
@@ -489,7 +496,7 @@ kind = "simple_shear"
 normal = "undrained"
 sigma_n = 1.5e5
 tau = [4e3, 8e3]
-""" + solver
+""" + FIRE
     sc = parse_scene(shear)
     st = initial_state(sc)
     with open_run(first) as rf:
@@ -514,3 +521,75 @@ def test_the_dem_refuses_to_consolidate_a_loose_cell_in_one_line(tmp_path):
     r = gemlab("run", scene, "--solver", "dem", "--out", tmp_path / "r.h5")
     assert r.returncode == 2 and "consolidate it with GEM" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.h5").exists()
+
+
+def test_an_undrained_cyclic_simple_shear_ends_at_its_until(tmp_path):
+    """until = { ru = ... } ends a simple shear stage after the first recorded step with
+    u / sigma_n at or above it, as for undrained_shear; on a constant-volume one it is
+    refused."""
+    from gemlab import api
+    from granular.errors import InputError
+    from granular.runfile import open_run
+    from granular.scene import parse_scene
+    text = consolidated_cell("""[[stages]]
+kind = "simple_shear"
+normal = "undrained"
+sigma_n = 1.5e5
+cyclic = { increment = 1e4, amplitude = 4e4, cycles = 10 }
+until = { ru = 0.05 }
+""")
+    path = tmp_path / "cell.toml"
+    path.write_text(text)
+    out = api.run(path, tmp_path / "cell.h5", progress=False)
+    with open_run(out) as rf:
+        d = rf.steps[rf.steps["stage"] == 1]
+    ru = d["u"].to_numpy() / 1.5e5
+    assert ru[-1] >= 0.05 and np.all(ru[:-1] < 0.05) and len(d) < 160
+    with pytest.raises(InputError, match="undrained stage"):
+        parse_scene(text.replace('normal = "undrained"\nsigma_n = 1.5e5\n', ""))
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "dem"])
+def test_a_biaxial_step_in_the_cell_meets_the_exact_lattice_response(solver):
+    """biaxial in the cell on the hexagonal lattice: y compressed by 2e-4 with sigma_x held
+    at the lattice's p_0: the lateral strain is the root of the exact lattice stress
+    sigma_xx(F = diag(exp(-e_x), exp(-e_y))) = p_0, and sigma_yy that lattice's, within the
+    stress tolerance."""
+    from scipy.optimize import brentq
+    from granular import analysis
+    x, box, branches = lattice("hex", 8, 8)
+    area = (box[1] - box[0]) * (box[3] - box[2])
+    p0 = hex_pressure(2 * R - DELTA0)
+    ey = 2e-4
+    stage = (f"[[stages]]\nkind = \"biaxial\"\nsigma_3 = {p0}\nd_eps = {ey}\n"
+             f"eps_end = {ey}\n")
+    s, st, _ = cell_scene("hex", 8, 8, stage, solver)
+
+    def sxx(ex):
+        return exact_stress(branches, len(x), area, np.diag([math.exp(-ex), math.exp(-ey)]))
+    ex = brentq(lambda e: sxx(e)[0] - p0, -ey, ey)
+    stats, _ = solve(s, st, solver)
+    tol = s.solver.stress_tol
+    lam2mu = math.sqrt(3) * (3 * KN + KT) / 4
+    assert st.eps[1] == pytest.approx(ey, rel=1e-12)
+    assert st.eps[0] == pytest.approx(ex, abs=2 * tol / lam2mu)
+    assert 2 * tol / lam2mu < 0.05 * abs(ex)          # the check tells the strain apart
+    sig = analysis.contact_stress(st)
+    assert sig[0] == pytest.approx(p0, abs=tol)
+    assert sig[1] == pytest.approx(sxx(ex)[1], abs=3 * tol)
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "dem"])
+def test_a_cell_that_cannot_meet_its_target_says_so_with_its_error(solver, monkeypatch):
+    """A step that runs out of corrections while the cell is still off its stress target
+    ends in a ConvergenceError naming the cell's stress error, never a quiet step (the
+    lattice's relaxations take no iteration, so only the corrections' cap can end it)."""
+    from granular.boundary import cell
+    from granular.errors import ConvergenceError
+    p0 = hex_pressure(2 * R - DELTA0)
+    stage = f"[[stages]]\nkind = \"isotropic\"\npressures = [{3 * p0}]\n"
+    s, st, _ = cell_scene("hex", 8, 8, stage, solver)
+    monkeypatch.setattr(cell, "MAX_CORRECTIONS", 0)
+    with pytest.raises(ConvergenceError, match=r"(stress error|missed its stress target by) "
+                                               r"[1-9]"):
+        solve(s, st, solver)

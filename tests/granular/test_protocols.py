@@ -14,6 +14,8 @@ VALUES = {
     "mixed_shear": {"d_gamma": 1e-3, "p": 1.5e5, "steps": 3},
     "constant_volume_shear": {"cyclic": {"increment": 2.5e3, "amplitude": 5e3, "cycles": 2}},
     "undrained_shear": {"p": 1.5e5, "q": [2.5e3, 5e3, 2.5e3]},
+    "biaxial": {"sigma_3": 1.5e5, "d_eps": 1e-3, "eps_end": 3e-3, "steps": 3,
+                "undrained": False},
     "simple_shear": {"normal": "constant_stress", "sigma_n": 1.5e5,
                      "cyclic": {"increment": 1e3, "amplitude": 2e3, "cycles": 1}},
 }
@@ -49,6 +51,9 @@ def test_a_kinds_steps_do_what_its_flags_say(name):
     if name == "stress":
         assert [tuple(s.target) for s in steps] == list(zip(VALUES[name]["sigma_x"],
                                                            VALUES[name]["sigma_y"]))
+    if name == "biaxial":  # sigma_x held at sigma_3, y compressed by d_eps a step
+        assert all(tuple(s.stress_mode) == (True, False) and s.target[0] == 1.5e5
+                   and np.allclose(s.d_eps, [0.0, 1e-3]) for s in steps) and len(steps) == 3
     if name == "simple_shear":  # tau stress-controlled, sigma_y held, x's strain held
         assert all(s.shear_stress_mode and tuple(s.stress_mode) == (False, True)
                    and s.target[1] == 1.5e5 and not s.d_eps.any() for s in steps)

@@ -44,7 +44,7 @@ def test_bad_triggers_are_named(until, message):
 def test_a_pore_pressure_trigger_needs_an_undrained_stage():
     text = cyclic_text("until = { ru = 0.9 }").replace(
         'kind = "undrained_shear"\np = 1.5e5', 'kind = "constant_volume_shear"')
-    with pytest.raises(InputError, match="needs an undrained_shear stage"):
+    with pytest.raises(InputError, match="needs an undrained stage"):
         parse_scene(text, base=ROOT / "scenes")
 
 

@@ -37,6 +37,9 @@ from granular.protocols import STAGE_KINDS
 CELL_STEP_MAX = 5e-3
 #: largest factor by which the relaxed response is taken to be softer than the affine [-]
 SOFT_MAX = 100.0
+#: corrections of one loading step after which its solver gives up (a relaxation that needs
+#: no iteration, as a lattice's, would otherwise never reach the iteration cap)
+MAX_CORRECTIONS = 1000
 
 
 class CellControl:
@@ -68,6 +71,11 @@ class CellControl:
         self.corrections = 0
         self._soft = 1.0    # the relaxed response's softness against the affine one
         self._last = None   # (dz, s, the response D predicted) of the correction before
+
+    @property
+    def exhausted(self) -> bool:
+        """The step has made MAX_CORRECTIONS corrections: its solver must give up."""
+        return self.corrections >= MAX_CORRECTIONS
 
     def stresses(self, state) -> np.ndarray:
         """(3,) (sigma_x, sigma_y, tau) the targets refer to [dyn/cm]: the contact stress,
