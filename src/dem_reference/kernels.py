@@ -415,7 +415,7 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
             for k in range(ramp_dwall.shape[0]):
                 ramp_dwall[k] = 0.0
             if ramp.F[0, 0] > 0.0:  # a periodic cell: it and every grain deform now
-                cell_affine_move(x, g.w, r, c, wall_pos, b.period, ramp.F, energy)
+                cell_affine_move(x, r, c, wall_pos, b.period, ramp.F, energy)
             else:
                 strain_move(wall_pos, x, centre, kinematic, ramp_de, dX, ramp_dwall)
                 for k in range(dwall.shape[0]):

@@ -69,7 +69,7 @@ class DEMStepStats(record.StepStats):
 
 def _stress_controlled(scene: Scene) -> bool:
     """Whether any loading step of the scene has a stress-controlled mode."""
-    return any(st.stress_mode.any() or st.shear_stress_mode for st in programme(scene))
+    return any(st.stress_controlled for st in programme(scene))
 
 
 def masses(scene: Scene, r: np.ndarray, scale: float | None = None,
@@ -245,8 +245,7 @@ class DEMSolver:
         ramps = [(self._ramp_F, ramp)] if state.cell and moves else []
         # a periodic cell's stress-controlled modes: met between quasi-static states, each
         # correction ramped as a strain increment (granular.boundary.cell)
-        cell = (CellControl(state, step, law)
-                if state.cell and (step.stress_mode.any() or step.shear_stress_mode) else None)
+        cell = CellControl.of(state, step, law)
         boundary, water = step_boundary(state, step)
         Minv = np.linalg.inv(step.M)
         rebuilds = 1

@@ -238,8 +238,7 @@ class GEMSolver:
         if method == "fire":
             fire = self._fire_state()
         # a periodic cell's stress-controlled modes: met between relaxations
-        cell = (CellControl(state, step, law)
-                if state.cell and (step.stress_mode.any() or step.shear_stress_mode) else None)
+        cell = CellControl.of(state, step, law)
         while True:
             block = min(BLOCK if two is None else two.begin_inplace(), cap - total)
             if fire is not None and two is not None and two.pending is not None:

@@ -72,9 +72,8 @@ def summary(d) -> dict:
 
 def biaxial_report(run_path, out_dir) -> dict:
     """Write biaxial.png, steps.csv and summary.md of a biaxial run; returns summary()."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from gemlab.report import _plt
+    plt = _plt()
     out = Path(out_dir)
     with open_run(run_path) as rf:
         d = biaxial_table(rf)

@@ -380,8 +380,8 @@ def _report(args) -> int:
         with open_run(f) as rf:
             require_record(rf)
             rf.verify()
-    with open_run(args.run) as rf:
-        last_kind = _last_stage_kind(rf)
+            if f is args.run:
+                last_kind = _last_stage_kind(rf)
     if last_kind == "biaxial":
         if args.seeds:
             raise InputError("--seeds: a biaxial report is of one run")

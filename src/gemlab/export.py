@@ -26,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from granular.analysis import nearest_images
+from granular.analysis import cell_outline, nearest_images
 from granular.contact.kernels import WALL_NX, WALL_NY
 from granular.errors import InputError, RunFileError
 from granular.files import same_file
+from granular.record import recorded_cell
 from granular.runfile import open_run, require_record
 
 __all__ = ["export_vtk"]
@@ -107,15 +108,6 @@ def _contact_lines(x, r, c, period):
     return ends, n
 
 
-def _cell_lines(corner, period):
-    """(8, 2) ends of the four sides of a periodic cell: lower-left corner, a1 = (Lx, 0),
-    a2 = (tilt, Ly)."""
-    o = np.asarray(corner, float)
-    a1 = np.array([period[0], 0.0])
-    a2 = np.array([period[2], period[1]])
-    return np.array([o, o + a1, o + a1, o + a1 + a2, o + a1 + a2, o + a2, o + a2, o])
-
-
 def _wall_lines(position):
     xl, xr, yb, yt = position
     corners = {"left": ((xl, yb), (xl, yt)), "right": ((xr, yb), (xr, yt)),
@@ -164,7 +156,6 @@ def _write_steps(rf, out: Path) -> list:
     static = dict(rf.static)
     r = np.asarray(static["r"], float)
     period = np.asarray(static.get("period", np.zeros(2)), float)
-    period = np.append(period, 0.0) if len(period) == 2 else period
     corner = np.asarray(static["box"], float)[[0, 2]] if "box" in static else None
     loading = rf.steps["loading_step"].to_numpy() if "loading_step" in rf.steps \
         else np.arange(1, rf.n_steps + 1)
@@ -185,13 +176,14 @@ def _write_steps(rf, out: Path) -> list:
         if "om" in g:
             pd_["angular_velocity"] = (np.asarray(g["om"], float), 1)
         files = {"grains": _polydata(x, "verts", pd_, {})}
-        sc = s["scalars"]
-        if "h_xx" in sc:  # a periodic cell: this step's cell
+        cell = recorded_cell(s["scalars"])
+        if cell is not None:  # a periodic cell: this step's cell, its four sides as lines
             if corner is None:
                 raise RunFileError(f"{rf.path}: static/box is missing: the periodic cell's "
                                    "corner is unknown")
-            period = np.array([float(sc["h_xx"]), float(sc["h_yy"]), float(sc["h_xy"])])
-            files["cell"] = _polydata(_cell_lines(corner, period), "lines", {}, {})
+            period = cell
+            outline = cell_outline(corner, period)
+            files["cell"] = _polydata(np.repeat(outline, 2, axis=0)[1:-1], "lines", {}, {})
         c = s["contacts"]
         if "fn" in c:
             ends, n = _contact_lines(x, r, c, period)

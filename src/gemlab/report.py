@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granular.analysis import nearest_images
+from granular.analysis import cell_outline, nearest_images
 from granular.errors import InputError
 from granular.protocols import STAGE_KINDS, cycle_of_steps, double_amplitude
+from granular.record import recorded_cell
 from granular.runfile import open_run
 
 
@@ -63,12 +64,13 @@ def cyclic_table(rf) -> pd.DataFrame:
     before = st[st["stage"] < last]
     # NOTE: a periodic cell's simple shear is read as the paper's shear is: its shear
     # stress tau = -sigma_xy as q, its shear strain gamma_xy as gamma
-    d.attrs["labels"] = (("tau = -sigma_xy", "gamma_xy") if STAGE_KINDS[kinds[-1]].cell_shear
-                         else ("q = (s1 - s2)/2", "gamma = eps1 - eps2"))
     if STAGE_KINDS[kinds[-1]].cell_shear:
         d["q"] = -d["sigma_xy"]
         d["gamma"] = d["gamma_xy"]
         before = before.assign(gamma=before["gamma_xy"])
+        d.attrs["labels"] = ("tau", "tau = -sigma_xy", "gamma_xy")
+    else:
+        d.attrs["labels"] = ("q", "q = (s1 - s2)/2", "gamma = eps1 - eps2")
     # shear strain from the stage's start: the step before it, or for a run whose first
     # stage is the cyclic one the state it started from (0 for a generated packing)
     g0 = (float(before["gamma"].iloc[-1]) if len(before)
@@ -161,10 +163,8 @@ def _force_network(ax, rf, idx, title):
     i, j, fn = c["i"][keep], c["j"][keep], c["fn"][keep]
     ax.add_collection(PatchCollection([Circle(p, q) for p, q in zip(x, r)], facecolor="none",
                                       edgecolor="0.7", linewidth=0.4))
-    sc = s["scalars"]
-    cell = "h_xx" in sc  # a periodic cell: nearest images, and its outline
-    period = (np.array([float(sc["h_xx"]), float(sc["h_yy"]), float(sc["h_xy"])]) if cell
-              else None)
+    period = recorded_cell(s["scalars"])  # a periodic cell: nearest images, its outline
+    cell = period is not None
     segs = []
     for a, b in zip(i, j):
         if b < N:
@@ -186,9 +186,7 @@ def _force_network(ax, rf, idx, title):
     fmax = fn.max() if fn.size else 1.0
     ax.add_collection(LineCollection(segs, linewidths=0.2 + 3.0 * fn / fmax, colors="k"))
     if cell:
-        o = np.asarray(rf.static["box"], float)[[0, 2]]
-        a1, a2 = np.array([period[0], 0.0]), np.array([period[2], period[1]])
-        corners = np.array([o, o + a1, o + a1 + a2, o + a2, o])
+        corners = cell_outline(np.asarray(rf.static["box"], float)[[0, 2]], period)
         ax.plot(corners[:, 0], corners[:, 1], "k--", lw=1)
         w = [corners[:, 0].min(), corners[:, 0].max(), corners[:, 1].min(),
              corners[:, 1].max()]
@@ -296,7 +294,7 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
         fig, ax = plt.subplots(figsize=(6, 4.5))
         ax.plot(d["p"], d["q"], "-o", ms=2, lw=0.8)
         _numbered(ax, d["p"], d["q"], d["k"])
-        shear_name, strain_name = d.attrs["labels"]
+        shear, shear_name, strain_name = d.attrs["labels"]
         ax.set_xlabel("effective mean stress p' = (s1' + s2')/2 [dyn/cm]")
         ax.set_ylabel(f"shear stress {shear_name} [dyn/cm]")
         ax.set_title("Effective stress path (Fig. 6); numbers: loading steps")
@@ -306,7 +304,7 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
         ax.plot(100 * d["gamma_c"], d["q"], "-o", ms=2, lw=0.8)
         _numbered(ax, 100 * d["gamma_c"], d["q"], d["k"])
         ax.set_xlabel(f"shear strain {strain_name} from the start of cycling [%]")
-        ax.set_ylabel(f"shear stress {shear_name.split(' ')[0]} [dyn/cm]")
+        ax.set_ylabel(f"shear stress {shear} [dyn/cm]")
         ax.set_title("Stress-strain relationship (Fig. 7); numbers: loading steps")
         _save(plt, fig, out / "fig7_stress_strain.png")
         # NOTE: a run whose scene left the energy out ([output] energy = false) has no

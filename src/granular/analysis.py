@@ -43,6 +43,15 @@ def nearest_images(lx: np.ndarray, ly: np.ndarray, period: np.ndarray):
     return lx, ly
 
 
+def cell_outline(corner, period) -> np.ndarray:
+    """(5, 2) the closed outline of a periodic cell [cm]: its lower-left corner o, then
+    o + a1, o + a1 + a2, o + a2 and o again (a1 = (Lx, 0), a2 = (tilt, Ly))."""
+    o = np.asarray(corner, float)
+    a1 = np.array([period[0], 0.0])
+    a2 = np.array([period[2], period[1]])
+    return np.array([o, o + a1, o + a1 + a2, o + a2, o])
+
+
 def contact_stress(state: State) -> np.ndarray:
     """Average stress over the contacts of all elements (Love-Weber) [dyn/cm].
 

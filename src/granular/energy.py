@@ -45,8 +45,8 @@ class Snapshot:
     x: (N, 2) [cm]; w: (N,) [rad]; wall_pos: (4,) [cm]; bforce: boundary forces (walls:
     (4,) normal force the grains push each wall with [dyn]; boundary discs: (N, 2) external
     force holding each disc [dyn]); keys, fn, ft, nx, ny: the pairs in contact [dyn]; area
-    [cm^2]; period: the periodic cell (Lx, Ly, tilt) [cm]; e_contacts [dyn cm]; u [dyn/cm^2], void area [cm^2] and e_water [dyn cm] (None
-    when dry).
+    [cm^2]; period: the periodic cell (Lx, Ly, tilt) [cm]; e_contacts [dyn cm]; u
+    [dyn/cm^2], void area [cm^2] and e_water [dyn cm] (None when dry).
     """
     x: np.ndarray
     w: np.ndarray
@@ -107,7 +107,7 @@ def _image_shift(s0: Snapshot, state: State, i: np.ndarray, j: np.ndarray):
     dLy = state.period[1] - s0.period[1]
     dT = state.period[2] - s0.period[2]
     # the tilt's remap changes a2 by a whole a1, which changes no image
-    dT -= state.period[0] * np.round(dT / state.period[0]) if state.period[0] > 0 else 0.0
+    dT -= state.period[0] * np.round(dT / state.period[0])  # (called for a cell only)
     return k1 * dLx + k2 * dT, k2 * dLy
 
 

@@ -52,6 +52,11 @@ class LoadStep:
     shear_target: float = 0.0  # its target tau = -sigma_xy [dyn/cm]
 
     @property
+    def stress_controlled(self) -> bool:
+        """Whether any of the step's modes (a periodic cell's shear too) is stress-controlled."""
+        return bool(self.stress_mode.any() or self.shear_stress_mode)
+
+    @property
     def d_eps(self) -> np.ndarray:
         """(2,) axis strain increments applied at the step start [-]."""
         return np.linalg.solve(self.M, np.where(self.stress_mode, 0.0, self.dz))
@@ -109,22 +114,26 @@ def _parse_stress(t) -> dict:
     return v
 
 
+def _check_increments(t, v: dict, keys) -> None:
+    """Refuse a strain increment of a loading step above 0.01 (those of `keys` in v)."""
+    for k in keys:
+        if k in v and abs(v[k]) > 0.01:
+            t.fail(k, f"a loading step's strain increment must be at most 0.01, got {v[k]:g}")
+
+
 def _parse_strain(t) -> dict:
     v = {"d_eps_x": t.get("d_eps_x", float, 0.0), "d_eps_y": t.get("d_eps_y", float, 0.0),
          "steps": _stage_steps_count(t)}
     if t.has("d_gamma_xy"):  # a periodic cell's shear (the scene checks the boundary)
         v["d_gamma_xy"] = t.get("d_gamma_xy", float)
-    for k in [k for k in ("d_eps_x", "d_eps_y", "d_gamma_xy") if k in v]:
-        if abs(v[k]) > 0.01:
-            t.fail(k, f"a loading step's strain increment must be at most 0.01, got {v[k]:g}")
+    _check_increments(t, v, ("d_eps_x", "d_eps_y", "d_gamma_xy"))
     return v
 
 
 def _parse_mixed_shear(t) -> dict:
     v = {"d_gamma": t.get("d_gamma", float), "p": t.positive("p"),
          "steps": _stage_steps_count(t)}
-    if abs(v["d_gamma"]) > 0.01:
-        t.fail("d_gamma", f"a loading step's strain increment must be at most 0.01, got {v['d_gamma']:g}")
+    _check_increments(t, v, ("d_gamma",))
     return v
 
 
@@ -178,6 +187,7 @@ def _parse_simple_shear(t) -> dict:
     if v["normal"] not in SIMPLE_SHEAR_NORMAL:
         t.fail("normal", f"must be one of {', '.join(SIMPLE_SHEAR_NORMAL)}, got "
                f"\"{v['normal']}\"")
+    v["undrained"] = v["normal"] == "undrained"
     if v["normal"] != "constant_volume":
         v["sigma_n"] = t.positive("sigma_n")
     given = [k for k in ("d_gamma", "tau", "cyclic") if t.has(k)]
@@ -186,9 +196,7 @@ def _parse_simple_shear(t) -> dict:
     if given[0] == "d_gamma":
         v["d_gamma"] = t.get("d_gamma", float)
         v["steps"] = _stage_steps_count(t)
-        if abs(v["d_gamma"]) > 0.01:
-            t.fail("d_gamma", "a loading step's strain increment must be at most 0.01, got "
-                   f"{v['d_gamma']:g}")
+        _check_increments(t, v, ("d_gamma",))
     elif given[0] == "tau":
         v["tau"] = t.get("tau", "floats")
     else:
@@ -196,8 +204,7 @@ def _parse_simple_shear(t) -> dict:
     if t.has("until"):
         if "d_gamma" in v:
             t.fail("until", "ends a stress-controlled shear (tau or cyclic), not d_gamma steps")
-        v["until"] = _until(t.get("until", "table"), "simple_shear",
-                            v["normal"] == "undrained")
+        v["until"] = _until(t.get("until", "table"), "simple_shear", v["undrained"])
     return v
 
 
@@ -224,17 +231,14 @@ def _biaxial_steps(v):
 
 
 def stage_undrained(stage) -> bool:
-    """Whether a stage is undrained: its kind's flag, or its values' (simple_shear's
-    normal = "undrained", biaxial's undrained = true)."""
-    v = stage.values
-    return bool(STAGE_KINDS[stage.kind].undrained or v.get("normal") == "undrained"
-                or v.get("undrained") is True)
+    """Whether a stage is undrained: its kind's flag, or for a kind that may be either
+    (biaxial, simple_shear) its parsed `undrained` value."""
+    return bool(STAGE_KINDS[stage.kind].undrained or stage.values.get("undrained", False))
 
 
 def _simple_shear_steps(v):
     held = v["normal"] != "constant_volume"
-    normal = (AXES, (False, held), (0.0, v.get("sigma_n", 0.0)), (0.0, 0.0),
-              v["normal"] == "undrained")
+    normal = (AXES, (False, held), (0.0, v.get("sigma_n", 0.0)), (0.0, 0.0), v["undrained"])
     if "d_gamma" in v:
         return [(*normal, v["d_gamma"], False, 0.0)] * v["steps"]
     taus = v["tau"] if "tau" in v else cyclic_targets(**v["cyclic"])

@@ -99,6 +99,14 @@ CELL_SCALARS = {
 }
 
 
+def recorded_cell(scalars) -> np.ndarray | None:
+    """(Lx, Ly, tilt) of the periodic cell a recorded step's scalars hold (CELL_SCALARS),
+    None for a step without a cell [cm]."""
+    if "h_xx" not in scalars:
+        return None
+    return np.array([float(scalars["h_xx"]), float(scalars["h_yy"]), float(scalars["h_xy"])])
+
+
 CONTACT_FLOATS = ("fn", "ft", "slip", "du_t", "du_e", "du_d", "dd", "dd_iter")
 
 

@@ -458,13 +458,12 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
     if boundary.kind == "periodic_cell" and body is not None:
         raise InputError(f"{src}: boundary.kind: a periodic cell takes no [body_force] (a "
                          "weight has no floor to rest on)")
-    for n, s in enumerate(stages):
-        if s.kind == "simple_shear" and boundary.kind != "periodic_cell":
-            raise InputError(f"{src}: stages[{n}].kind: \"simple_shear\" shears a periodic "
-                             f"cell; it needs boundary.kind = \"periodic_cell\", got "
-                             f"\"{boundary.kind}\"")
-    if boundary.kind != "periodic_cell":
+    if boundary.kind != "periodic_cell":  # what shears a periodic cell needs one
         for n, s in enumerate(stages):
+            if STAGE_KINDS[s.kind].cell_shear:
+                raise InputError(f"{src}: stages[{n}].kind: \"{s.kind}\" shears a periodic "
+                                 f"cell; it needs boundary.kind = \"periodic_cell\", got "
+                                 f"\"{boundary.kind}\"")
             if "d_gamma_xy" in s.values:
                 raise InputError(f"{src}: stages[{n}].d_gamma_xy: a shear of the cell needs "
                                  f"boundary.kind = \"periodic_cell\", got \"{boundary.kind}\"")

@@ -16,6 +16,7 @@ from granular.contact.kernels import reset_forces
 from granular.contact.law import law_table
 from granular.contact.pairs import Pairs, rebuild
 from granular.errors import InputError
+from granular.record import recorded_cell
 from granular.runfile import open_run, require_record
 from granular.scene import Scene
 from granular.state import (N_WALLS, State, _body_forces, _water, default_skin,
@@ -56,13 +57,14 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
                              "([output] contacts = false); its tangential forces are lost")
         sc = data["scalars"]
         cell = scene.boundary.kind == "periodic_cell"
-        if scene.boundary.kind == "periodic" or (cell != ("h_xx" in sc)):
+        period = recorded_cell(sc)
+        if scene.boundary.kind == "periodic" or cell != (period is not None):
             raise InputError(f"{src}: specimen.from_run: a periodic box starts from its "
                              "packing only, and a periodic cell from a run in a periodic cell"
-                             f" ({path} {'is' if 'h_xx' in sc else 'is not'} one)")
+                             f" ({path} {'is' if period is not None else 'is not'} one)")
         if cell:  # the cell as the step left it, about the run's fixed corner
             o = np.asarray(rf.static["box"], float)
-            box = (o[0], o[0] + float(sc["h_xx"]), o[2], o[2] + float(sc["h_yy"]))
+            box = (o[0], o[0] + period[0], o[2], o[2] + period[1])
         else:
             box = tuple(float(v) for v in walls["position"]) if "position" in walls else None
         if not cell and (box is None) != (scene.boundary.kind != "walls"):
@@ -72,7 +74,7 @@ def state_from_run(scene: Scene, path, k: int = -1) -> State:
         pk = packing_mod.Packing(np.asarray(g["x"], float), r, kin, box)
         st = state_from_packing(_without_from_run(scene), pk)
         if cell:  # its tilt and shear, and the pairs under that tilt
-            st.period[2] = float(sc["h_xy"])
+            st.period[2] = period[2]
             st.gamma_xy = float(sc["gamma_xy"])
             st.pairs = rebuild(None, st.x, st.r, st.wall_pos, 0,
                                scene.solver.skin or default_skin(st.r),
@@ -111,7 +113,7 @@ def restore_state(scene: Scene, static: dict, data: dict, friction: str) -> Stat
     wall_pos = np.array(walls["position"], dtype=float) if has_walls else box.copy()
     cell = scene.boundary.kind == "periodic_cell"
     if cell:  # the cell as the step left it, about its fixed lower-left corner
-        period = np.array([float(sc["h_xx"]), float(sc["h_yy"]), float(sc["h_xy"])])
+        period = recorded_cell(sc)
         wall_pos[1] = wall_pos[0] + period[0]
         wall_pos[3] = wall_pos[2] + period[1]
     water = None if scene.pore_water is None else \

@@ -281,7 +281,7 @@ def apply_cell_gradient_inplace(state: State, F: np.ndarray, law, energy: bool) 
     """Deform the state's periodic cell and every grain with it by F (`cell_gradient`),
     the contacts updated from that motion (granular.contact.kernels.cell_affine_move),
     and count the shear strain: gamma_xy -> (F_xx gamma_xy + F_xy) / F_yy."""
-    cell_affine_move(state.x, state.w, state.r, contacts_of(state.pairs, law), state.wall_pos,
+    cell_affine_move(state.x, state.r, contacts_of(state.pairs, law), state.wall_pos,
                      state.period, F, energy)
     state.gamma_xy = cell_shear(state.gamma_xy, F)
 

@@ -16,7 +16,7 @@ VALUES = {
     "undrained_shear": {"p": 1.5e5, "q": [2.5e3, 5e3, 2.5e3]},
     "biaxial": {"sigma_3": 1.5e5, "d_eps": 1e-3, "eps_end": 3e-3, "steps": 3,
                 "undrained": False},
-    "simple_shear": {"normal": "constant_stress", "sigma_n": 1.5e5,
+    "simple_shear": {"normal": "constant_stress", "undrained": False, "sigma_n": 1.5e5,
                      "cyclic": {"increment": 1e3, "amplitude": 2e3, "cycles": 1}},
 }
 

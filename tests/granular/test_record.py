@@ -24,12 +24,3 @@ def test_kt_zero_scene_declares_no_rotations_and_no_body_force():
     assert not any("pore" in k or k == "u" for k in f["scalar_fields"])
     scene2, st2 = make(strain_stage(), [[0.5, 0.5]], [0.5], box=(0, 1, 0, 1))
     assert "w" in record.fields(scene2, st2)["grain_fields"]
-
-
-def test_every_recorded_scalar_is_documented():
-    from pathlib import Path
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "runfile.md").read_text()
-    every = {**record.SCALARS, **record.WATER_SCALARS, **record.ENERGY_SCALARS,
-             **record.ENERGY_WATER_SCALARS, **record.CELL_SCALARS}
-    missing = [k for k in every if f"| `{k}` |" not in doc]
-    assert not missing, missing

@@ -60,17 +60,28 @@ class CellControl:
         # NOTE: a stage that says nothing of the cell's shear (all but "strain", which holds
         # it, and "simple_shear") holds its shear stress at zero, as frictionless walls do:
         # an isotropic consolidation held at gamma_xy left tau = 0.15 sigma_0 on 100 discs
-        free = not STAGE_KINDS[step.kind].strain and step.kind != "simple_shear"
+        kind = STAGE_KINDS[step.kind]
+        free = not kind.strain and not kind.cell_shear
         self.mode = np.append(np.asarray(step.stress_mode, bool),
                               bool(step.shear_stress_mode) or free)
         self.target = np.append(np.asarray(step.target, float), float(step.shear_target))
         self.undrained = bool(step.undrained)
         self.law = law
-        self.active = bool(self.mode.any())
         self.applied = np.zeros(3)
         self.corrections = 0
         self._soft = 1.0    # the relaxed response's softness against the affine one
         self._last = None   # (dz, s, the response D predicted) of the correction before
+        self._s = None      # the mode stresses `error` measured last
+
+    @classmethod
+    def of(cls, state, step, law) -> "CellControl | None":
+        """The control of a loading step's periodic cell, or None when the state has no
+        cell or the step no stress-controlled mode of it (all its modes strain-controlled:
+        the solver applies the increment and relaxes, and is done)."""
+        if not state.cell:
+            return None
+        control = cls(state, step, law)
+        return control if control.mode.any() else None
 
     @property
     def exhausted(self) -> bool:
@@ -91,15 +102,16 @@ class CellControl:
     def error(self, state) -> tuple[np.ndarray, float]:
         """(target - s over the stress-controlled modes, zero elsewhere; the largest
         |error| [dyn/cm])."""
-        s = self.Minv.T @ self.stresses(state)
+        s = self._s = self.Minv.T @ self.stresses(state)
         err = np.where(self.mode, self.target - s, 0.0)
         return err, float(np.max(np.abs(err)))
 
     def correction(self, state, err: np.ndarray) -> tuple[np.ndarray, float]:
-        """The next increment of the cell: ((2,) log strains de_x, de_y, compression
-        positive; d gamma_xy), counted in `applied`."""
+        """The next increment of the cell from the state `error` measured last, and its
+        error `err`: ((2,) log strains de_x, de_y, compression positive; d gamma_xy),
+        counted in `applied`."""
         f = np.flatnonzero(self.mode)
-        s = self.Minv.T @ self.stresses(state)
+        s = self._s
         D = self._affine(state)[np.ix_(f, f)]
         if self._last is not None:  # how much softer the relaxed response was than D's
             dz0, s0, pred = self._last

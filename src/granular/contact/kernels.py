@@ -189,7 +189,8 @@ def nearest_image(dx, dy, Lx, Ly, T):
     already nearest (all pairs in a list are): the floors are taken only where an image
     is needed (taken for every pair they cost a quarter of the DEM's time step).
     NOTE: exact for a tilt |T| <= Lx / 2 and separations under half the cell's widths,
-    which the cell keeps (granular.cell remaps the tilt, the scene check the widths)."""
+    which the cell keeps (`cell_affine_move` remaps the tilt, granular.state's check of
+    the packing the widths)."""
     if abs(dy) >= 0.5 * Ly:
         k = np.floor(dy / Ly + 0.5)
         dy -= k * Ly
@@ -382,7 +383,7 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
 
 
 @njit(cache=True, error_model="numpy")
-def cell_affine_move(x, w, r, c, wall_pos, period, F, energy=True):
+def cell_affine_move(x, r, c, wall_pos, period, F, energy=True):
     """Deform a periodic cell by F (2, 2), the deformation gradient of an increment (upper
     triangular: F[1, 0] = 0, the Lees-Edwards form the cell keeps), about its lower-left
     corner (wall_pos[0], wall_pos[2]), every grain with it (x -> o + F (x - o), rotations
