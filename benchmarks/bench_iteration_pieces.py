@@ -70,7 +70,7 @@ def pieces(n: int, rounds: int) -> dict:
                                                      st.wall_pos.copy(), Minv,
                                                      step.stress_mode, step.target, sv.wparams,
                                                      water, sv.sigma, sv.err, sv.dwall),
-        "release": lambda: K.release(sv.F, sv.S, sv.nc, sv.last_c, st.body, st.kinematic,
+        "release": lambda: K.release(sv.F, sv.S, sv.nc, sv.last_c, st.body, st.kinematic, st.fixed,
                                      p.i, p.nx, p.ny, p.j, law, sv.params, sv.dX, ft_copy,
                                      acc_copy, cases, energy),
         "move_and_update": move(energy),

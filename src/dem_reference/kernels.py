@@ -120,7 +120,7 @@ def update_and_resultants(g, c, b, mo, dX, x_ref, dcn, dct, wk, energy, tangenti
         dmax2 = max(dmax2, ddx * ddx + ddy * ddy)
         F[a, 0] = body[a, 0]
         F[a, 1] = body[a, 1]
-        F[a, 2] = 0.0
+        F[a, 2] = body[a, 2]
         if energy:
             Fd[a, 0] = 0.0
             Fd[a, 1] = 0.0
@@ -281,7 +281,7 @@ def dashpot_coefficients(pi, pj, n_pairs, m, law, visc, dcn, dct):
 
 
 @njit(cache=True, error_model="numpy")
-def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX, energy):
+def integrate(F, Fd, v, om, r, m, kinematic, fixed, dt, local, dX, energy):
     """Velocities to t + dt/2 and the moves dX = (v dt, r omega dt) [cm]; returns
     (energy the damping took in this step [erg] >= 0, kinetic energy at t + dt/2 [erg]
     (spins without a resisting moment left out),
@@ -289,7 +289,8 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX, energy):
     know), its grain). local = Cundall's coefficient (0: none): each component's
     force is reduced by local |F| against its velocity. The damping forces (local, and the
     dashpots' Fd) do the work f.(v_old + v_new)/2 dt: the leapfrog's work over the step;
-    energy = False: not counted (0), and Fd not read."""
+    energy = False: not counted (0), and Fd not read. A grain with its rotation `fixed`
+    does not turn (its moment is the fixture's)."""
     N = F.shape[0]
     damp = 0.0
     kin = 0.0
@@ -310,8 +311,8 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX, energy):
         # locals, not array reads after writes: numba cannot tell the arrays apart
         vx = v[a, 0]
         vy = v[a, 1]
-        oa = om[a]
-        for k in range(3):
+        oa = 0.0 if fixed[a] else om[a]
+        for k in range(2 if fixed[a] else 3):
             f = F[a, k]
             vel = vx if k == 0 else (vy if k == 1 else oa * ra)
             fdamp = Fd[a, k] if energy else 0.0
@@ -343,7 +344,7 @@ def integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX, energy):
         # Cundall's damping acts on forces; it is left out of the kinetic energy that
         # decides the end of a step (comparisons.suite, case kt_1: a disc spinning on a
         # frictionless wall)
-        if F[a, 2] != 0.0:
+        if F[a, 2] != 0.0 and not fixed[a]:
             kin += 0.5 * inertia * oa * oa
         dx = vx * dt
         dy = vy * dt
@@ -408,8 +409,8 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
         if big >= wparams[WALL_STEP_MAX] * (1.0 - 1e-12) and big > 0.0:
             capped += 1
         ramping = ramp_left > 0  # this time step makes a move of the ramp
-        damp, kin, fastest, fa = integrate(F, Fd, v, om, r, m, kinematic, dt, local, dX,
-                                           energy)
+        damp, kin, fastest, fa = integrate(F, Fd, v, om, r, m, kinematic, g.fixed, dt, local,
+                                           dX, energy)
         if ramping:  # the ramp: log strain ramp_de a step, from the current box (the
             # boundary discs' moves after integrate, which holds them)
             for k in range(ramp_dwall.shape[0]):
@@ -441,7 +442,8 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
             info[WORST] = fa
             return TOO_FAST
         if (s + 1) % check_every == 0:  # on the resultants of the positions not yet moved
-            ratio, res, worst = unbalance(F, kinematic, nc, pi, pj, fn, delta, n_pairs)
+            ratio, res, worst = unbalance(F, kinematic, g.fixed, nc, pi, pj, fn, delta,
+                                          n_pairs)
             info[RATIO] = ratio
             info[RESIDUAL] = res
             info[WORST] = worst
@@ -464,9 +466,10 @@ def run_steps(g, c, b, mo, ramp, stop, wk, energy, tangential):
 
 
 @njit(cache=True, error_model="numpy")
-def unbalance(F, kinematic, nc, pi, pj, fn, delta, n_pairs):
+def unbalance(F, kinematic, fixed, nc, pi, pj, fn, delta, n_pairs):
     """(mean |F| over free grains with contacts / mean p_n over touching contacts,
-    max |F| over free grains [dyn] with F = (f_x, f_y, moment / r), its grain). nc: a work
+    max |F| over free grains [dyn] with F = (f_x, f_y, moment / r), a held rotation's
+    moment left out, its grain). nc: a work
     array, the contacts of each grain (counted here, as only this test needs them)."""
     N = F.shape[0]
     for a in range(N):
@@ -483,7 +486,9 @@ def unbalance(F, kinematic, nc, pi, pj, fn, delta, n_pairs):
     for a in range(N):
         if kinematic[a]:
             continue
-        f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1] + F[a, 2] * F[a, 2]
+        f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1]
+        if not fixed[a]:  # a held rotation's moment is the fixture's
+            f2 += F[a, 2] * F[a, 2]
         f = np.sqrt(f2)
         if f > res:
             res = f

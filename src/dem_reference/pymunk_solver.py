@@ -34,7 +34,7 @@ from granular.scene import Scene
 from granular.solvers import DYNAMIC_COLUMNS
 from granular.contact.law import law_table
 from granular.state import (N_WALLS, State, add_step_strain_inplace, boundary_increment,
-                            default_skin, drainage_inplace)
+                            default_skin, drainage_inplace, point_loads)
 
 AXIS = ((1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, 1.0))  # direction each wall moves along
 
@@ -119,11 +119,15 @@ class PymunkSolver:
         sp.collision_bias = ps.bias
         sp.damping = ps.damping
         if scene.body_force is not None:
-            sp.gravity = (0.0, -scene.body_force.weight_per_area / rho)
+            bf = scene.body_force
+            g = bf.weight_per_area / rho
+            sp.gravity = (g * bf.direction[0], g * bf.direction[1])
         self.space = sp
         self.bodies, self.discs = [], []
         for a in range(state.n):
-            b = pymunk.Body(float(self.m[a]), float(0.5 * self.m[a] * state.r[a] ** 2))
+            # a held rotation: an infinite moment of inertia, which no moment turns
+            b = pymunk.Body(float(self.m[a]), math.inf if state.fixed[a] else
+                            float(0.5 * self.m[a] * state.r[a] ** 2))
             b.position = (float(state.x[a, 0]), float(state.x[a, 1]))
             b.angle = float(state.w[a])
             if state.v is not None:
@@ -135,6 +139,11 @@ class PymunkSolver:
             sp.add(b, c)
             self.bodies.append(b)
             self.discs.append(c)
+        # the scene's point forces and moments, given to their bodies before every time
+        # step (Chipmunk clears a body's force after each)
+        pt = point_loads(scene, state.r, state.kinematic)
+        self._loads = [(self.bodies[a], (float(pt[a, 0]), float(pt[a, 1])),
+                        float(pt[a, 2] * state.r[a])) for a in np.flatnonzero(pt.any(axis=1))]
         # walls: kinematic bodies with a segment along the inside face
         W, H = state.box_size()
         L = 4.0 * max(W, H)
@@ -255,6 +264,8 @@ class PymunkSolver:
         state.friction = step.friction
         if state.water is not None:
             drainage_inplace(state, step.undrained)
+        if step.duration > 0.0:
+            return self._motion_inplace(state, step, law, t0, progress)
         size0 = state.box_size()
         de = step.d_eps
         ramp = ps.ramp_steps if de.any() else 0
@@ -298,7 +309,7 @@ class PymunkSolver:
             for k, b in enumerate(self.walls):
                 v = self.dwall[k] / dt
                 b.velocity = (v * AXIS[k][0], v * AXIS[k][1])
-            self.space.step(dt)
+            self._step(dt)
             n += 1
             if window is not None:
                 self._contact_forces(dt, into=window[1])
@@ -337,6 +348,35 @@ class PymunkSolver:
         return PymunkStepStats(n, residual, worst, float(serr), 1, time.perf_counter() - t0,
                                dt, n * dt, kin, mean_speed, ratio, capped)
 
+    def _step(self, dt):
+        for b, f, m in self._loads:
+            b.force = f
+            b.torque = m
+        self.space.step(dt)
+
+    def _motion_inplace(self, state, step, law, t0, progress) -> PymunkStepStats:
+        """A step of free motion (a `motion` stage): the step's duration in n =
+        ceil(duration / dt) equal time steps (at most pymunk.dt each), the walls held and
+        no stopping test; the contact forces recorded are the last time step's impulses
+        over it."""
+        ps = self.settings
+        n = max(1, math.ceil(step.duration / ps.dt * (1.0 - 1e-12)))
+        dt = step.duration / n
+        for b in self.walls:
+            b.velocity = (0.0, 0.0)
+        mean_speed, kin = 0.0, 0.0
+        for k in range(n):
+            self._step(dt)
+            if (k + 1) % ps.check_every == 0 or k + 1 == n:
+                mean_speed, kin = self._speed(state, k + 1)
+                if progress is not None:
+                    progress(k + 1, mean_speed, 0.0)
+        self._sync_out(state, law, self._contact_forces(dt))
+        ratio, residual, worst = self._unbalance(state, law)
+        ratio = ratio if math.isfinite(ratio) else 0.0  # no contact: see DEMSolver's motion
+        return PymunkStepStats(n, residual, worst, 0.0, 1, time.perf_counter() - t0, dt,
+                               n * dt, kin, mean_speed, ratio, 0)
+
     def _wall_positions(self):
         """The walls' inside-face coordinates [x_left, x_right, y_bottom, y_top] [cm]."""
         return np.array([b.position.x if k < 2 else b.position.y
@@ -359,6 +399,7 @@ class PymunkSolver:
         from granular import analysis
         p = state.pairs
         F = analysis.residuals(state)  # the fixing force, minus the resultant: same norms
-        ratio, res, worst = K.unbalance(F, state.kinematic, np.zeros(state.n, np.int64), p.i,
+        ratio, res, worst = K.unbalance(F, state.kinematic, state.fixed,
+                                        np.zeros(state.n, np.int64), p.i,
                                         p.j, p.fn, p.delta, p.n)
         return float(ratio), float(res), int(worst)

@@ -100,7 +100,8 @@ class DEMSolver:
     ----------
     scene : the validated scene with its `[dem]` settings and materials.density
     state : the state it starts from (for the masses and the critical time step); its
-        velocities start at zero (a static state, as GEM leaves it)
+        velocities are its own (a scene's [[discs]] velocities, a DEM run's record), else zero
+        (a static state, as GEM leaves it)
     """
 
     name = "dem-leapfrog"
@@ -215,6 +216,51 @@ class DEMSolver:
                                   f"{int(self.info[K.WORST])})")
         return self.info.copy()
 
+    def _motion_inplace(self, state, step, law, skin, t0, progress) -> DEMStepStats:
+        """A step of free motion (a `motion` stage): the step's duration in n =
+        ceil(duration / dt) equal time steps (at most dt each, so that the step lasts its
+        duration exactly), the boundary held and no stopping test; the checks every
+        check_every time steps give the record's unbalance (at the last check) and the
+        progress."""
+        d = self.scene.settings_of("dem")
+        n = max(1, math.ceil(step.duration / self.dt * (1.0 - 1e-12)))
+        dt, self.dt = self.dt, step.duration / n
+        try:
+            return self._motion_steps_inplace(state, n, law, skin, t0, progress)
+        finally:
+            self.dt = dt
+
+    def _motion_steps_inplace(self, state, n, law, skin, t0, progress) -> DEMStepStats:
+        d = self.scene.settings_of("dem")
+        refs = (state.x.copy(), state.wall_pos.copy())
+        info = self.info
+        info[:] = 0.0
+        A0 = state.area()
+        done, rebuilds = 0, 1
+        while done < n:
+            status = self._steps(state, law, skin, refs, HOLD, DRY, np.eye(2),
+                                 np.zeros(2, np.bool_), np.zeros(2), np.zeros(2), 0,
+                                 min(BLOCK, n - done), min(d.check_every, n),
+                                 (-1.0, -1.0, 0.0))
+            done += int(info[K.STEPS])
+            rebuilds += status == K.NEEDS_REBUILD
+            if progress is not None:
+                progress(done, float(info[K.RESIDUAL]), 0.0)
+            if status in (K.NOT_FINITE, K.TOO_FAST):
+                raise SolverError(
+                    f"loading step {state.step + 1}: the DEM blew up at time step {done} of "
+                    f"the motion (grain {int(info[K.WORST])}, dt = {self.dt:.3g} s); lower "
+                    "dem.safety")
+        kin = float(info[K.KINETIC])
+        # NOTE: the unbalanced ratio of a motion step is 0 when no grain touches (free
+        # flight: no contact force to measure it by), not the kernel's infinity
+        ratio = float(info[K.RATIO]) if np.isfinite(info[K.RATIO]) else 0.0
+        return DEMStepStats(n, float(info[K.RESIDUAL]), int(info[K.WORST]), 0.0, rebuilds,
+                            time.perf_counter() - t0, self.dt, n * self.dt, d.mass_scale,
+                            ratio, kin,
+                            kin / max(float(info[K.ELASTIC]), 1e-300),
+                            float(info[K.DAMPING]) / A0, int(info[K.CAPPED]))
+
     def solve_step_inplace(self, state: State, step: LoadStep, progress=None) -> DEMStepStats:
         """Bring `state` to a quasi-static state under `step`, in place.
 
@@ -230,6 +276,8 @@ class DEMSolver:
         p.reset_accumulators_inplace()
         if state.water is not None:
             drainage_inplace(state, step.undrained)
+        if step.duration > 0.0:
+            return self._motion_inplace(state, step, law, skin, t0, progress)
         size0 = state.box_size() if state.has_walls else None
         de = step.d_eps
         moves = de.any() or (state.cell and step.d_gamma_xy != 0.0)

@@ -55,7 +55,7 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
     for a in range(N):
         F[a, 0] = -body[a, 0]
         F[a, 1] = -body[a, 1]
-        F[a, 2] = 0.0
+        F[a, 2] = -body[a, 2]
         for m in range(6):
             S[a, m] = 0.0
         nc[a] = 0
@@ -135,8 +135,8 @@ def rcond3(s11, s12, s13, s22, s23, s33):
 
 
 @njit(cache=True, error_model="numpy")
-def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, ft, acc,
-            cases, energy=True):
+def release(F, S, nc, last_c, body, kinematic, fixed, pi, nx, ny, pj, law, params, dX, ft,
+            acc, cases, energy=True):
     """Release of all fixing forces at once: dX per grain by the paper's four cases.
 
     params = (alpha, alpha', beta, beta', rcond_tol, kn_ref).
@@ -150,6 +150,9 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
         NOTE: the paper is silent when S' is singular too (two contacts on one line, kt = 0);
         we release along the line (pseudo-inverse) and carry the free direction by the body
         force as in case b.
+    A grain whose rotation is `fixed` (scene [[discs]] fixed_rotation) has no rotation
+    DOF: with contacts it is released by case d's translation system (its moment is the
+    fixture's; `residuals` leaves it out of F), never by case c's roll.
     Kinematic grains (boundary discs) are not released. `cases` counts the cases used;
     the tangential energy p_t^2 / 2 kt that case c releases goes into acc[c, DISSIP]
     (energy = False: not counted).
@@ -173,7 +176,7 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
             dX[a, 1] = beta / kn_ref * body[a, 1]
             cases[CASE_B] += 1
             continue
-        if m == 1:
+        if m == 1 and not fixed[a]:
             c = last_c[a]
             sgn = 1.0 if pi[c] == a else -1.0
             cx = sgn * nx[c]
@@ -202,7 +205,7 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
         f0 = F[a, 0]
         f1 = F[a, 1]
         f2 = F[a, 2]
-        if rc > tol:
+        if rc > tol and not fixed[a]:
             g = -alpha / det
             dX[a, 0] = g * (c11 * f0 + c12 * f1 + c13 * f2)
             dX[a, 1] = g * (c12 * f0 + c22 * f1 + c23 * f2)
@@ -235,11 +238,15 @@ def release(F, S, nc, last_c, body, kinematic, pi, nx, ny, pj, law, params, dX, 
 @njit(cache=True, error_model="numpy")
 def residuals(g, c, wk):
     """Assemble F and S into the work arrays `wk` (`Work`) from grains `g` and contacts `c`;
-    return (max F^t F over free grains, the worst grain, all finite)."""
+    return (max F^t F over free grains, the worst grain, all finite). A grain whose
+    rotation is held has its moment F[a, 2] set to 0: the fixture takes it."""
     assemble(g.body, c.i, c.j, c.n, c.nx, c.ny, c.delta, c.fn, c.ft, c.law,
              wk.F, wk.S, wk.nc, wk.last_c, wk.wall_force, wk.wall_k)
     F = wk.F
     N = F.shape[0]
+    for a in range(N):
+        if g.fixed[a]:
+            F[a, 2] = 0.0
     worst = -1
     fmax = 0.0
     finite = True
@@ -271,8 +278,8 @@ def release_and_move(g, c, b, params, stop, wk, dX_prev, energy, landing):
     dX = wk.dX
     nc = wk.nc
     N = g.x.shape[0]
-    release(wk.F, wk.S, nc, wk.last_c, g.body, g.kinematic, c.i, c.nx, c.ny, c.j, c.law,
-            params, dX, c.ft, c.acc, wk.cases, energy)
+    release(wk.F, wk.S, nc, wk.last_c, g.body, g.kinematic, g.fixed, c.i, c.nx, c.ny, c.j,
+            c.law, params, dX, c.ft, c.acc, wk.cases, energy)
     if landing is not None:
         landing[0][0] += land_inplace(g, c, b.pos, b.period, nc, wk.S, dX, wk.dwall,
                                       params[KN_REF], stop.half_skin, wk.scale, JACOBI_LANDS,
@@ -466,16 +473,20 @@ def _first_touch(dx, dy, mx, my, reach):
 
 
 @njit(cache=True, error_model="numpy")
-def _may_land(a, nc, kinematic, lands, rolled, S):
+def _may_land(a, nc, kinematic, fixed, lands, rolled, S):
     """Whether grain a's move may be shortened: free, and either with at most `lands`
     contacts or with two or more contacts none of which has tangential stiffness (S[a, 5]
     = sum kt = 0: the singular S of case d, whose move runs along directions that no
     contact resists, a free flight like case b's); in cases c and d only with landings
-    left (ROLL_BUDGET)."""
+    left (ROLL_BUDGET). A grain whose rotation is held does not roll: with contacts it
+    lands only when none of them has tangential stiffness (its translation is free along
+    them)."""
     if kinematic[a]:
         return False
     if nc[a] == 0:  # case b: always
         return True
+    if fixed[a]:
+        return S[a, 5] == 0.0 and rolled[a] < ROLL_BUDGET
     if nc[a] > lands and not (nc[a] >= 2 and S[a, 5] == 0.0):
         return False
     return rolled[a] < ROLL_BUDGET
@@ -523,9 +534,9 @@ def land_inplace(g, c, wall_pos, period, nc, S, dX, dwall, kn_ref, half_skin, sc
             continue
         i = c.i[k]
         j = c.j[k]
-        fi = _may_land(i, nc, g.kinematic, lands, rolled, S)
+        fi = _may_land(i, nc, g.kinematic, g.fixed, lands, rolled, S)
         if j < N:
-            fj = _may_land(j, nc, g.kinematic, lands, rolled, S)
+            fj = _may_land(j, nc, g.kinematic, g.fixed, lands, rolled, S)
             if not (fi or fj):
                 continue
             dx = g.x[i, 0] - g.x[j, 0]
@@ -615,8 +626,8 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
             return CONVERGED
         if it >= stop.max_iter:
             return BLOCK_DONE
-        release(wk.F, wk.S, wk.nc, wk.last_c, g.body, g.kinematic, c.i, c.nx, c.ny, c.j,
-                c.law, params, dX, c.ft, c.acc, wk.cases, energy)
+        release(wk.F, wk.S, wk.nc, wk.last_c, g.body, g.kinematic, g.fixed, c.i, c.nx, c.ny,
+                c.j, c.law, params, dX, c.ft, c.acc, wk.cases, energy)
         # the power of the velocities carried in, and their norm
         P = 0.0
         vv = 0.0

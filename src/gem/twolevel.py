@@ -59,6 +59,7 @@ __all__ = ["CoarseModel", "TwoLevel"]
 
 FLOOR = 1e-6       # least damping of a DOF, share of the largest elastic diagonal entry
 STEP_SHARE = 0.9   # largest move of a grain or wall in one correction, share of half the skin
+HELD = 1e8         # stiffness pinning a held rotation in the model, share of the stiffest entry
 WASTE_SHARE = 0.1  # corrections stop while those taken back have cost more than this share
 #                    of the step's work so far ...
 FACTOR_COST = 200  # ... a model's factorisation counted as this many Jacobi iterations (its
@@ -168,7 +169,12 @@ class CoarseModel:
         # a rotation that no contact resists (kt = 0 everywhere on the grain) has a zero
         # diagonal: it gets the damping of the stiffest entry times FLOOR
         d = np.maximum(d, FLOOR * float(d.max(initial=0.0)))
-        Kf = (Kf + sp.diags(self.damping * d)).tocsc()
+        d = self.damping * d
+        # a held rotation (scene [[discs]] fixed_rotation): its DOF pinned by a stiffness
+        # HELD times the stiffest entry, so the model moves it by nothing to round-off
+        held = 3 * self.pos[self.sup & state.fixed] + 2
+        d[held] += HELD * float(self.S_diagonal.max(initial=0.0))
+        Kf = (Kf + sp.diags(d)).tocsc()
         self.lu = spla.splu(Kf, permc_spec="COLAMD")
         # the response of the supported grains to a unit move of each wall mode
         self.X_modes = np.zeros((3 * self.n_sup, 2))
@@ -196,6 +202,7 @@ class CoarseModel:
             dz[self.modes] = self._mode_moves(s, state, Minv, boundary, X0)
         dX = np.zeros((self.N, 3))
         dX[sup] = (X0 + self.X_modes @ dz).reshape(-1, 3)
+        dX[state.fixed, 2] = 0.0
         return dX, dz
 
     def correct_inplace(self, solver, state, law, Minv, boundary, half_skin) -> None:

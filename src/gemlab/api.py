@@ -164,6 +164,7 @@ def _walk(scene, out: Path, steps, opened, progress, monitor) -> Path:
                         monitor(done, total, it, res, serr)
             law = law_table(scene, step.friction)
             start = energy.snapshot(state, law) if scene.output.energy else None
+            kinetic = guards.kinetic_energy(state, getattr(solver, "m", None))
             stats = solver.solve_step_inplace(
                 state, step, progress=report if (progress or monitor) else None)
             en = energy.step_energy(start, state, law) if start is not None else None
@@ -172,7 +173,8 @@ def _walk(scene, out: Path, steps, opened, progress, monitor) -> Path:
             guards.check_state(state, state.step,
                                en[1] if en is not None
                                and solvers.kind_of(scene).elastic_contacts else None,
-                               guards.stopping_energy(state, stats.residual, law[DISC_DISC, KN]))
+                               guards.stopping_energy(state, stats.residual, law[DISC_DISC, KN]),
+                               kinetic)
             if (state.step % scene.output.every == 0) or step.last_of_stage:
                 rec = record.measure(scene, state, step, stats, law, en)
                 record.check_finite(rec, state.step)

@@ -128,7 +128,8 @@ class Scenes:
         sc = self.paper
         data = {"scene": {"name": name}, "specimen": specimen, "materials": _materials(sc)}
         if sc.body_force is not None:
-            data["body_force"] = {"weight_per_area": sc.body_force.weight_per_area}
+            data["body_force"] = {"weight_per_area": sc.body_force.weight_per_area,
+                                  "direction": list(sc.body_force.direction)}
         data["boundary"] = {"kind": "walls"}
         if water:
             data["pore_water"] = {"bulk_modulus": self.kw}

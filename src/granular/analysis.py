@@ -212,7 +212,7 @@ def residuals(state: State) -> np.ndarray:
     a, i, j, gx, gy = _pair_vectors(state)
     N = state.n
     F = np.zeros((N, 3))
-    F[:, :2] = -state.body
+    F[:, :] = -state.body
     ft = state.pairs.ft[a]
     np.add.at(F[:, 0], i, gx)
     np.add.at(F[:, 1], i, gy)

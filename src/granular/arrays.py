@@ -11,9 +11,10 @@ from collections import namedtuple
 
 import numpy as np
 
-#: x (N, 2) centres [cm]; w (N,) rotations [rad]; r (N,) radii [cm]; body (N, 2) body
-#: forces [dyn]; kinematic (N,) bool, the boundary discs
-Grains = namedtuple("Grains", ["x", "w", "r", "body", "kinematic"])
+#: x (N, 2) centres [cm]; w (N,) rotations [rad]; r (N,) radii [cm]; body (N, 3) the
+#: constant loads (b_x, b_y, m / r) [dyn]; kinematic (N,) bool, the boundary discs; fixed
+#: (N,) bool, the grains whose rotations are held
+Grains = namedtuple("Grains", ["x", "w", "r", "body", "kinematic", "fixed"])
 
 #: the pair list (granular.contact.pairs.Pairs): i, j members (j >= N a wall); n pairs in
 #: use; nx, ny normals; delta overlaps [cm]; fn, ft p_n and p_t [dyn]; acc (cap, 3) the
@@ -32,7 +33,7 @@ Boundary = namedtuple("Boundary", ["kind", "pos", "Minv", "stress_mode", "target
 
 
 def grains_of(state) -> Grains:
-    return Grains(state.x, state.w, state.r, state.body, state.kinematic)
+    return Grains(state.x, state.w, state.r, state.body, state.kinematic, state.fixed)
 
 
 def contacts_of(pairs, law: np.ndarray) -> Contacts:

@@ -244,7 +244,9 @@ def step_energy(s0: Snapshot, state: State, law: np.ndarray):
     if state.cell:
         work += _cell_work(s0, state)
     free = ~state.kinematic
-    work_body = float(np.sum(state.body[free] * (state.x[free] - s0.x[free])))
+    # the loads' work: forces on the centres' moves, m / r on the moves r dw
+    work_body = float(np.sum(state.body[free, :2] * (state.x[free] - s0.x[free])) +
+                      np.sum(state.body[free, 2] * state.r[free] * (state.w[free] - s0.w[free])))
     e1 = contact_energy(state, law)
     sc = {"dD": float(np.sum(dd)) / A, "dD_iter": float(np.sum(dd_iter)) / A,
           "dW": work / A, "dW_body": work_body / A, "e_contacts": e1 / state.area(),

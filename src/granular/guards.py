@@ -39,12 +39,15 @@ def _first_bad(a: np.ndarray) -> int | None:
 
 
 def check_state(state, step: int, energy_scalars: dict | None = None,
-                tolerated: float = 0.0) -> None:
+                tolerated: float = 0.0, kinetic: float = 0.0) -> None:
     """Raise GuardError when the state after loading step `step` (1-based) is not sound.
 
     energy_scalars: the step's energy terms (granular.energy.step_energy), for the energy
     guard; None skips it. tolerated: energy [dyn/cm] the step may make within its solver's
-    stopping test (`stopping_energy`), added to the guard's floor.
+    stopping test (`stopping_energy`), added to the guard's floor. kinetic: the kinetic
+    energy the step started with [dyn/cm] (`kinetic_energy`), which a dynamic solver's
+    step may turn into stored energy (a launched disc, a collision): counted with the
+    energy stored at its start.
     """
     where = f"loading step {step}"
     for name, arr, what in (("position", state.x, "grain"), ("rotation", state.w, "grain"),
@@ -75,7 +78,7 @@ def check_state(state, step: int, energy_scalars: dict | None = None,
         e = energy_scalars
         work = abs(e["dW"]) + abs(e["dW_body"]) + abs(e.get("dW_water", 0.0))
         start = max(e["e_contacts"] - e["de_contacts"], 0.0) + \
-            max(e.get("e_water", 0.0) - e.get("de_water", 0.0), 0.0)
+            max(e.get("e_water", 0.0) - e.get("de_water", 0.0), 0.0) + kinetic
         made = -e["dD_balance"]
         floor = 1e-9 * max(abs(e["e_contacts"]), 1e-300) + tolerated
         if not np.isfinite(made):
@@ -96,6 +99,16 @@ def stopping_energy(state, residual: float, kn: float) -> float:
     (3e-9 dyn/cm made, with no work in)."""
     n = int(np.sum(state.pairs.delta[:state.pairs.n] > 0.0))
     return n * residual * residual / (2.0 * kn) / state.area()
+
+
+def kinetic_energy(state, m) -> float:
+    """The kinetic energy of the grains per area [dyn/cm]: of translation and of the
+    discs' spin (I = m r^2 / 2); 0 for a state without velocities or masses `m` (GEM)."""
+    if state.v is None or m is None:
+        return 0.0
+    spin = np.where(state.fixed, 0.0, state.om) * state.r
+    return float(0.5 * np.sum(m * (np.sum(state.v ** 2, axis=1) + 0.5 * spin ** 2))) / \
+        state.area()
 
 
 def largest_overlap(state) -> tuple[int, float]:

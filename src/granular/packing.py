@@ -68,12 +68,16 @@ class Packing:
     boundary : (N,) bool, True for boundary discs (paper Fig. 4: boundary elements with the
         shape of granular elements, moved by the boundary control); all False when none [-]
     box : (xmin, xmax, ymin, ymax), the inside faces of the four straight walls, or None [cm]
+    v : (N, 2) initial velocities [cm/s] and om : (N,) spins [rad/s, counter-clockwise], a
+        file's vx, vy, omega columns (None: the file has none)
     """
 
     x: np.ndarray
     r: np.ndarray
     boundary: np.ndarray
     box: tuple[float, float, float, float] | None
+    v: np.ndarray | None = None
+    om: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -340,10 +344,11 @@ def polydisperse(n: int, diameters, *, solid_fraction: float, aspect: float = 1.
 # CSV
 # --------------------------------------------------------------------------------------------
 
-_HEADER_3 = "x,y,r"
-_HEADER_4 = "x,y,r,boundary"
 _BOX_RE = re.compile(r"#\s*box\s*:(.*)\Z", re.IGNORECASE)
 _COLS = ("x", "y", "r", "boundary")
+#: the columns a header may name after x, y, r, each at most once, in any order: the
+#: boundary flag and a dynamic solver's initial velocities [cm/s] and spin [rad/s]
+_OPTIONAL = ("boundary", "vx", "vy", "omega")
 _TRUE = {"1", "1.0", "true"}
 _FALSE = {"0", "0.0", "false"}
 
@@ -577,9 +582,11 @@ def read_csv(path) -> Packing:
 
     Accepted: blank lines and comment lines starting with '#' anywhere; at most one
     '# box: xmin xmax ymin ymax' comment (wall inside faces [cm]); an optional header line
-    'x,y,r' or 'x,y,r,boundary' (whitespace and case tolerant) before the first disc; then one
-    disc per line, 3 numbers x,y,r [cm] or 4 with boundary 0/1 (also true/false), all rows the
-    same width.  A UTF-8 byte order mark is ignored.
+    'x,y,r' or 'x,y,r,boundary' (whitespace and case tolerant) before the first disc, or one
+    naming x,y,r and then any of boundary, vx, vy, omega (each at most once: a dynamic
+    solver's initial velocities [cm/s] and spins [rad/s]); then one disc per line, 3
+    numbers x,y,r [cm] or 4 with boundary 0/1 (also true/false), or the header's columns,
+    all rows the same width.  A UTF-8 byte order mark is ignored.
 
     Parameters
     ----------
@@ -612,6 +619,8 @@ def read_csv(path) -> Packing:
     box = None
     box_line = 0
     ncol = 0  # 0 until the header or the first disc fixes it
+    names: list[str] = []  # the columns, as the header or the first disc fixes them
+    extra: dict[str, list[float]] = {}  # vx, vy, omega columns
     ncol_line = 0
     seen_header = False
     xs: list[float] = []
@@ -641,16 +650,10 @@ def read_csv(path) -> Packing:
                     float(fields[0].strip())
                 except ValueError:
                     key = "".join(line.split()).lower()
-                    if key == _HEADER_3:
-                        ncol, ncol_line, seen_header = 3, lineno, True
-                        continue
-                    if key == _HEADER_4:
-                        ncol, ncol_line, seen_header = 4, lineno, True
-                        continue
-                    raise InputError(
-                        f"{where}: expected the header 'x,y,r' or 'x,y,r,boundary' or a disc row "
-                        f"of numbers, got {_show(line)}"
-                    )
+                    names = _header(key, where, line)
+                    ncol, ncol_line, seen_header = len(names), lineno, True
+                    extra = {n: [] for n in names if n in ("vx", "vy", "omega")}
+                    continue
             if ncol == 0:
                 if len(fields) not in (3, 4):
                     raise InputError(
@@ -658,11 +661,12 @@ def read_csv(path) -> Packing:
                         f"got {len(fields)}"
                     )
                 ncol, ncol_line = len(fields), lineno
+                names = list(_COLS[:ncol])
             elif len(fields) != ncol:
-                cols = _HEADER_3 if ncol == 3 else _HEADER_4
+                cols = ",".join(names)
                 src = "the header" if seen_header else "the first disc"
                 key = "".join(line.split()).lower()
-                if key in (_HEADER_3, _HEADER_4):
+                if key.split(",")[:3] == ["x", "y", "r"]:
                     raise InputError(f"{where}: a second header line")
                 raise InputError(
                     f"{where}: expected {ncol} values {cols} (as set by {src} on line "
@@ -678,20 +682,24 @@ def read_csv(path) -> Packing:
                 vr = float(fields[2])
             except ValueError:
                 key = "".join(line.split()).lower()
-                if key in (_HEADER_3, _HEADER_4):
+                if key.split(",")[:3] == ["x", "y", "r"]:
                     raise InputError(
                         f"{where}: a second header line, or a header after the first disc"
                     ) from None
                 vx, vy, vr = _row_values(fields, where)  # raises the precise message
-            if ncol == 4:
-                flag = fields[3].strip().lower()
+            for k in range(3, ncol):
+                col = names[k]
+                if col != "boundary":
+                    extra[col].append(_number(fields[k], where, col))
+                    continue
+                flag = fields[k].strip().lower()
                 if flag in _TRUE:
                     bs.append(True)
                 elif flag in _FALSE:
                     bs.append(False)
                 else:
                     raise InputError(
-                        f"{where}: boundary = {_show(fields[3].strip())} must be 0 or 1"
+                        f"{where}: boundary = {_show(fields[k].strip())} must be 0 or 1"
                     )
             xs.append(vx)
             ys.append(vy)
@@ -707,11 +715,38 @@ def read_csv(path) -> Packing:
             f"comments, blank lines or a header"
         )
     x, r, line_arr = _check_values(name, rows, xs, ys, rs, lines)
-    boundary = np.asarray(bs, dtype=bool) if ncol == 4 else np.zeros(r.size, dtype=bool)
+    boundary = np.asarray(bs, dtype=bool) if "boundary" in names else \
+        np.zeros(r.size, dtype=bool)
     if box is not None:
         _check_box(name, x, r, boundary, line_arr, box, box_line)
     _check_pairs(name, x, r, boundary, line_arr)
-    return Packing(x=x, r=r, boundary=boundary, box=box)
+    v = om = None
+    if extra:
+        zero = np.zeros(r.size)
+        if "vx" in extra or "vy" in extra:
+            v = np.column_stack((np.asarray(extra.get("vx", zero), float),
+                                 np.asarray(extra.get("vy", zero), float)))
+        if "omega" in extra:
+            om = np.asarray(extra["omega"], float)
+    return Packing(x=x, r=r, boundary=boundary, box=box, v=v, om=om)
+
+
+def _header(key: str, where: str, line: str) -> list[str]:
+    """The columns a header line names: x,y,r, then any of _OPTIONAL once each."""
+    names = key.split(",")
+    if names[:3] != ["x", "y", "r"]:
+        raise InputError(
+            f"{where}: expected the header 'x,y,r' or 'x,y,r,boundary' (then any of vx, vy, "
+            f"omega) or a disc row of numbers, got {_show(line)}"
+        )
+    for n in names[3:]:
+        if n not in _OPTIONAL:
+            raise InputError(f"{where}: unknown column {_show(n)} in the header (known after "
+                             f"x,y,r: {', '.join(_OPTIONAL)})")
+    dup = [n for n in set(names) if names.count(n) > 1]
+    if dup:
+        raise InputError(f"{where}: column {dup[0]} named twice in the header")
+    return names
 
 
 _MAGIC = b"# gemlab packing"
@@ -724,7 +759,8 @@ def write_csv(path, packing: Packing) -> None:
 
         # gemlab packing, units: x, y, r in cm
         # box: xmin xmax ymin ymax          (only when packing.box is not None)
-        x,y,r[,boundary]                    (',boundary' only when any boundary disc)
+        x,y,r[,boundary][,vx,vy][,omega]    (',boundary' only when any boundary disc;
+                                             the velocities when the packing has them)
         <one disc per line, floats at repr precision, boundary 0/1>
 
     Parameters
@@ -753,15 +789,21 @@ def write_csv(path, packing: Packing) -> None:
             raise InputError(f"{name}: cannot write packing: box must be (xmin, xmax, ymin, ymax)")
         out.append("# box: " + " ".join(repr(float(v)) for v in packing.box))
     with_flags = bool(b.any())
-    out.append(_HEADER_4 if with_flags else _HEADER_3)
-    xl = x[:, 0].tolist()
-    yl = x[:, 1].tolist()
-    rl = r.tolist()
+    cols = [x[:, 0].tolist(), x[:, 1].tolist(), r.tolist()]
+    head = ["x", "y", "r"]
     if with_flags:
-        bl = b.tolist()
-        out.extend(f"{a!r},{c!r},{d!r},{int(f)}" for a, c, d, f in zip(xl, yl, rl, bl))
-    else:
-        out.extend(f"{a!r},{c!r},{d!r}" for a, c, d in zip(xl, yl, rl))
+        head.append("boundary")
+        cols.append([str(int(f)) for f in b.tolist()])
+    if packing.v is not None:
+        head += ["vx", "vy"]
+        cols += [np.asarray(packing.v, float)[:, 0].tolist(),
+                 np.asarray(packing.v, float)[:, 1].tolist()]
+    if packing.om is not None:
+        head.append("omega")
+        cols.append(np.asarray(packing.om, float).tolist())
+    out.append(",".join(head))
+    out.extend(",".join(v if isinstance(v, str) else repr(v) for v in row)
+               for row in zip(*cols))
     out.append("")
     # written under a temporary name and renamed when whole: a kill or a full disk never
     # leaves a cut packing that looks complete
@@ -805,7 +847,9 @@ def cell_order(pk: Packing) -> Packing:
     cx = np.floor((pk.x[:, 0] - x0) / h)
     cy = np.floor((pk.x[:, 1] - y0) / h)
     order = np.lexsort((np.arange(n), cx, cy))
-    return Packing(pk.x[order].copy(), pk.r[order].copy(), pk.boundary[order].copy(), pk.box)
+    return Packing(pk.x[order].copy(), pk.r[order].copy(), pk.boundary[order].copy(), pk.box,
+                   None if pk.v is None else pk.v[order].copy(),
+                   None if pk.om is None else pk.om[order].copy())
 
 
 # --------------------------------------------------------------------------------------------

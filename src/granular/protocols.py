@@ -50,6 +50,7 @@ class LoadStep:
     d_gamma_xy: float = 0.0  # a periodic cell's shear strain increment (strain stages) [-]
     shear_stress_mode: bool = False  # a periodic cell's shear stress-controlled
     shear_target: float = 0.0  # its target tau = -sigma_xy [dyn/cm]
+    duration: float = 0.0  # > 0: a step of free motion this long, the boundary held [s]
 
     @property
     def stress_controlled(self) -> bool:
@@ -208,6 +209,18 @@ def _parse_simple_shear(t) -> dict:
     return v
 
 
+def _parse_motion(t) -> dict:
+    """Free motion in time (the dynamic solvers): `duration` seconds with the boundary
+    held, recorded in `steps` equal loading steps (default 1)."""
+    v = {"duration": t.positive("duration"), "steps": t.int_in("steps", 1, 1_000_000, 1)}
+    return v
+
+
+def _motion_steps(v):
+    return [(AXES, (False, False), (0.0, 0.0), (0.0, 0.0), False, 0.0, False, 0.0,
+             v["duration"] / v["steps"])] * v["steps"]
+
+
 def _parse_biaxial(t) -> dict:
     """The biaxial test: y (the axial, sigma_1 axis) compressed by d_eps a step to the
     stage's axial strain eps_end, x held at the confining stress sigma_3 (drained), or at
@@ -286,7 +299,8 @@ class StageKind:
     programme of shear-stress targets q, given or cyclic, that `until` can end early;
     undrained: the pore water takes its share (needs the scene's [pore_water]);
     cell_shear: the periodic cell's simple shear (tau = -sigma_xy against gamma_xy), which
-    a cyclic report reads in place of q against gamma.
+    a cyclic report reads in place of q against gamma; dynamic: free motion in time, no
+    quasi-static end (the time-stepping solvers only; GEM refuses it).
     """
     name: str
     meaning: str
@@ -296,6 +310,7 @@ class StageKind:
     shear: bool = False
     undrained: bool = False
     cell_shear: bool = False
+    dynamic: bool = False
 
 
 STAGE_KINDS = {k.name: k for k in (
@@ -321,6 +336,9 @@ STAGE_KINDS = {k.name: k for k in (
               "stress-controlled (tau list or cyclic), at constant volume, constant normal "
               "stress sigma_n or undrained", _parse_simple_shear, _simple_shear_steps,
               cell_shear=True),
+    StageKind("motion", "free motion for `duration` seconds with the boundary held, in "
+              "`steps` recorded steps (the dynamic solvers: launched discs, collisions)",
+              _parse_motion, _motion_steps, strain=True, dynamic=True),
 )}
 
 

@@ -185,9 +185,42 @@ class Boundary:
 
 @dataclass(frozen=True)
 class BodyForce:
-    """weight_per_area: submerged weight per unit disc face area [dyn/cm^2], acting along -y
-    (NOTES.md: b = weight_per_area * pi r^2 [dyn])."""
+    """weight_per_area: submerged weight per unit disc face area [dyn/cm^2] (NOTES.md:
+    b = weight_per_area * pi r^2 [dyn]); direction: the unit vector it acts along [-]
+    (the paper's -y by default; any direction, e.g. a tilted gravity)."""
     weight_per_area: float
+    direction: tuple = (0.0, -1.0)
+
+
+#: how a [[discs]] table picks its discs: select = "all", "grains" (not boundary discs),
+#: "boundary"; ids = [...] (0-based, the packing's order); diameter = d (the discs of that
+#: diameter, a generated specimen's size class)
+DISC_SELECTORS = ("select", "ids", "diameter")
+DISC_SELECT = ("all", "grains", "boundary")
+
+
+@dataclass(frozen=True)
+class DiscSet:
+    """One [[discs]] table: what it gives the discs it selects (None: nothing).
+
+    how, which: the selector ("select", "ids" or "diameter") and its value; velocity (2,)
+    [cm/s] and omega [rad/s, counter-clockwise]: the initial velocities of a dynamic
+    solver (GEM refuses them); fixed_rotation: the discs' rotations are held (a fixture's
+    moment takes what the contacts' moments leave); force (2,) [dyn] and moment [dyn cm,
+    counter-clockwise]: constant point loads at the centre, added to the body force.
+    Later tables replace what earlier ones gave the same disc."""
+    how: str
+    which: object
+    velocity: tuple | None = None
+    omega: float | None = None
+    fixed_rotation: bool | None = None
+    force: tuple | None = None
+    moment: float | None = None
+
+    @property
+    def moves(self) -> bool:
+        """Whether it gives velocities (what a quasi-static solver cannot take)."""
+        return (self.velocity is not None and any(self.velocity)) or bool(self.omega)
 
 
 @dataclass(frozen=True)
@@ -339,6 +372,14 @@ class Scene:
     # DEMSettings(...)); the table of the scene's solver is always there (its defaults
     # when the text has none), another solver's only when the text gives it
     settings: tuple = ()
+    discs: tuple = ()  # the [[discs]] tables (DiscSet), in order
+
+    @property
+    def moves(self) -> bool:
+        """Whether the scene needs a time-stepping solver: initial velocities, or a stage
+        of free motion."""
+        return any(d.moves for d in self.discs) or \
+            any(STAGE_KINDS[s.kind].dynamic for s in self.stages)
 
     def settings_of(self, table: str):
         """The settings of a solver's own table ("dem", "pymunk"; granular.solvers.tables()),
@@ -356,6 +397,9 @@ class Scene:
         its defaults when the scene has none."""
         from dataclasses import replace
         k = solvers.kind(name, "--solver")
+        if not k.dynamic:
+            _quasi_static(f"--solver {name}: {self.path or self.name}", k.name, self.discs,
+                          self.stages)
         out = replace(self, solver=replace(self.solver, name=name))
         if k.table is not None and out.settings_of(k.table) is None:
             out = out.with_settings(k.table, solvers.parse_settings(k, None))
@@ -412,8 +456,10 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
     bf = top.get("body_force", "table", None)
     body = None
     if bf is not None:
-        body = BodyForce(bf.positive("weight_per_area", zero_ok=True))
+        body = BodyForce(bf.positive("weight_per_area", zero_ok=True),
+                         _direction(bf) if bf.has("direction") else (0.0, -1.0))
         bf.done()
+    discs = tuple(_discs(t) for t in top.get("discs", "tables", []))
     pw = top.get("pore_water", "table", None)
     water = None
     if pw is not None:
@@ -477,8 +523,75 @@ def _parse_scene(text: str, src: str, base: Path | None, path: Path | None) -> S
     if water is not None and not undrained:
         raise InputError(f"{src}: pore_water: declared, but no stage is undrained; remove it or "
                          "add an undrained_shear stage")
+    k = solvers.kind(solver.name)
+    if not k.dynamic:
+        _quasi_static(src, k.name, discs, stages)
     return Scene(name, text, path, specimen, materials, boundary, body, water, stages, solver,
-                 output, tuple(own))
+                 output, tuple(own), discs)
+
+
+def _quasi_static(src, name: str, discs, stages) -> None:
+    """Refuse what a quasi-static solver (GEM) cannot run, in one line: initial
+    velocities, and stages of free motion."""
+    for n, d in enumerate(discs):
+        if d.moves:
+            raise InputError(f"{src}: discs[{n}]: {name} is quasi-static and has no "
+                             "velocities; initial velocities need a dynamic solver "
+                             "(solver.name = \"dem\" or \"pymunk\", or --solver dem)")
+    for n, s in enumerate(stages):
+        if STAGE_KINDS[s.kind].dynamic:
+            raise InputError(f"{src}: stages[{n}].kind: \"{s.kind}\" is free motion in time; "
+                             f"{name} is quasi-static (solver.name = \"dem\" or \"pymunk\", or "
+                             "--solver dem)")
+
+
+def _pair(t: _Table, key: str) -> tuple:
+    v = t.get(key, "floats")
+    if len(v) != 2:
+        t.fail(key, f"expected two numbers [x, y], got {len(v)}")
+    return v
+
+
+def _direction(t: _Table) -> tuple:
+    """A body force's direction: any non-zero vector, kept as its unit vector."""
+    dx, dy = _pair(t, "direction")
+    n = math.hypot(dx, dy)
+    if n == 0.0:
+        t.fail("direction", "must not be the zero vector")
+    return (dx / n, dy / n)
+
+
+def _discs(t: _Table) -> DiscSet:
+    """One [[discs]] table: a selector and what it gives its discs (docs/scene.md)."""
+    given = [k for k in DISC_SELECTORS if t.has(k)]
+    if len(given) != 1:
+        t.fail("select", "give one of select = \"all\" | \"grains\" | \"boundary\", "
+               f"ids = [...] or diameter = d{'' if not given else ', not ' + ' and '.join(given)}")
+    how = given[0]
+    if how == "select":
+        which = t.get("select", str)
+        if which not in DISC_SELECT:
+            t.fail("select", f"must be one of {', '.join(DISC_SELECT)}, got \"{which}\"")
+    elif how == "ids":
+        v = t.get("ids", "floats")
+        if any(i < 0 or i != int(i) for i in v):
+            t.fail("ids", "expected disc numbers: whole numbers >= 0 (the packing's order)")
+        which = tuple(sorted(set(int(i) for i in v)))
+    else:
+        which = t.positive("diameter")
+    out = DiscSet(
+        how, which,
+        velocity=_pair(t, "velocity") if t.has("velocity") else None,
+        omega=t.get("omega", float, None),
+        fixed_rotation=t.get("fixed_rotation", bool, None),
+        force=_pair(t, "force") if t.has("force") else None,
+        moment=t.get("moment", float, None))
+    t.done()
+    if all(getattr(out, k) is None for k in ("velocity", "omega", "fixed_rotation", "force",
+                                               "moment")):
+        t.fail("velocity", "gives the discs nothing: give velocity, omega, fixed_rotation, "
+               "force or moment")
+    return out
 
 
 def _specimen(t: _Table, base) -> Specimen:

@@ -19,7 +19,7 @@ from granular.errors import InputError
 from granular.record import recorded_cell
 from granular.runfile import open_run, require_record
 from granular.scene import Scene
-from granular.state import (N_WALLS, State, _body_forces, _water, default_skin,
+from granular.state import (N_WALLS, State, _water, default_skin, held_rotations, loads,
                             state_from_packing)
 
 
@@ -125,10 +125,11 @@ def restore_state(scene: Scene, static: dict, data: dict, friction: str) -> Stat
     if contacts and "ft" in contacts:
         _match_ft_inplace(pairs, N, contacts["i"], contacts["j"], contacts["ft"])
         reset_forces(pairs.delta, pairs.j, pairs.n, N, law, pairs.fn, pairs.ft)
-    state = State(x, w, r, kin, _body_forces(scene, r, kin), wall_pos, has_walls, pairs,
+    state = State(x, w, r, kin, loads(scene, r, kin), wall_pos, has_walls, pairs,
                   np.array([float(sc["eps_x"]), float(sc["eps_y"])]), int(sc["loading_step"]),
                   np.array(static["centre"], dtype=float), water, period, friction,
-                  cell=cell, gamma_xy=float(sc["gamma_xy"]) if cell else 0.0)
+                  cell=cell, gamma_xy=float(sc["gamma_xy"]) if cell else 0.0,
+                  fixed=held_rotations(scene, r, kin))
     if "v" in g:
         state.v = np.array(g["v"], dtype=float)
         state.om = np.array(g["om"], dtype=float)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from granular import packing as packing_mod
+from granular import packing as packing_mod, solvers
 from granular.arrays import contacts_of
 from granular.boundary.kernels import strain_move
 from granular.contact.kernels import cell_affine_move
@@ -34,7 +34,10 @@ class State:
 
     x: (N, 2) centres [cm]; w: (N,) rotations, counter-clockwise [rad]; r: (N,) radii [cm];
     kinematic: (N,) bool, boundary discs moved by the boundary control (paper Fig. 4);
-    body: (N, 2) body force [dyn]; wall_pos: (4,) inside faces of the left, right, bottom and
+    body: (N, 3) the constant loads on each grain in GEM's generalised forces (b_x, b_y,
+    m / r) [dyn]: the body force and the scene's point forces, and the point moment m
+    [dyn cm] over the radius (the force conjugate to the DOF r dw); fixed: (N,) bool,
+    rotations held (scene [[discs]] fixed_rotation); wall_pos: (4,) inside faces of the left, right, bottom and
     top walls [cm] (zeros, unused, when the boundary is discs); has_walls: the four-wall box;
     pairs: candidate contacts with history; eps: (2,) axis strains eps_x, eps_y
     (logarithmic, compression positive) [-]; step: loading steps completed; centre: (2,)
@@ -69,8 +72,13 @@ class State:
     wall_vel: np.ndarray | None = None
     cell: bool = False
     gamma_xy: float = 0.0
+    fixed: np.ndarray | None = None
 
     def __post_init__(self):
+        if self.body.shape[1] == 2:  # forces alone: no moment
+            self.body = np.column_stack((self.body, np.zeros(len(self.body))))
+        if self.fixed is None:
+            self.fixed = np.zeros(len(self.r), bool)
         if self.period is None:
             self.period = np.zeros(3)
         elif len(self.period) == 2:  # (Lx, Ly) of a rectangular box
@@ -157,7 +165,7 @@ def state_from_packing(scene: Scene, pk: packing_mod.Packing | None = None) -> S
         if period.min() < h:
             raise InputError(f"{src}: specimen: a periodic box needs at least {h:.3g} cm "
                              f"(3 (2 r_max + skin)) each way, got {period.min():.3g}")
-        state = State(x, np.zeros(len(r)), r, kin, np.zeros_like(x), wall, False, None,
+        state = State(x, np.zeros(len(r)), r, kin, loads(scene, r, kin), wall, False, None,
                       np.zeros(2), 0, np.array([(wall[0] + wall[1]) / 2,
                                                 (wall[2] + wall[3]) / 2]),
                       _water(scene, r, kin, np.nan, 0.0), period,
@@ -165,7 +173,7 @@ def state_from_packing(scene: Scene, pk: packing_mod.Packing | None = None) -> S
         law = law_table(scene, scene.stages[0].friction)
         state.pairs = rebuild(None, x, r, wall, 0, scene.solver.skin or default_skin(r), law,
                               period)
-        return state
+        return set_out_inplace(scene, state, pk)
     if scene.boundary.kind == "walls":
         if kin.any():
             raise InputError(f"{src}: boundary.kind: the packing has boundary discs but the "
@@ -196,17 +204,112 @@ def state_from_packing(scene: Scene, pk: packing_mod.Packing | None = None) -> S
     skin = scene.solver.skin or default_skin(r)
     law = law_table(scene, scene.stages[0].friction)
     pairs = rebuild(None, x, r, wall, N_WALLS if has_walls else 0, skin, law)
-    return State(x, np.zeros(len(r)), r, kin, _body_forces(scene, r, kin), wall, has_walls,
-                 pairs, np.zeros(2), 0, centre, _water(scene, r, kin, np.nan, 0.0))
+    state = State(x, np.zeros(len(r)), r, kin, loads(scene, r, kin), wall, has_walls,
+                  pairs, np.zeros(2), 0, centre, _water(scene, r, kin, np.nan, 0.0))
+    return set_out_inplace(scene, state, pk)
 
 
-def _body_forces(scene: Scene, r: np.ndarray, kin: np.ndarray) -> np.ndarray:
-    """(N, 2) body forces [dyn]: the scene's weight per area on each free disc's area."""
-    body = np.zeros((len(r), 2))
+def _selected(scene: Scene, n: int, d, r: np.ndarray, kin: np.ndarray) -> np.ndarray:
+    """(N,) bool: the discs that [[discs]] table number n (`d`, a DiscSet) selects."""
+    src = scene.path or scene.name
+    if d.how == "select":
+        sel = {"all": np.ones(len(r), bool), "grains": ~kin, "boundary": kin.copy()}[d.which]
+    elif d.how == "ids":
+        ids = np.asarray(d.which, np.int64)
+        if ids.max() >= len(r):
+            raise InputError(f"{src}: discs[{n}].ids: disc {int(ids.max())} does not exist (the "
+                             f"specimen has {len(r)} discs, numbered from 0)")
+        sel = np.zeros(len(r), bool)
+        sel[ids] = True
+    else:  # the discs of one diameter, to the rounding of a written packing
+        sel = np.abs(2.0 * r - d.which) <= 1e-9 * d.which
+    if not sel.any():
+        raise InputError(f"{src}: discs[{n}].{d.how}: selects no disc")
+    given = [k for k in ("velocity", "omega", "force", "moment", "fixed_rotation")
+             if getattr(d, k) is not None]
+    if (sel & kin).any():
+        raise InputError(f"{src}: discs[{n}].{given[0]}: selects boundary discs "
+                         f"(disc {int(np.flatnonzero(sel & kin)[0])}), which the boundary "
+                         "control moves; select grains")
+    return sel
+
+
+def loads(scene: Scene, r: np.ndarray, kin: np.ndarray) -> np.ndarray:
+    """(N, 3) the constant loads on the grains in GEM's generalised forces (b_x, b_y,
+    m / r) [dyn]: the scene's weight per area on each free disc's area along its
+    direction, and the [[discs]] tables' point forces and moments (later tables replace
+    earlier ones on the same disc)."""
+    body = np.zeros((len(r), 3))
     if scene.body_force is not None:
-        body[:, 1] = -scene.body_force.weight_per_area * math.pi * r * r
+        bf = scene.body_force
+        w = bf.weight_per_area * math.pi * r * r
+        body[:, 0] = w * bf.direction[0]
+        body[:, 1] = w * bf.direction[1]
         body[kin] = 0.0
-    return body
+    return body + point_loads(scene, r, kin)
+
+
+def point_loads(scene: Scene, r: np.ndarray, kin: np.ndarray) -> np.ndarray:
+    """(N, 3) the [[discs]] tables' point forces and moments as (f_x, f_y, m / r) [dyn]."""
+    point = np.zeros((len(r), 3))
+    for n, d in enumerate(scene.discs):
+        if d.force is None and d.moment is None:
+            continue
+        sel = _selected(scene, n, d, r, kin)
+        if d.force is not None:
+            point[sel, 0] = d.force[0]
+            point[sel, 1] = d.force[1]
+        if d.moment is not None:
+            point[sel, 2] = d.moment / r[sel]
+    return point
+
+
+def set_out_inplace(scene: Scene, state: State, pk=None) -> State:
+    """A scene's first state as its packing file's vx, vy, omega columns and its [[discs]]
+    tables (which replace the file's) set it out: the held rotations, and a dynamic
+    solver's initial velocities (cm/s, rad/s; the others at rest). Returns it."""
+    state.fixed = held_rotations(scene, state.r, state.kinematic)
+    if pk is not None and (pk.v is not None or pk.om is not None):
+        moving = (pk.v is not None and np.any(pk.v)) or (pk.om is not None and np.any(pk.om))
+        if moving and not solvers.kind_of(scene).dynamic:
+            raise InputError(f"{scene.path or scene.name}: specimen.packing: the file gives "
+                             f"velocities (vx, vy, omega); {scene.solver.name} is quasi-static "
+                             "and has none (solver.name = \"dem\" or \"pymunk\", or --solver "
+                             "dem)")
+        state.v = np.zeros((state.n, 2))
+        state.om = np.zeros(state.n)
+        k = len(pk.r)  # a frame of boundary discs made for the packing comes after it
+        if pk.v is not None:
+            state.v[:k] = pk.v
+        if pk.om is not None:
+            state.om[:k] = pk.om
+        held = state.kinematic & ((state.v != 0.0).any(axis=1) | (state.om != 0.0))
+        if held.any():
+            raise InputError(f"{scene.path or scene.name}: specimen.packing: boundary disc "
+                             f"{int(np.flatnonzero(held)[0])} has a velocity; the boundary "
+                             "control moves boundary discs (give them 0)")
+    for n, d in enumerate(scene.discs):
+        if d.velocity is not None or d.omega is not None:
+            sel = _selected(scene, n, d, state.r, state.kinematic)
+            if state.v is None:
+                state.v = np.zeros((state.n, 2))
+                state.om = np.zeros(state.n)
+            if d.velocity is not None:
+                state.v[sel] = d.velocity
+            if d.omega is not None:
+                state.om[sel] = d.omega
+    if state.om is not None:
+        state.om[state.fixed] = 0.0
+    return state
+
+
+def held_rotations(scene: Scene, r: np.ndarray, kin: np.ndarray) -> np.ndarray:
+    """(N,) bool: the grains whose rotations the scene holds."""
+    fixed = np.zeros(len(r), bool)
+    for n, d in enumerate(scene.discs):
+        if d.fixed_rotation is not None:
+            fixed[_selected(scene, n, d, r, kin)] = d.fixed_rotation
+    return fixed
 
 
 def _water(scene: Scene, r: np.ndarray, kin: np.ndarray, v_ref: float, u: float):

@@ -54,7 +54,7 @@ def test_gem_s_first_release_is_the_trial_direction(consolidated):
     params = np.array([alpha, scene.solver.alpha1, scene.solver.beta, scene.solver.beta1,
                        scene.solver.rcond_tol, scene.materials.disc_disc.kn])
     dX, cases = np.zeros((N, 3)), np.zeros(4, np.int64)
-    GK.release(F, S, nc, last, u.body, u.kinematic, p.i, p.nx, p.ny, p.j, law, params, dX,
+    GK.release(F, S, nc, last, u.body, u.kinematic, u.fixed, p.i, p.nx, p.ny, p.j, law, params, dX,
                p.ft.copy(), p.acc.copy(), cases)
     reg = t["regular"]
     np.testing.assert_allclose(dX[reg], alpha * t["gem"][reg], rtol=1e-9,

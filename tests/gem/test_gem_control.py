@@ -85,7 +85,7 @@ def _independent_residuals(state, kn, kt_unused, body):
     x, r = state.x, state.r
     N = len(r)
     F = np.zeros((N, 3))
-    F[:, :2] = -body
+    F[:, :] = -body  # (b_x, b_y, m / r)
     ft = {(int(i), int(j)): float(t) for i, j, t in
           zip(state.pairs.i[:state.pairs.n], state.pairs.j[:state.pairs.n],
               state.pairs.ft[:state.pairs.n])}

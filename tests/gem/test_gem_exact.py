@@ -69,7 +69,7 @@ def _disc_between_frictional_walls(bx_factor):
     solver.solve_step_inplace(st, steps[0])
     fn = wall_forces(st)[2]
     threshold = 2.0 * fn * math.tan(math.radians(phi))   # both wall contacts at the cap
-    st.body[0] = (bx_factor * threshold, 0.0)
+    st.body[0, :2] = (bx_factor * threshold, 0.0)
     x0 = st.x[0, 0]
     stats = solver.solve_step_inplace(st, steps[1])          # walls hold their places
     return st, threshold, x0, r, stats
@@ -118,7 +118,7 @@ def test_case_d_kt_zero_disc_pushed_into_a_corner():
     scene, st = make(strain_stage(), [[0.5, 0.5]], [0.5], box=(0.0, 5.0, 0.0, 5.0),
                      kt=0.0, kt_w=0.0, phi=0.0)
     assert not scene.needs_rotation
-    st.body[0] = (-bx, -by)
+    st.body[0, :2] = (-bx, -by)
     stats = run_steps(scene, st)[0]
     assert stats.cases[3] > 0
     f = wall_forces(st)

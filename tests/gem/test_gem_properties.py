@@ -44,7 +44,8 @@ def test_case_c_move_keeps_du_t_zero_and_releases_the_normal_part():
     ft = np.array([123.0])
     acc = np.zeros((1, 3))
     cases = np.zeros(4, np.int64)
-    K.release(F, S, nc, last_c, body, np.zeros(1, bool), pi, np.array([n[0]]), np.array([n[1]]),
+    K.release(F, S, nc, last_c, body, np.zeros(1, bool), np.zeros(1, bool), pi,
+              np.array([n[0]]), np.array([n[1]]),
               pj, law, params, dX, ft, acc, cases)
     t = np.array([-n[1], n[0]])
     du_n = dX[0, :2] @ n

@@ -36,7 +36,7 @@ def test_sliding_disc_dissipation_known_by_hand():
     solver.solve_step_inplace(st, steps[0])
     fn = wall_forces(st)[2]
     cap = fn * math.tan(math.radians(phi))
-    st.body[0] = (1.5 * 2 * cap, 0.0)
+    st.body[0, :2] = (1.5 * 2 * cap, 0.0)
     x0 = st.x[0, 0]
     (rows, sc), = _solve_with_energy(scene, st, steps[1:], solver)
     dx = st.x[0, 0] - x0

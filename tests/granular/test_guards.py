@@ -72,10 +72,10 @@ def test_a_guard_stops_a_run_and_keeps_the_steps_before(tmp_path, monkeypatch):
     f.write_text(text)
     real = guards.check_state
 
-    def third_fails(state, step, energy_scalars=None, tolerated=0.0):
+    def third_fails(state, step, energy_scalars=None, tolerated=0.0, kinetic=0.0):
         if step == 3:
             state.x[5, 1] = np.nan
-        real(state, step, energy_scalars, tolerated)
+        real(state, step, energy_scalars, tolerated, kinetic)
     monkeypatch.setattr(api.guards, "check_state", third_fails)
     with pytest.raises(GuardError, match="loading step 3: grain 5's position is not finite"):
         api.run(f, tmp_path / "r.h5", progress=False)

@@ -254,6 +254,12 @@ BAD_CSV = [
     ("boundary-duplicate", b"# box: 0 4 0 4\n-0.5,2,0.5,1\n-0.5,2,0.5,1\n", 3, "duplicate"),
     ("boundary-granular-overlap", b"x,y,r,boundary\n0,0,1,1\n1,0,1,0\n", 3, "overlaps"),
     ("box-twice", b"# box: 0 10 0 10\n# box: 0 10 0 10\n5,5,1\n", 2, "second box"),
+    ("unknown-column", b"x,y,r,vz\n0,0,1,2\n", 1, "unknown column 'vz'"),
+    ("column-twice", b"x,y,r,vx,vx\n0,0,1,2,2\n", 1, "vx named twice"),
+    ("velocity-nan", b"x,y,r,vx,vy\n0,0,1,2,3\n5,5,1,nan,0\n", 3, "vx = nan is not finite"),
+    ("velocity-text", b"x,y,r,omega\n0,0,1,fast\n", 2, "omega = 'fast' is not a number"),
+    ("velocity-columns", b"x,y,r,vx,vy\n0,0,1,2\n", 2, "x,y,r,vx,vy"),
+    ("second-velocity-header", b"x,y,r,omega\n0,0,1,2\nx,y,r,omega\n", 3, "header"),
 ]
 
 
@@ -269,6 +275,25 @@ def test_csv_rejects(tmp_path, data, line, reason):
     assert "\n" not in msg
     assert msg.startswith(f"{path}: line {line}:"), msg
     assert reason in msg, msg
+
+
+def test_csv_velocity_columns_round_trip(tmp_path):
+    """A header may name vx, vy, omega after x,y,r (any order, each once); write_csv writes
+    them back when the packing has them."""
+    path = tmp_path / "v.csv"
+    path.write_text("# box: 0 10 0 10\nx, y, r, omega, boundary, vy\n5,5,1,2.5,0,-3\n"
+                    "0.5,5,0.5,0,1,0\n")
+    p = read_csv(path)
+    assert p.v.tolist() == [[0.0, -3.0], [0.0, 0.0]] and p.om.tolist() == [2.5, 0.0]
+    assert p.boundary.tolist() == [False, True]
+    write_csv(tmp_path / "w.csv", p)
+    q = read_csv(tmp_path / "w.csv")
+    for a in ("x", "r", "boundary", "v", "om"):
+        assert np.array_equal(getattr(p, a), getattr(q, a))
+    assert read_csv(tmp_path / "w.csv").box == p.box
+    plain = tmp_path / "p.csv"
+    plain.write_text("x,y,r\n5,5,1\n")
+    assert read_csv(plain).v is None and read_csv(plain).om is None
 
 
 def test_csv_rejects_too_many_discs(tmp_path, monkeypatch):

@@ -18,6 +18,7 @@ VALUES = {
                 "undrained": False},
     "simple_shear": {"normal": "constant_stress", "undrained": False, "sigma_n": 1.5e5,
                      "cyclic": {"increment": 1e3, "amplitude": 2e3, "cycles": 1}},
+    "motion": {"duration": 0.03, "steps": 3},
 }
 
 
@@ -37,7 +38,10 @@ def test_a_kinds_steps_do_what_its_flags_say(name):
         assert (not s.stress_mode.any()) == kind.strain
         if kind.strain:
             assert np.array_equal(s.M, AXES)
-            assert np.array_equal(s.d_eps, [VALUES[name]["d_eps_x"], VALUES[name]["d_eps_y"]])
+            assert np.array_equal(s.d_eps, [VALUES[name].get("d_eps_x", 0.0),
+                                            VALUES[name].get("d_eps_y", 0.0)])
+        # dynamic: equal steps of free motion that last the stage's duration
+        assert (s.duration > 0.0) == kind.dynamic
         # shear: the q mode (second of p, q) stress-controlled at the programme's target
         if kind.shear:
             assert np.array_equal(s.M, PQ) and s.stress_mode[1]
@@ -58,6 +62,8 @@ def test_a_kinds_steps_do_what_its_flags_say(name):
         assert all(s.shear_stress_mode and tuple(s.stress_mode) == (False, True)
                    and s.target[1] == 1.5e5 and not s.d_eps.any() for s in steps)
         assert [s.shear_target for s in steps] == cyclic_targets(1e3, 2e3, 1)
+    if name == "motion":
+        assert np.allclose([s.duration for s in steps], 0.01, rtol=1e-15)
     if name == "mixed_shear":
         assert all(s.target[0] == 1.5e5 and s.stress_mode[0] and not s.stress_mode[1]
                    and np.isclose(s.dz[1], 1e-3) for s in steps)
