@@ -58,9 +58,8 @@ def pieces(n: int, rounds: int) -> dict:
     energy = scene.output.energy
 
     def move(e):
-        return lambda: C.move_and_update(st.x, st.w, st.r, zero, nowall, st.wall_pos, p.i, p.j,
-                                         p.n, p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,
-                                         st.period, e)
+        return lambda: C.move_and_update(grains_of(st), contacts_of(p, law), zero, nowall,
+                                         st.wall_pos, st.period, e)
 
     ft_copy = p.ft.copy()  # case c zeroes a p_t, which would change the state timed next
     acc_copy = p.acc.copy()
@@ -70,9 +69,9 @@ def pieces(n: int, rounds: int) -> dict:
                                                      st.wall_pos.copy(), Minv,
                                                      step.stress_mode, step.target, sv.wparams,
                                                      water, sv.sigma, sv.err, sv.dwall),
-        "release": lambda: K.release(sv.F, sv.S, sv.nc, sv.last_c, st.body, st.kinematic, st.fixed,
-                                     p.i, p.nx, p.ny, p.j, law, sv.params, sv.dX, ft_copy,
-                                     acc_copy, cases, energy),
+        "release": lambda: K.release(grains_of(st), contacts_of(p, law)._replace(
+                                         ft=ft_copy, acc=acc_copy), sv.params,
+                                     sv.work(cases), energy),
         "move_and_update": move(energy),
         "move_and_update, energy off": move(False),
         "list_outdated": lambda: C.list_outdated(st.x, x_ref, st.wall_pos, wall_ref,

@@ -27,6 +27,7 @@ from bench_gem_cyclic import scene_for as cyclic_scene
 from bench_gem_methods import STATES, from_run, method_changes, require_states
 from gem import kernels as K
 from gem.solver import GEMSolver
+from granular.arrays import contacts_of, grains_of
 from granular.protocols import programme
 from granular.scene import parse_scene
 from granular.start import state_from_run
@@ -44,9 +45,8 @@ def affine_start(de):
             return
         dX, dwall = boundary_increment(state, de, True)
         p = state.pairs
-        K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
-                          p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du, state.period,
-                          True)
+        K.move_and_update(grains_of(state), contacts_of(p, law), dX, dwall, state.wall_pos,
+                          state.period, True)
     return apply
 
 

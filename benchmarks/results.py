@@ -182,6 +182,26 @@ def runfile_checks(envs):
     return out
 
 
+def cell_agreement(envs):
+    out = []
+    for name, e in envs:
+        rows = e["data"]["rows"]
+        body = []
+        for r in rows:
+            g, d = r["gem_dsigma"], r["dem_dsigma"]
+            body.append([r["discs"], r["increment"], f"{r['size']:g}",
+                         f"{r['friction_deg']:g}", r["contacts"],
+                         ", ".join(f"{v:.4g}" for v in g), ", ".join(f"{v:.4g}" for v in d),
+                         f"{r['error']:.2g}", _f(r["gem_iterations"]),
+                         _f(r["dem_time_steps"]), r["gem_s"], r["dem_s"]])
+        out.append(table(["discs", "increment", "size", "test friction [deg]", "contacts",
+                          "GEM dsigma xx, yy, xy [dyn/cm]", "DEM dsigma xx, yy, xy [dyn/cm]",
+                          "error", "GEM iterations", "DEM time steps", "GEM s", "DEM s"],
+                         body))
+        out.append(provenance(e, name))
+    return out
+
+
 def generic(envs):
     out = []
     for name, e in envs:
@@ -238,6 +258,18 @@ SECTIONS = [
      "no e of their own), and a run that stopped keeps the steps before, its status says "
      "why. Steps count from the start of the cyclic stage; chaotic runs, each seed one "
      "draw.", generic),
+    ("cell_agreement", "GEM and the DEM on one strain increment in the periodic cell",
+     "A generated packing consolidated in the cell by GEM to sigma_0 = 1e5 dyn/cm "
+     "(preparation friction 25 deg), then the same increment (simple shear d_gamma_xy or "
+     "axial d_eps_y) by GEM (a = 1e-3 dyn) and by the DEM (unbalanced ratio 1e-8, kinetic "
+     "1e-10) from that one state (benchmarks/bench_cell_agreement.py); error = max |dsigma "
+     "DEM - dsigma GEM| / max |dsigma GEM|. At 80 deg test friction every contact stays "
+     "elastic and both reach the one equilibrium of the same springs; at 25 deg contacts "
+     "slide, and each method's path (GEM's affine move at once, the DEM's ramp) leads to "
+     "its own end state. Larger increments open and close contacts (a frictional packing "
+     "near isostatic: 1,429 contacts on 1,000 grains, coordination 2.9 with the "
+     "rattlers), which parts them too: 1e-5 keeps the contact set, 1e-4 does not.",
+     cell_agreement),
     ("cell_cost", "The periodic cell's cost per DEM time step",
      "A shaken hexagonal crystal stepped with the boundary held (benchmarks/bench_cell.py) in "
      "the fixed periodic box, the cell, and the cell tilted by a quarter of its width (the "

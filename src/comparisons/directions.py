@@ -29,6 +29,7 @@ import numpy as np
 
 from granular.stiffness import grain_stiffness
 from granular import analysis
+from granular.arrays import contacts_of, grains_of
 from granular.contact.kernels import move_and_update
 from granular.state import State, boundary_increment
 
@@ -64,8 +65,7 @@ def unbalanced(state: State, law, d_eps) -> State:
     s = copy.deepcopy(state)
     dX, dwall = boundary_increment(s, np.asarray(d_eps, float))
     p = s.pairs
-    move_and_update(s.x, s.w, s.r, dX, dwall, s.wall_pos, p.i, p.j, p.n, p.nx, p.ny, p.delta,
-                    p.fn, p.ft, law, p.acc, p.du, s.period)
+    move_and_update(grains_of(s), contacts_of(p, law), dX, dwall, s.wall_pos, s.period)
     return s
 
 

@@ -342,9 +342,15 @@ class DEMSolver:
                 rebuilds += 1
                 continue
             if total >= d.max_steps:
+                p = state.pairs
+                touching = int(np.sum(p.delta[:p.n] > 0.0))
+                # NOTE: a specimen that has liquefied fully carries no stress: named, since
+                # the unbalanced ratio of no contact (0) says nothing of it
+                why = ("no grain touches another (a packing that has liquefied fully, or "
+                       "is loose, carries no stress): " if touching == 0 else "")
                 raise ConvergenceError(
                     f"loading step {state.step + 1} (stage {step.stage + 1} \"{step.kind}\", "
-                    f"step {step.index + 1}): not quasi-static after {total} time steps: "
+                    f"step {step.index + 1}): not quasi-static after {total} time steps: {why}"
                     f"unbalanced ratio {info[K.RATIO]:.3g} (tol {d.unbalanced_tol:g}), "
                     f"kinetic / elastic energy {info[K.KINETIC] / max(info[K.ELASTIC], 1e-300):.3g} (tol "
                     f"{d.kinetic_tol:g}), stress error {info[K.SERR]:.4g} dyn/cm, max |F| "

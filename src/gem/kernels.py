@@ -40,9 +40,9 @@ CASE_A, CASE_B, CASE_C, CASE_D = 0, 1, 2, 3
 
 
 @njit(cache=True, error_model="numpy")
-def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
-             F, S, nc, last_c, wall_force, wall_k):
-    """Fixing-force vectors F (Eq. 5) and contact stiffness matrices S (Eq. 7) of all grains.
+def assemble(g, c, wk):
+    """Fixing-force vectors F (Eq. 5) and contact stiffness matrices S (Eq. 7) of all
+    grains `g` from contacts `c` (granular.arrays), into the work arrays `wk` (`Work`).
 
     Also counts each grain's contacts `nc`, the last contact index seen `last_c` (the
     single contact of case c), and per wall the normal force [dyn] the grains push it with
@@ -51,6 +51,11 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
     NOTE: kt enters S for every touching contact, sliding ones and frictionless walls
     included, as S = sum T^t S_c T has no exception in the paper.
     """
+    body = g.body
+    pi, pj, n_pairs, nx, ny, delta, fn, ft, law = c.i, c.j, c.n, c.nx, c.ny, c.delta, c.fn, \
+        c.ft, c.law
+    F, S, nc, last_c, wall_force, wall_k = wk.F, wk.S, wk.nc, wk.last_c, wk.wall_force, \
+        wk.wall_k
     N = F.shape[0]
     for a in range(N):
         F[a, 0] = -body[a, 0]
@@ -63,18 +68,18 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
     for k in range(wall_force.shape[0]):
         wall_force[k] = 0.0
         wall_k[k] = 0.0
-    for c in range(n_pairs):
-        if delta[c] <= 0.0:
+    for q in range(n_pairs):
+        if delta[q] <= 0.0:
             continue
-        i = pi[c]
-        j = pj[c]
+        i = pi[q]
+        j = pj[q]
         cls = contact_class(j, N)
         kn = law[cls, KN]
         kt = law[cls, KT]
-        cx = nx[c]
-        sy = ny[c]
-        pn = fn[c]
-        pt = ft[c]  # locals: numba cannot tell the arrays apart, and reads again after writes
+        cx = nx[q]
+        sy = ny[q]
+        pn = fn[q]
+        pt = ft[q]  # locals: numba cannot tell the arrays apart, and reads again after writes
         # T^t P = p_n n + p_t t, third row p_t
         gx = pn * cx - pt * sy
         gy = pn * sy + pt * cx
@@ -91,7 +96,7 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
         S[i, 4] += kt * cx
         S[i, 5] += kt
         nc[i] += 1
-        last_c[i] = c
+        last_c[i] = q
         if j < N:  # the other grain sees n' = -n, t' = -t and the same (p_n, p_t)
             F[j, 0] -= gx
             F[j, 1] -= gy
@@ -103,7 +108,7 @@ def assemble(body, pi, pj, n_pairs, nx, ny, delta, fn, ft, law,
             S[j, 4] += -kt * cx
             S[j, 5] += kt
             nc[j] += 1
-            last_c[j] = c
+            last_c[j] = q
         else:
             wall_force[j - N] += pn
             wall_k[j - N] += kn
@@ -135,9 +140,10 @@ def rcond3(s11, s12, s13, s22, s23, s33):
 
 
 @njit(cache=True, error_model="numpy")
-def release(F, S, nc, last_c, body, kinematic, fixed, pi, nx, ny, pj, law, params, dX, ft,
-            acc, cases, energy=True):
-    """Release of all fixing forces at once: dX per grain by the paper's four cases.
+def release(g, c, params, wk, energy=True):
+    """Release of all fixing forces at once: dX per grain by the paper's four cases, for
+    grains `g` and contacts `c` (granular.arrays), from the F, S, nc, last_c that `assemble`
+    left in the work arrays `wk` (`Work`), into wk.dX.
 
     params = (alpha, alpha', beta, beta', rcond_tol, kn_ref).
     (a) S regular: dX = -alpha S^-1 F (Eq. 10).
@@ -157,6 +163,9 @@ def release(F, S, nc, last_c, body, kinematic, fixed, pi, nx, ny, pj, law, param
     the tangential energy p_t^2 / 2 kt that case c releases goes into acc[c, DISSIP]
     (energy = False: not counted).
     """
+    F, S, nc, last_c, dX, cases = wk.F, wk.S, wk.nc, wk.last_c, wk.dX, wk.cases
+    body, kinematic, fixed = g.body, g.kinematic, g.fixed
+    pi, pj, nx, ny, law, ft, acc = c.i, c.j, c.nx, c.ny, c.law, c.ft, c.acc
     N = F.shape[0]
     alpha = params[ALPHA]
     alpha1 = params[ALPHA1]
@@ -177,11 +186,11 @@ def release(F, S, nc, last_c, body, kinematic, fixed, pi, nx, ny, pj, law, param
             cases[CASE_B] += 1
             continue
         if m == 1 and not fixed[a]:
-            c = last_c[a]
-            sgn = 1.0 if pi[c] == a else -1.0
-            cx = sgn * nx[c]
-            sy = sgn * ny[c]
-            kn = law[contact_class(pj[c], N), 0]
+            k = last_c[a]
+            sgn = 1.0 if pi[k] == a else -1.0
+            cx = sgn * nx[k]
+            sy = sgn * ny[k]
+            kn = law[contact_class(pj[k], N), 0]
             fdotn = F[a, 0] * cx + F[a, 1] * sy
             bdott = -body[a, 0] * sy + body[a, 1] * cx
             un = -alpha1 * fdotn / kn
@@ -189,10 +198,10 @@ def release(F, S, nc, last_c, body, kinematic, fixed, pi, nx, ny, pj, law, param
             dX[a, 0] = cx * un - sy * ut
             dX[a, 1] = sy * un + cx * ut
             dX[a, 2] = -ut
-            kt = law[contact_class(pj[c], N), 1]
+            kt = law[contact_class(pj[k], N), 1]
             if energy and kt > 0.0:
-                acc[c, DISSIP] += 0.5 * ft[c] * ft[c] / kt
-            ft[c] = 0.0
+                acc[k, DISSIP] += 0.5 * ft[k] * ft[k] / kt
+            ft[k] = 0.0
             cases[CASE_C] += 1
             continue
         s11 = S[a, 0]
@@ -240,19 +249,17 @@ def residuals(g, c, wk):
     """Assemble F and S into the work arrays `wk` (`Work`) from grains `g` and contacts `c`;
     return (max F^t F over free grains, the worst grain, all finite). A grain whose
     rotation is held has its moment F[a, 2] set to 0: the fixture takes it."""
-    assemble(g.body, c.i, c.j, c.n, c.nx, c.ny, c.delta, c.fn, c.ft, c.law,
-             wk.F, wk.S, wk.nc, wk.last_c, wk.wall_force, wk.wall_k)
+    assemble(g, c, wk)
     F = wk.F
     N = F.shape[0]
-    for a in range(N):
-        if g.fixed[a]:
-            F[a, 2] = 0.0
     worst = -1
     fmax = 0.0
     finite = True
     for a in range(N):
         if g.kinematic[a]:
             continue
+        if g.fixed[a]:
+            F[a, 2] = 0.0
         f2 = F[a, 0] * F[a, 0] + F[a, 1] * F[a, 1] + F[a, 2] * F[a, 2]
         if not np.isfinite(f2):
             finite = False
@@ -278,8 +285,7 @@ def release_and_move(g, c, b, params, stop, wk, dX_prev, energy, landing):
     dX = wk.dX
     nc = wk.nc
     N = g.x.shape[0]
-    release(wk.F, wk.S, nc, wk.last_c, g.body, g.kinematic, g.fixed, c.i, c.nx, c.ny, c.j,
-            c.law, params, dX, c.ft, c.acc, wk.cases, energy)
+    release(g, c, params, wk, energy)
     if landing is not None:
         landing[0][0] += land_inplace(g, c, b.pos, b.period, nc, wk.S, dX, wk.dwall,
                                       params[KN_REF], stop.half_skin, wk.scale, JACOBI_LANDS,
@@ -296,8 +302,7 @@ def release_and_move(g, c, b, params, stop, wk, dX_prev, energy, landing):
             moved += abs(dX[a, m])
             dX_prev[a, m] = dX[a, m]
     back = num / den if den > 0.0 else 1.0
-    move_and_update(g.x, g.w, g.r, dX, wk.dwall, b.pos, c.i, c.j, c.n, c.nx, c.ny, c.delta,
-                    c.fn, c.ft, c.law, c.acc, c.du, b.period, energy)
+    move_and_update(g, c, dX, wk.dwall, b.pos, b.period, energy)
     if list_outdated(g.x, stop.x_ref, b.pos, stop.wall_ref, stop.half_skin):
         return NEEDS_REBUILD, back, moved
     return BLOCK_DONE, back, moved
@@ -414,6 +419,13 @@ Stop = namedtuple("Stop", ["a2", "stress_tol", "max_iter", "x_ref", "wall_ref",
 #: share of each grain's move
 Work = namedtuple("Work", ["F", "S", "nc", "last_c", "wall_force", "wall_k", "dwall",
                            "sigma", "err", "dX", "cases", "info", "scale"])
+
+
+def work_arrays(N: int) -> Work:
+    """Fresh work arrays for N grains (zeros; scale ones), as GEMSolver keeps its own."""
+    return Work(np.zeros((N, 3)), np.zeros((N, 6)), np.zeros(N, np.int64),
+                np.zeros(N, np.int64), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(2),
+                np.zeros(2), np.zeros((N, 3)), np.zeros(4, np.int64), np.zeros(4), np.ones(N))
 
 #: what FIRE carries from one iteration to the next within a loading step: v (N, 3) and
 #: vwall (4,), velocities in moves per unit dt [cm]; ctl (FIRE_SLOTS,) the slots below
@@ -626,8 +638,7 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
             return CONVERGED
         if it >= stop.max_iter:
             return BLOCK_DONE
-        release(wk.F, wk.S, wk.nc, wk.last_c, g.body, g.kinematic, g.fixed, c.i, c.nx, c.ny,
-                c.j, c.law, params, dX, c.ft, c.acc, wk.cases, energy)
+        release(g, c, params, wk, energy)
         # the power of the velocities carried in, and their norm
         P = 0.0
         vv = 0.0
@@ -723,8 +734,7 @@ def fire_iterate(g, c, b, params, fp, stop, wk, fs, energy):
                         v[a, 0] = 0.0
                         v[a, 1] = 0.0
                         v[a, 2] = 0.0
-        move_and_update(g.x, g.w, g.r, dX, wk.dwall, b.pos, c.i, c.j, c.n, c.nx, c.ny,
-                        c.delta, c.fn, c.ft, c.law, c.acc, c.du, b.period, energy)
+        move_and_update(g, c, dX, wk.dwall, b.pos, b.period, energy)
         ctl[DT] = dt
         ctl[DT_SUM] += dt
         it += 1

@@ -434,6 +434,5 @@ class GEMSolver:
         # map as well (issue 20 part 3); the paper moves the boundary only.
         dX, dwall = boundary_increment(state, de, affine)
         p = state.pairs
-        K.move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
-                          p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du,
+        K.move_and_update(grains_of(state), contacts_of(p, law), dX, dwall, state.wall_pos,
                           state.period, self.scene.output.energy)

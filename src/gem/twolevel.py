@@ -220,9 +220,8 @@ class CoarseModel:
             if lin > lim:  # scaled in mode space, so that the move keeps its direction
                 dz *= lim / lin
             dwall = wall_moves(state.wall_pos, Minv, dz)
-        move_and_update(state.x, state.w, state.r, dX, dwall, state.wall_pos, p.i, p.j, p.n,
-                        p.nx, p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du, state.period,
-                        solver.scene.output.energy)
+        move_and_update(grains_of(state), contacts_of(p, law), dX, dwall, state.wall_pos,
+                        state.period, solver.scene.output.energy)
         self.uses += 1
 
     def _mode_moves(self, s, state, Minv, boundary, X0):

@@ -120,6 +120,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", metavar="RUN.h5", default=None,
                    help="run files of the other seeds of the same preparation, for the seed "
                         "table of summary.md (gemlab paper writes them to DIR/seeds/)")
+    p.add_argument("--no-animation", action="store_true",
+                   help="leave out animation.gif (the force network and the stress path step "
+                        "by step; about a quarter of a second a frame)")
 
     p = sub.add_parser("paper", help="run the paper's undrained cyclic test and report it",
                        epilog=EXAMPLES["paper"], formatter_class=fmt,
@@ -369,9 +372,19 @@ def _report(args) -> int:
     if is_sweep_dir(args.run):
         if args.seeds:
             raise InputError("--seeds: a sweep's curve takes its seeds from the sweep")
-        files = curve_report(args.run, args.out)
-        print(f"{files['figure']}: liquefaction resistance curve written (tables "
-              f"{files['table']}, {files['summary']})")
+        from gemlab.study_report import study_report
+        from gemlab.sweep_report import read_results
+        res = read_results(args.run)
+        # NOTE: a sweep over the cyclic stress ratio gives the liquefaction curve; any
+        # other sweep of a cyclic scene, the study of the paper's figures by cell
+        if "param_csr" in res.columns and res["param_csr"].nunique() > 1:
+            files = curve_report(args.run, args.out)
+            print(f"{files['figure']}: liquefaction resistance curve written (tables "
+                  f"{files['table']}, {files['summary']})")
+        else:
+            files = study_report(args.run, args.out)
+            print(f"{files['figure']}: the paper's figures over {files['cells']} cells "
+                  f"written (tables {files['table']}, {files['summary']})")
         return 0
     out = Path(args.out) if args.out is not None else Path(args.run).with_suffix("")
     rows = None
@@ -394,7 +407,9 @@ def _report(args) -> int:
     if args.seeds:
         from gemlab.paper import seed_outcome
         rows = [seed_outcome(f) for f in [args.run, *args.seeds]]
-    n = cyclic_report(args.run, out, seeds=rows)
+    from gemlab.animation import write_animation
+    n = cyclic_report(args.run, out, seeds=rows,
+                      animation=None if args.no_animation else write_animation)
     _print_report(out, n)
     return 0
 

@@ -12,7 +12,8 @@ solver starts from that recorded state. The sections, each writing its CSV table
 3. error against run time: sweeps of GEM's a and alpha and the DEM's time-step factor,
    damping and stopping tolerance, on one load increment and on the cyclic run up to its
    first collapse step, against a tightly converged GEM reference;
-4. the cyclic undrained (and constant-volume) response of GEM, the DEM and pymunk;
+4. the cyclic undrained (and constant-volume) response of GEM, the DEM and pymunk, and
+   undrained cyclic simple shear of the same packing consolidated in a periodic cell;
 5. the stiff and extreme suite (`comparisons.suite`) with the stability boundaries.
 
 pymunk is a rigid-contact reference: it is reported beside the others and enters no
@@ -123,14 +124,16 @@ class Scenes:
                            cycles=plan.cycles)
         self.kw = paper.pore_water.bulk_modulus
 
-    def text(self, name, specimen: dict, stages: dict, water=False, solver=None, dem=None):
-        """A scene's text: `specimen` the [specimen] table, `stages` its one stage."""
+    def text(self, name, specimen: dict, stages: dict, water=False, solver=None, dem=None,
+             boundary="walls"):
+        """A scene's text: `specimen` the [specimen] table, `stages` its one stage; boundary:
+        "walls" (the paper's box) or "periodic_cell" (no body force there)."""
         sc = self.paper
         data = {"scene": {"name": name}, "specimen": specimen, "materials": _materials(sc)}
-        if sc.body_force is not None:
+        if sc.body_force is not None and boundary == "walls":
             data["body_force"] = {"weight_per_area": sc.body_force.weight_per_area,
                                   "direction": list(sc.body_force.direction)}
-        data["boundary"] = {"kind": "walls"}
+        data["boundary"] = {"kind": boundary}
         if water:
             data["pore_water"] = {"bulk_modulus": self.kw}
         data["stages"] = [stages]
@@ -139,23 +142,29 @@ class Scenes:
             data["dem"] = dict(dem)
         return write_scene(data, header=f"made by gemlab compare from {sc.path or sc.name}")
 
-    def base(self) -> str:
+    def base(self, boundary="walls") -> str:
+        """The consolidation of the packing, in the paper's walls or in a periodic cell."""
         sp = self.paper.specimen
         iso = [s for s in self.paper.stages if s.kind == "isotropic"][0].values["pressures"]
         spec = dict(generator="polydisperse", n_discs=self.plan.discs,
                     diameters=list(sp.diameters), solid_fraction=sp.solid_fraction,
                     aspect=sp.aspect, seed=self.plan.seed)
         st = dict(kind="isotropic", friction="preparation", pressures=list(iso))
-        return self.text("compare_base", spec, st)
+        name = "compare_base" if boundary == "walls" else "compare_base_cell"
+        return self.text(name, spec, st, boundary=boundary)
 
     def from_run(self, run, step=-1) -> dict:
         return {"from_run": str(Path(run).resolve()), "from_step": step}
 
     def cyclic_stage(self, kind, steps=None) -> dict:
+        """The paper's cyclic programme as a stage of `kind`: its q targets, or a periodic
+        cell's undrained simple shear with the same targets for tau at sigma_n = sigma_0."""
         c = self.cyclic
         st = {"kind": kind}
         if STAGE_KINDS[kind].undrained:
             st["p"] = self.sigma0
+        if STAGE_KINDS[kind].cell_shear:
+            st.update(normal="undrained", sigma_n=self.sigma0)
         if steps is not None:
             from granular.protocols import cyclic_targets
             st["q"] = [float(q) for q in
@@ -225,16 +234,28 @@ def _finite(state) -> bool:
 
 # ------------------------------------------------------------------------ the sections
 
-def cyclic_runs(sc: Scenes, base_run: Path, runs: Path, progress) -> dict:
+#: the cyclic cases: mode -> (stage kind, with pore water, boundary)
+CYCLIC_MODES = {"undrained": ("undrained_shear", True, "walls"),
+                "constant_volume": ("constant_volume_shear", False, "walls"),
+                "simple_shear": ("simple_shear", True, "periodic_cell")}
+
+
+def cyclic_runs(sc: Scenes, base_run: Path, runs: Path, progress,
+                base_cell: Path | None = None) -> dict:
     """Item 4: the paper's undrained programme by GEM and the DEM, and constant volume by
-    GEM, the DEM and pymunk, each from the recorded base state; run files in `runs`."""
+    GEM, the DEM and pymunk, each from the recorded base state; with `base_cell` (the same
+    packing consolidated in a periodic cell), undrained cyclic simple shear at the same
+    tau programme by GEM and the DEM, and pymunk's refusal. Run files in `runs`."""
     out = {}
     plans = [("undrained", "gem"), ("undrained", "dem"), ("constant_volume", "gem"),
              ("constant_volume", "dem"), ("constant_volume", "pymunk")]
+    if base_cell is not None:
+        plans += [("simple_shear", "gem"), ("simple_shear", "dem"), ("simple_shear", "pymunk")]
     for mode, solver in plans:
-        kind = "undrained_shear" if mode == "undrained" else "constant_volume_shear"
-        text = sc.text(f"compare_{mode}", sc.from_run(base_run), sc.cyclic_stage(kind),
-                       water=mode == "undrained")
+        kind, water, boundary = CYCLIC_MODES[mode]
+        start = base_cell if boundary == "periodic_cell" else base_run
+        text = sc.text(f"compare_{mode}", sc.from_run(start), sc.cyclic_stage(kind),
+                       water=water, boundary=boundary)
         scene = sc.parse(text, f"{mode}")
         f = runs / f"{mode}_{solver}.h5"
         t0 = time.perf_counter()
@@ -261,8 +282,9 @@ def cyclic_tables(runs: dict, sigma0: float) -> tuple[pd.DataFrame, pd.DataFrame
                     raise InputError(f"{r['path']}: no step completed ({r['reason']})")
                 d = cyclic_table(rf)
                 status = rf.status
-        except (InputError, OSError) as e:
-            summ.append(dict(mode=mode, solver=solver, status="no cyclic steps", reason=str(e)))
+        except (InputError, OSError) as e:  # a refused run says why it was refused
+            summ.append(dict(mode=mode, solver=solver, status="no cyclic steps",
+                             reason=r["reason"] or str(e)))
             continue
         if mode == "constant_volume":
             d["ru"] = 1.0 - d["p"] / sigma0
@@ -287,7 +309,9 @@ def cyclic_differences(steps: pd.DataFrame, summary: pd.DataFrame, sigma0: float
     """GEM against the DEM (and pymunk, as a reference) per mode, step by step up to the
     earlier onset: the largest |p'| and |gamma| differences, and the onset cycles."""
     out = []
-    for mode in ("undrained", "constant_volume"):
+    for mode in CYCLIC_MODES:
+        if steps.empty:
+            break
         g = steps[(steps["mode"] == mode) & (steps["solver"] == "gem")].set_index("step")
         for other in ("dem", "pymunk"):
             o = steps[(steps["mode"] == mode) & (steps["solver"] == other)].set_index("step")
@@ -645,7 +669,7 @@ def rewrite_report(out) -> dict:
         res = pickle.load(fh)
     if "accuracy" not in res:
         runs = {}
-        for mode in ("undrained", "constant_volume"):
+        for mode in CYCLIC_MODES:
             for solver in ("gem", "dem", "pymunk"):
                 p = out / "runs" / f"{mode}_{solver}.h5"
                 if p.exists():
@@ -684,7 +708,16 @@ def run_compare(out, plan: Plan = Plan(), *, scene_path=PAPER_SCENE, progress=Tr
         res["base"] = dict(n=int(rf.static["r"].shape[0]), void_ratio=float(last["void_ratio"]),
                            coordination=float(last["coordination"]))
 
-    cyc = cyclic_runs(sc, base, runs, progress)
+    base_cell = runs / "base_cell_gem.h5"
+    t0 = time.perf_counter()
+    run(sc.parse(sc.base("periodic_cell"), "base_cell"), base_cell, progress=progress,
+        overwrite=True)
+    res["base_cell_seconds"] = time.perf_counter() - t0
+    with open_run(base_cell) as rf:
+        last = rf.steps.iloc[-1]
+        res["base_cell"] = dict(void_ratio=float(last["void_ratio"]),
+                                coordination=float(last["coordination"]))
+    cyc = cyclic_runs(sc, base, runs, progress, base_cell)
     steps, summ = cyclic_tables(cyc, sc.sigma0)
     steps.to_csv(out / "cyclic_steps.csv", index=False)
     summ.to_csv(out / "cyclic_summary.csv", index=False)

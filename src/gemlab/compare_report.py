@@ -65,14 +65,21 @@ def fig_cyclic(out: Path, steps: pd.DataFrame, mode: str, sigma0: float):
               ylabel="shear stress q [10^3 dyn/cm]", title="stress path")
     ax[1].set(xlabel="shear strain gamma [%]", ylabel="shear stress q [10^3 dyn/cm]",
               title="stress-strain")
-    what = "u / sigma_0" if mode == "undrained" else "1 - p' / sigma_0 (equivalent u / sigma_0)"
+    what = "1 - p' / sigma_0 (equivalent u / sigma_0)" if mode == "constant_volume" \
+        else "u / sigma_0"
     ax[2].axhline(0.9, color="grey", lw=0.8, ls="--")
     ax[2].set(xlabel="cyclic loading step", ylabel=what, title="pore pressure ratio")
     for a in ax:
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    fig.suptitle(f"{'undrained' if mode == 'undrained' else 'constant-volume'} cyclic shear, "
-                 f"sigma_0 = {sigma0:.3g} dyn/cm")
+    if mode == "simple_shear":  # the cell's shear: tau = -sigma_xy against gamma_xy
+        ax[0].set(ylabel="shear stress tau = -sigma_xy [10^3 dyn/cm]")
+        ax[1].set(xlabel="shear strain gamma_xy [%]",
+                  ylabel="shear stress tau = -sigma_xy [10^3 dyn/cm]")
+    title = {"undrained": "undrained cyclic shear (walls)",
+             "constant_volume": "constant-volume cyclic shear (walls)",
+             "simple_shear": "undrained cyclic simple shear (periodic cell)"}[mode]
+    fig.suptitle(f"{title}, sigma_0 = {sigma0:.3g} dyn/cm")
     return _save(plt, fig, out / f"fig_cyclic_{mode}.png", dpi=DPI)
 
 
@@ -344,7 +351,11 @@ def blocks(out: Path, res) -> list:
           ("p", "The paper's programme from the same consolidated state. Under constant "
                 "volume the pore pressure ratio is the equivalent 1 - p'/sigma_0. pymunk "
                 "cannot run undrained (rigid contacts); it joins at constant volume as the "
-                + RIGID + "."),
+                + RIGID + ". The third case is undrained cyclic simple shear in a periodic "
+                "cell, without the walls' boundary layer: the same packing consolidated in "
+                "the cell by GEM, then tau = -sigma_xy through the same targets as q with the "
+                "total sigma_yy held at sigma_0 (the DEM starts from GEM's consolidated "
+                "cell; pymunk has no periodic cell)."),
           _table(res["cyclic"], ["mode", "solver", "status", "steps", "onset_step",
                                  "onset_cycle", "da5_step", "collapse_step", "final_ru",
                                  "solver_seconds", "iterations"],
@@ -356,7 +367,12 @@ def blocks(out: Path, res) -> list:
           ("fig", fig_cyclic(out, res["cyclic_steps"], "undrained", res["sigma0"]),
            "Undrained: GEM and the explicit DEM."),
           ("fig", fig_cyclic(out, res["cyclic_steps"], "constant_volume", res["sigma0"]),
-           "Constant volume: GEM, the explicit DEM and pymunk.")]
+           "Constant volume: GEM, the explicit DEM and pymunk."),
+          ("fig", fig_cyclic(out, res["cyclic_steps"], "simple_shear", res["sigma0"]),
+           "Undrained cyclic simple shear in a periodic cell (the same packing consolidated "
+           "in the cell; tau = -sigma_xy through the same targets as q, at sigma_n = "
+           "sigma_0): GEM and the explicit DEM from GEM's consolidated cell. pymunk has no "
+           "periodic cell and is refused.")]
 
     s = res["suite"]
     b += [("h2", "5. Stiff and extreme cases"),

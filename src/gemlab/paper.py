@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from gemlab.report import SHEAR_KINDS, cyclic_report, cyclic_table, events
+from gemlab.report import SHEAR_KINDS, cyclic_report, cyclic_table, events, table2
 from granular.errors import GemlabError, InputError
 from granular.runfile import open_run
 from granular.scene import Scene, load_scene, parse_scene, release_keys
@@ -90,6 +90,9 @@ def seed_outcome(path) -> dict:
     row = {"run": str(path)}
     with open_run(path) as rf:
         sc = parse_scene(rf.scene_text, src=str(path))
+        last = sc.stages[-1].values
+        if "cyclic" in last:
+            row["programme_cycles"] = int(last["cyclic"]["cycles"])
         row.update(seed=sc.specimen.seed,
                    release=sc.solver.release if sc.solver.name == "gem" else sc.solver.name,
                    preparation_friction_deg=sc.materials.preparation_friction_deg,
@@ -117,9 +120,27 @@ def seed_outcome(path) -> dict:
         for key in ("ru_0.9", "ru_0.95", "da_5pct", "large_strain"):
             row[key] = ev[key]
             row[key + "_cycle"] = ev[key + "_cycle"]
+        if "dD" in d.columns and len(d) >= 20:
+            row.update(table2_numbers(rf, d, ev))
         if rf.status == "failed":
             row["stopped_at"] = int(len(d)) + 1
     return row
+
+
+def table2_numbers(rf, d, ev) -> dict:
+    """A run's Table 2 as the paper's is read (issue 22): the top and the 20th step
+    dissipation dD / sigma_0, the range of P_max over the 20 steps and how many exceed
+    50%, how many of them fall in cycle 1, the step of the largest dissipation and whether
+    it is the first large-strain step (or the one next to it)."""
+    t2 = table2(rf, d)
+    top = int(t2["step"].iloc[0])
+    big = ev.get("large_strain")
+    return {"top_dD": float(t2["dD/sigma0"].iloc[0]),
+            "dD_20th": float(t2["dD/sigma0"].iloc[-1]),
+            "pmax_low": float(t2["P_max %"].min()), "pmax_high": float(t2["P_max %"].max()),
+            "pmax_over_50": int((t2["P_max %"] > 50).sum()),
+            "top20_cycle1": int((t2["cycle"] == 1).sum()),
+            "top_dD_at_large_strain": bool(big is not None and abs(top - big) <= 1)}
 
 
 def _run_one(text, src, base, out, key, q):

@@ -3,7 +3,11 @@
 `cyclic_report(run_path, out_dir)` writes the paper's figures and Table 2 for a run of
 `scenes/undrained_cyclic_paper.toml` (or any scene whose last stage is an undrained or
 constant-volume cyclic shear): PNG figures with units, CSV and Markdown tables, and
-`summary.md` that puts each result beside the paper's statement. It reads the record only.
+`summary.md` that puts each result beside the paper's statement; every step's dissipation
+and P_max beside the paper's Table 2 (fig_dissipation_per_step.png,
+dissipation_per_step.csv); with `animation` (gemlab.animation.write_animation),
+animation.gif: the force network and the stress path step by step. It reads the record
+only.
 
 Definitions used (also printed in summary.md):
 - steps are numbered from 1 at the first step of the cyclic stage, as in the paper;
@@ -150,10 +154,11 @@ def table2(rf, d, top=20) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _force_network(ax, rf, idx, title):
-    """Bars through the contact points, thickness proportional to the normal force (Fig. 5)."""
-    from matplotlib.collections import LineCollection, PatchCollection
-    from matplotlib.patches import Circle
+def network(rf, idx) -> dict:
+    """The force network of recorded step `idx`: centres x (N, 2) and radii r [cm], the
+    bars through the contact points (segments (M, 2, 2) [cm], the paper's answer A1: a
+    bar as long as the sum of the radii) and their normal forces fn (M,) [dyn], and the
+    boundary's outline (a closed polyline, (K, 2) [cm]) with the view's limits."""
     s = rf.step(int(idx))
     x = s["grains"]["x"]
     r = rf.static["r"]
@@ -161,8 +166,6 @@ def _force_network(ax, rf, idx, title):
     N = len(r)
     keep = c["fn"] > 0
     i, j, fn = c["i"][keep], c["j"][keep], c["fn"][keep]
-    ax.add_collection(PatchCollection([Circle(p, q) for p, q in zip(x, r)], facecolor="none",
-                                      edgecolor="0.7", linewidth=0.4))
     period = recorded_cell(s["scalars"])  # a periodic cell: nearest images, its outline
     cell = period is not None
     segs = []
@@ -183,21 +186,98 @@ def _force_network(ax, rf, idx, title):
             cp = x[a].copy()
             cp[k // 2] = wall[k]
             segs.append([cp - np.array(nv) * r[a], cp])
-    fmax = fn.max() if fn.size else 1.0
-    ax.add_collection(LineCollection(segs, linewidths=0.2 + 3.0 * fn / fmax, colors="k"))
     if cell:
-        corners = cell_outline(np.asarray(rf.static["box"], float)[[0, 2]], period)
-        ax.plot(corners[:, 0], corners[:, 1], "k--", lw=1)
-        w = [corners[:, 0].min(), corners[:, 0].max(), corners[:, 1].min(),
-             corners[:, 1].max()]
+        outline = cell_outline(np.asarray(rf.static["box"], float)[[0, 2]], period)
     else:
         w = s["walls"]["position"]
-        ax.plot([w[0], w[1], w[1], w[0], w[0]], [w[2], w[2], w[3], w[3], w[2]], "k-", lw=1)
+        outline = np.array([[w[0], w[2]], [w[1], w[2]], [w[1], w[3]], [w[0], w[3]],
+                            [w[0], w[2]]])
+    lims = (outline[:, 0].min() - 0.5, outline[:, 0].max() + 0.5,
+            outline[:, 1].min() - 0.5, outline[:, 1].max() + 0.5)
+    return {"x": x, "r": r, "segments": np.array(segs).reshape(-1, 2, 2), "fn": fn,
+            "outline": outline, "cell": cell, "limits": lims}
+
+
+def bar_widths(fn: np.ndarray) -> np.ndarray:
+    """The bars' line widths [pt]: 0.2 plus 3 times the force over the step's largest."""
+    fmax = fn.max() if fn.size else 1.0
+    return 0.2 + 3.0 * fn / fmax
+
+
+def network_title(title: str, fn: np.ndarray) -> str:
+    fmax = fn.max() if fn.size else 1.0
+    return f"{title}\nmax normal force {fmax:.3g} dyn (bar width proportional to force)"
+
+
+#: the paper's Table 2 (Kishino): (ranking, step, cycle, dD / sigma_0, P_max [%]); the
+#: column's later entries are printed without their 10^-3 (".767" is 0.767e-3: the 20th,
+#: 0.113e-3, is below the first's 2.739e-3 as a ranking must be)
+PAPER_TABLE2 = (
+    (1, 110, 3, 2.739e-3, 17.9), (2, 121, 4, 0.767e-3, 28.4), (3, 8, 1, 0.524e-3, 29.5),
+    (4, 2, 1, 0.429e-3, 59.4), (5, 69, 2, 0.299e-3, 16.9), (6, 26, 1, 0.285e-3, 47.8),
+    (7, 47, 2, 0.282e-3, 20.3), (8, 45, 2, 0.224e-3, 26.0), (9, 122, 4, 0.205e-3, 20.9),
+    (10, 142, 4, 0.180e-3, 13.6), (11, 27, 1, 0.178e-3, 36.5), (12, 126, 4, 0.176e-3, 23.3),
+    (13, 30, 1, 0.174e-3, 30.7), (14, 70, 2, 0.172e-3, 15.7), (15, 141, 4, 0.163e-3, 20.9),
+    (16, 6, 1, 0.160e-3, 31.9), (17, 5, 1, 0.157e-3, 17.0), (18, 68, 2, 0.155e-3, 32.7),
+    (19, 50, 2, 0.150e-3, 10.2), (20, 139, 4, 0.113e-3, 62.2))
+
+
+def dissipation_per_step(rf, d) -> pd.DataFrame:
+    """Every step of the cyclic stage: dD / sigma_0 and P_max [%] (the largest contact's
+    share of the step's dissipation, `shares`), from the record's per-contact dd."""
+    sigma0 = d.attrs["sigma0"]
+    rows = []
+    for idx, r in d.iterrows():
+        P = shares(rf.step(int(idx))["contacts"]["dd"])
+        rows.append({"step": int(r["k"]), "cycle": int(r["cycle"]),
+                     "dD/sigma0": float(r["dD"]) / sigma0,
+                     "P_max %": float(P[0]) if P.size else 0.0})
+    return pd.DataFrame(rows)
+
+
+def _per_step_figure(plt, rf, d, out: Path) -> pd.DataFrame:
+    """dD / sigma_0 and P_max of every step beside the paper's Table 2 (its 20 steps)."""
+    per = dissipation_per_step(rf, d)
+    per.to_csv(out / "dissipation_per_step.csv", index=False)
+    paper = np.array([row[1:] for row in PAPER_TABLE2])
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax[0].bar(per["step"], per["dD/sigma0"], width=0.8, color="C0",
+              label="this run, every step")
+    ax[0].plot(paper[:, 0], paper[:, 2], "v", color="C3", ms=6,
+               label="the paper's Table 2 (its 20 largest)")
+    ax[0].set_yscale("log")
+    ax[0].set_ylabel("step dissipation dD / sigma_0 [-]")
+    ax[0].legend(fontsize=7)
+    ax[0].set_title("Dissipation per step and its concentration, beside the paper's Table 2")
+    ax[1].bar(per["step"], per["P_max %"], width=0.8, color="C0", label="this run")
+    ax[1].plot(paper[:, 0], paper[:, 3], "v", color="C3", ms=6, label="the paper's Table 2")
+    ax[1].axhline(50, color="0.6", ls="--", lw=0.8)
+    ax[1].set_ylabel("P_max: largest contact's share [%]")
+    ax[1].set_xlabel("loading step of the cyclic stage")
+    ax[1].legend(fontsize=7)
+    for a in ax:
+        a.grid(alpha=0.3)
+    _save(plt, fig, out / "fig_dissipation_per_step.png")
+    return per
+
+
+def _force_network(ax, rf, idx, title):
+    """Bars through the contact points, thickness proportional to the normal force (Fig. 5)."""
+    from matplotlib.collections import EllipseCollection, LineCollection
+    net = network(rf, idx)
+    x, r = net["x"], net["r"]
+    ax.add_collection(EllipseCollection(2 * r, 2 * r, 0.0, units="xy", offsets=x,
+                                        offset_transform=ax.transData, facecolors="none",
+                                        edgecolors="0.7", linewidths=0.4))
+    ax.add_collection(LineCollection(net["segments"], linewidths=bar_widths(net["fn"]),
+                                     colors="k"))
+    o = net["outline"]
+    ax.plot(o[:, 0], o[:, 1], "k--" if net["cell"] else "k-", lw=1)
+    lim = net["limits"]
     ax.set_aspect("equal")
-    ax.set_xlim(w[0] - 0.5, w[1] + 0.5)
-    ax.set_ylim(w[2] - 0.5, w[3] + 0.5)
-    ax.set_title(f"{title}\nmax normal force {fmax:.3g} dyn (bar width proportional to force)",
-                 fontsize=9)
+    ax.set_xlim(lim[0], lim[1])
+    ax.set_ylim(lim[2], lim[3])
+    ax.set_title(network_title(title, net["fn"]), fontsize=9)
     ax.set_xlabel("x [cm]")
     ax.set_ylabel("y [cm]")
 
@@ -216,11 +296,15 @@ def _numbered(ax, xv, yv, ks, every=10):
             ax.annotate(str(k), (xx, yy), fontsize=6, color="C3")
 
 
-def cyclic_report(run_path, out_dir, seeds: list[dict] | None = None) -> dict:
+def cyclic_report(run_path, out_dir, seeds: list[dict] | None = None,
+                  animation=None) -> dict:
     """Write the figures, Table 2 and summary.md of a cyclic run; returns the key numbers.
 
     seeds: rows of `gemlab.paper.seed_outcome` for every seed of the preparation (this
-    run's included); summary.md then gives the onset of each.
+    run's included); summary.md then gives the onset of each. animation: None, or a
+    function (rf, d, path) that writes animation.gif from the open run and its cyclic table
+    (`gemlab.animation.write_animation`, which `gemlab report` passes unless
+    --no-animation), made with the rest of the report.
 
     The report is made in a hidden folder beside `out_dir` and moved into it once whole:
     a report that fails half way leaves nothing behind."""
@@ -232,7 +316,7 @@ def cyclic_report(run_path, out_dir, seeds: list[dict] | None = None) -> dict:
         raise InputError(f"{out}: folder {out.parent} does not exist")
     stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
     try:
-        numbers = _cyclic_report(run_path, stage, seeds)
+        numbers = _cyclic_report(run_path, stage, seeds, animation)
         out.mkdir(parents=True, exist_ok=True)
         for f in sorted(stage.iterdir()):
             os.replace(f, out / f.name)
@@ -281,7 +365,7 @@ def _dissipation(plt, rf, d, ev, idx_all, out: Path):
     return t2, fits
 
 
-def _cyclic_report(run_path, out: Path, seeds) -> dict:
+def _cyclic_report(run_path, out: Path, seeds, animation=None) -> dict:
     with open_run(run_path) as rf:
         if rf.n_steps < 3:
             raise InputError(f"{run_path}: {rf.n_steps} complete steps; a report needs a cyclic stage")
@@ -343,6 +427,10 @@ def _cyclic_report(run_path, out: Path, seeds) -> dict:
         _save(plt, fig, out / "fig5_fig8_force_networks.png")
         # Table 2 and Fig. 10
         t2, fits = _dissipation(plt, rf, d, ev, idx_all, out) if energy else (None, {})
+        if energy:
+            _per_step_figure(plt, rf, d, out)
+        if animation is not None:
+            animation(rf, d, out / "animation.gif")
         # global friction angle in cyclic mobility
         phi = None
         if ev["ru_0.9"]:
@@ -442,6 +530,9 @@ def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
     for f, rs in groups.items():
         text, n3, n = _one_preparation(f, rs, paper_cycle)
         parts.append(text)
+        spread = spread_section(rs, paper_cycle)
+        if spread:
+            parts.append(spread)
         verdicts.append(f"{f:g} deg: {n3} of {n} seeds" if f is not None else
                         f"the scene's: {n3} of {n} seeds")
     tail = [f"Onset in cycle {paper_cycle}, as in the paper, by preparation: "
@@ -450,6 +541,63 @@ def seed_section(rows: list[dict], paper_cycle: int = 3) -> str:
         tail.append("Other preparations: `gemlab paper --preparation-friction 17.5,15` runs "
                     "several side by side (docs/preparation.md has the study).")
     return "\n".join(parts) + "\n" + " ".join(tail) + "\n"
+
+
+#: the paper's figures that a seed table is read against (Table 2 and the onset): quantity,
+#: the paper's value, the seed rows' key (gemlab.paper.seed_outcome), how to show it
+PAPER_FIGURES = (
+    ("onset cycle (u/sigma_0 >= 0.9)", 3, "ru_0.9_cycle", "d"),
+    ("largest step dissipation dD/sigma_0", 2.739e-3, "top_dD", ".3e"),
+    ("20th largest dD/sigma_0", 0.113e-3, "dD_20th", ".3e"),
+    ("smallest P_max of the top 20 [%]", 10.2, "pmax_low", ".1f"),
+    ("largest P_max of the top 20 [%]", 62.2, "pmax_high", ".1f"),
+    ("top-20 steps with P_max > 50%", 2, "pmax_over_50", "d"),
+    ("top-20 steps in cycle 1", 7, "top20_cycle1", "d"),
+)
+
+
+def spread_section(rows: list[dict], paper_cycle: int = 3, cycles: int | None = None) -> str:
+    """Our spread over the seeds against the paper's figures: per quantity the median, the
+    range and whether the paper's value lies within it. A seed that ran its programme
+    without an onset counts as later than its last cycle (median "> cycles" when that is
+    where it falls); a failed seed counts only with what it reached, and a row without the
+    quantity (no cyclic stage, no energy) not at all."""
+    if len(rows) < 2:
+        return ""
+    if cycles is None:  # the programme's, as the seeds' scenes give it (the paper's 4)
+        cycles = max([int(r["programme_cycles"]) for r in rows
+                      if r.get("programme_cycles") is not None] or [4])
+    lines = ["## The paper's figures within our spread over seeds", "",
+             f"Over {len(rows)} seeds; a seed without an onset in the programme counts as "
+             f"later than cycle {cycles}.", "",
+             "| quantity | the paper | median over seeds | our range | the paper within it |",
+             "|---|---|---|---|---|"]
+    for name, paper, key, fmt in PAPER_FIGURES:
+        vals = [r.get(key) for r in rows]
+        if key == "ru_0.9_cycle":  # a seed that ran its programme without an onset
+            vals = [cycles + 1 if (v is None or (isinstance(v, float) and np.isnan(v))) and
+                    r.get("status") != "failed" else v for r, v in zip(rows, vals)
+                    if key in r]
+        vals = [float(v) for v in vals if v is not None and not
+                (isinstance(v, float) and np.isnan(v))]
+        if not vals:
+            continue
+        med, lo, hi = float(np.median(vals)), min(vals), max(vals)
+
+        def show(v):
+            if key == "ru_0.9_cycle" and v > cycles:
+                return f"> {cycles}"
+            return format(int(round(v)) if fmt == "d" else v, fmt)
+        within = "yes" if lo <= paper <= hi else ("below ours" if paper < lo else "above ours")
+        lines.append(f"| {name} | {format(paper, fmt)} | {show(med)} | {show(lo)} to "
+                     f"{show(hi)} | {within} |")
+    big = [r.get("top_dD_at_large_strain") for r in rows
+           if r.get("top_dD_at_large_strain") is not None]
+    if big:
+        lines += ["", f"The largest step dissipation falls on (or next to) the first "
+                      f"large-strain step in {sum(big)} of {len(big)} seeds (the paper: step "
+                      f"110, its first large-strain step)."]
+    return "\n".join(lines) + "\n"
 
 
 def _one_preparation(friction, rows, paper_cycle):

@@ -48,8 +48,9 @@ __all__ = ["PARAMETERS", "Run", "Sweep", "load_sweep", "run_outcome", "run_sweep
 
 # name: (dotted path in the scene, or None where the name is worked out below; meaning)
 PARAMETERS = {
-    "csr": (None, "cyclic stress ratio: amplitude of q over p of the last shear stage "
-                  "(its steps per quarter cycle are kept) [-]"),
+    "csr": (None, "cyclic stress ratio: amplitude of q over p of the last shear stage, or "
+                  "of a simple shear's tau over its sigma_n (its steps per quarter cycle "
+                  "are kept) [-]"),
     "cycles": (None, "cycles of the last shear stage's cyclic programme"),
     "seed": ("specimen.seed", "packing seed"),
     "n_discs": ("specimen.n_discs", "number of discs"),
@@ -179,12 +180,20 @@ def run_id(params: dict) -> str:
 
 
 def _shear_stage(data, src) -> dict:
+    """The last shear stage of a scene's data: the paper's shear kinds, or a periodic
+    cell's simple shear (its tau programme)."""
     stages = [s for s in data.get("stages", [])
               if isinstance(s.get("kind"), str) and s["kind"] in STAGE_KINDS
-              and STAGE_KINDS[s["kind"]].shear]
+              and (STAGE_KINDS[s["kind"]].shear or STAGE_KINDS[s["kind"]].cell_shear)]
     if not stages or "cyclic" not in stages[-1]:
         _fail(src, "csr and cycles need a shear stage with a cyclic = {...} programme")
     return stages[-1]
+
+
+def _sigma0(stage) -> float:
+    """sigma_0 of a shear stage's stress ratio: undrained_shear's p, simple shear's
+    sigma_n (NaN for neither: constant volume states no sigma_0)."""
+    return float(stage.get("p", stage.get("sigma_n", math.nan)))
 
 
 def scene_text(base_text: str, params: dict, src="<sweep>", base: Path | None = None):
@@ -206,10 +215,12 @@ def scene_text(base_text: str, params: dict, src="<sweep>", base: Path | None = 
                 if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                         not 0 < value < 10:
                     _fail(src, f"csr: expected a number between 0 and 10, got {value!r}")
-                if "p" not in stage:
-                    _fail(src, "csr needs an undrained_shear stage (its p is sigma_0)")
+                if math.isnan(_sigma0(stage)):
+                    _fail(src, "csr needs a stage that states sigma_0: undrained_shear's p, "
+                               "or simple_shear's sigma_n (normal = \"undrained\" or "
+                               "\"constant_stress\")")
                 m = round(c["amplitude"] / c["increment"])  # steps per quarter cycle
-                c["amplitude"] = float(value) * float(stage["p"])
+                c["amplitude"] = float(value) * _sigma0(stage)
                 c["increment"] = c["amplitude"] / m
             stage["cyclic"] = c
         elif name == "method":  # as the commands' --method (granular.scene.release_keys)
@@ -250,7 +261,7 @@ def run_outcome(path) -> dict:
     c = stage["cyclic"]
     per_cycle = 4 * round(c["amplitude"] / c["increment"])
     row.update(steps_per_cycle=per_cycle, programme_cycles=int(c["cycles"]),
-               csr_programme=c["amplitude"] / stage.get("p", math.nan))
+               csr_programme=c["amplitude"] / _sigma0(stage))
     for key in ("ru_0.9", "da_5pct"):
         k = row.get(key)
         row[f"N_{key}"] = k / per_cycle if k else math.nan

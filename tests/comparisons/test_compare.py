@@ -48,6 +48,15 @@ def test_every_section_writes_its_table(report):
             g1 = float(rf.steps["gamma"].iloc[0])
         first = cyc[(cyc["mode"] == "undrained") & (cyc["solver"] == solver)].iloc[0]
         assert first["gamma"] == pytest.approx(g1 - g_base, rel=1e-9, abs=1e-15)
+    # undrained cyclic simple shear in the cell: GEM and the DEM from GEM's consolidated
+    # cell, pymunk refused in one line naming why
+    cs = pd.read_csv(out / "cyclic_summary.csv").set_index(["mode", "solver"])
+    for solver in ("gem", "dem"):
+        assert cs.loc[("simple_shear", solver), "steps"] == 40 * TINY.cycles
+        with open_run(out / "runs" / f"simple_shear_{solver}.h5") as rf:
+            assert rf.scene_text.count("periodic_cell") == 1 and rf.steps["gamma_xy"].size
+    assert "walls only" in cs.loc[("simple_shear", "pymunk"), "reason"]
+    assert (out / "fig_cyclic_simple_shear.png").stat().st_size > 0
     sw = pd.read_csv(out / "error_vs_time.csv")
     assert set(sw["solver"]) == {"gem", "dem"} and sw["reference"].sum() == 2
     ref = sw[sw["reference"]]
@@ -154,6 +163,15 @@ def test_the_comparison_scenes_carry_the_papers_material_and_programme(tmp_path)
     assert u.pore_water == paper.pore_water and u.specimen.from_run == run.resolve()
     assert u.stages[0].values["cyclic"]["cycles"] == TINY.cycles
     assert scenes["cv"].pore_water is None and scenes["cv"].specimen.from_step == 3
+    cell = sc.parse(sc.base("periodic_cell"), "base_cell")
+    ss = sc.parse(sc.text("css", sc.from_run(run), sc.cyclic_stage("simple_shear"),
+                          water=True, boundary="periodic_cell"), "css")
+    for s in (cell, ss):
+        assert s.boundary.kind == "periodic_cell" and s.body_force is None
+        assert s.materials == paper.materials and s.solver.stress_tol == paper.solver.stress_tol
+    v = ss.stages[0].values
+    assert (v["normal"], v["sigma_n"]) == ("undrained", sc.sigma0)
+    assert v["cyclic"] == u.stages[0].values["cyclic"]  # the same targets, for tau
     sw = scenes["sweep"]
     assert len(sw.stages[0].values["q"]) == 3 and sw.solver.accuracy == 30.0
     assert sw.settings_of("dem").safety == 0.1

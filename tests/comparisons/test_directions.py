@@ -15,7 +15,7 @@ from dem_reference.solver import DEMSolver
 from gem import kernels as GK
 from granular.scene import parse_scene
 from granular.contact.law import law_table
-from granular.state import N_WALLS
+from granular.arrays import contacts_of, grains_of
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -45,17 +45,15 @@ def test_gem_s_first_release_is_the_trial_direction(consolidated):
     t = trial_directions(u, law, np.ones(u.n))
     assert t["regular"].sum() >= 0.6 * u.n
     N, p = u.n, u.pairs
-    F, S = np.zeros((N, 3)), np.zeros((N, 6))
-    nc, last = np.zeros(N, np.int64), np.zeros(N, np.int64)
-    wf, wk = np.zeros(N_WALLS), np.zeros(N_WALLS)
-    GK.assemble(u.body, p.i, p.j, p.n, p.nx, p.ny, p.delta, p.fn, p.ft, law, F, S, nc, last,
-                wf, wk)
+    wk = GK.work_arrays(N)
+    # the release's case c zeroes a p_t and counts its energy: on copies
+    c = contacts_of(p, law)._replace(ft=p.ft.copy(), acc=p.acc.copy())
+    GK.assemble(grains_of(u), c, wk)
     alpha = scene.solver.alpha
     params = np.array([alpha, scene.solver.alpha1, scene.solver.beta, scene.solver.beta1,
                        scene.solver.rcond_tol, scene.materials.disc_disc.kn])
-    dX, cases = np.zeros((N, 3)), np.zeros(4, np.int64)
-    GK.release(F, S, nc, last, u.body, u.kinematic, u.fixed, p.i, p.nx, p.ny, p.j, law, params, dX,
-               p.ft.copy(), p.acc.copy(), cases)
+    GK.release(grains_of(u), c, params, wk)
+    dX = wk.dX
     reg = t["regular"]
     np.testing.assert_allclose(dX[reg], alpha * t["gem"][reg], rtol=1e-9,
                                atol=1e-12 * np.abs(dX).max())

@@ -264,3 +264,16 @@ def test_a_perturbed_periodic_crystal_relaxes_to_the_exact_stress_and_gem_agrees
     g = GEMSolver(s).solve_step_inplace(st, step)
     assert g.residual <= 1.0 and g.iterations < 1000
     np.testing.assert_allclose(analysis.boundary_stress(st)[:2], [exact, exact], rtol=1e-4)
+
+
+def test_a_step_that_no_contact_carries_says_so():
+    """A stress-controlled step on grains that touch nothing cannot become quasi-static:
+    the DEM's stop names that (the unbalanced ratio of no contact, 0, would not)."""
+    from granular.errors import ConvergenceError
+    from granular.protocols import programme
+    from dem_reference.solver import DEMSolver
+    s, st = make("[[stages]]\nkind = \"isotropic\"\npressures = [1e4]\n",
+                 [[3.0, 3.0], [7.0, 7.0]], [0.5, 0.5], box=(0.0, 10.0, 0.0, 10.0),
+                 extra="density = 2.53\n[dem]\nmax_steps = 1000\ncheck_every = 100\n")
+    with pytest.raises(ConvergenceError, match="no grain touches another"):
+        DEMSolver(s, st).solve_step_inplace(st, next(iter(programme(s))))

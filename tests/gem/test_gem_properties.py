@@ -5,6 +5,7 @@ import pytest
 
 from conftest import make, run_steps, strain_stage
 from gem import kernels as K
+from granular.arrays import Contacts, Grains
 from granular.packing import polydisperse
 
 
@@ -44,9 +45,12 @@ def test_case_c_move_keeps_du_t_zero_and_releases_the_normal_part():
     ft = np.array([123.0])
     acc = np.zeros((1, 3))
     cases = np.zeros(4, np.int64)
-    K.release(F, S, nc, last_c, body, np.zeros(1, bool), np.zeros(1, bool), pi,
-              np.array([n[0]]), np.array([n[1]]),
-              pj, law, params, dX, ft, acc, cases)
+    g = Grains(np.zeros((1, 2)), np.zeros(1), np.full(1, 0.5), body, np.zeros(1, bool),
+               np.zeros(1, bool))
+    c = Contacts(pi, pj, 1, np.array([n[0]]), np.array([n[1]]), np.full(1, 1e-4),
+                 np.zeros(1), ft, acc, np.zeros(1), law)
+    K.release(g, c, params, K.work_arrays(1)._replace(F=F, S=S, nc=nc, last_c=last_c, dX=dX,
+                                                      cases=cases))
     t = np.array([-n[1], n[0]])
     du_n = dX[0, :2] @ n
     du_t = dX[0, :2] @ t + dX[0, 2]

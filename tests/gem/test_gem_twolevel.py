@@ -157,8 +157,8 @@ def test_sliding_tangent_is_the_derivative_of_the_contact_law(consolidated):
         return F.copy()
 
     def move(d):
-        move_and_update(st.x, st.w, st.r, d, np.zeros(4), st.wall_pos, p.i, p.j, p.n, p.nx,
-                        p.ny, p.delta, p.fn, p.ft, law, p.acc, p.du, st.period)
+        move_and_update(grains_of(st), contacts_of(p, law), d, np.zeros(4), st.wall_pos,
+                        st.period)
 
     v = np.random.default_rng(3).normal(size=(N, 3)) * 1e-6
     move(v)

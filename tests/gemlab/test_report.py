@@ -1,6 +1,7 @@
 """`gemlab paper` end to end on a small, short cyclic run: every figure, table and summary."""
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from conftest import gemlab, gemlab_here, shipped
@@ -73,6 +74,75 @@ def test_paper_command_writes_every_part(tmp_path):
     assert (tmp_path / "again" / "table2.md").read_text() == (out / "table2.md").read_text()
     again = (tmp_path / "again" / "summary.md").read_text()
     assert again.split("## Every seed")[1] == summary.split("## Every seed")[1]
+
+
+def test_report_writes_every_steps_dissipation_and_the_animation(tmp_path):
+    """gemlab report: every step's dD / sigma_0 and P_max (the largest contact's share of
+    the step's positive dissipation, recomputed here from the record's per-contact dd),
+    the figure beside the paper's Table 2, and animation.gif with a frame a step;
+    --no-animation leaves the GIF out."""
+    import numpy as np
+    from PIL import Image
+
+    from gemlab.api import run
+    from gemlab.report import PAPER_TABLE2
+    from granular.runfile import open_run
+    scene = small_cyclic(tmp_path / "tiny.toml", 30, 1)
+    h5 = run(scene, tmp_path / "tiny.h5", progress=False)
+    out = tmp_path / "rep"
+    r = gemlab_here("report", h5, "--out", out)
+    assert r.returncode == 0, r.stderr
+    per = pd.read_csv(out / "dissipation_per_step.csv")
+    with open_run(h5) as rf:
+        st = rf.steps
+        cyc = st.index[st["stage"] == 1]
+        sigma0 = float(st.loc[cyc[0], "p_total"])
+        want = []
+        for k in cyc:
+            dd = np.asarray(rf.step(int(k))["contacts"]["dd"])
+            pos = dd[dd > 0]
+            want.append(100 * pos.max() / pos.sum() if pos.size else 0.0)
+        dD = st.loc[cyc, "dD"].to_numpy() / sigma0
+    assert list(per["step"]) == list(range(1, 17))
+    assert np.allclose(per["P_max %"], want, rtol=1e-12)
+    assert np.allclose(per["dD/sigma0"], dD, rtol=1e-12)
+    assert (out / "fig_dissipation_per_step.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(out / "animation.gif") as gif:
+        assert gif.n_frames == 16 and gif.size[0] > 300
+    assert not list(out.glob(".*part*"))
+    r = gemlab_here("report", h5, "--out", tmp_path / "rep2", "--no-animation")
+    assert r.returncode == 0 and not (tmp_path / "rep2" / "animation.gif").exists()
+    # the paper's Table 2 as transcribed: ranked by dD, twenty steps, P_max in (0, 100)
+    dd = [row[3] for row in PAPER_TABLE2]
+    assert len(PAPER_TABLE2) == 20 and dd == sorted(dd, reverse=True)
+    assert (dd[0], dd[-1]) == (2.739e-3, 0.113e-3)
+
+
+def test_the_spread_over_seeds_places_the_papers_figures():
+    """Median and range over seeds, a seed without an onset counted as later than the
+    programme, and the paper's value inside, below or above our range."""
+    from gemlab.report import spread_section
+    rows = [{"ru_0.9_cycle": 2, "top_dD": 1e-3, "programme_cycles": 4,
+             "top_dD_at_large_strain": True},
+            {"ru_0.9_cycle": None, "top_dD": 2e-3, "programme_cycles": 4,
+             "top_dD_at_large_strain": False},
+            {"ru_0.9_cycle": None, "top_dD": 4e-3, "programme_cycles": 4}]
+    text = spread_section(rows)
+    onset = next(line for line in text.splitlines() if line.startswith("| onset cycle"))
+    assert "| 3 | > 4 | 2 to > 4 | yes |" in onset          # median of 2, 5, 5
+    top = next(line for line in text.splitlines() if line.startswith("| largest step"))
+    assert "| 2.739e-03 | 2.000e-03 | 1.000e-03 to 4.000e-03 | yes |" in top
+    assert "in 1 of 2 seeds" in text
+    assert spread_section(rows[:1]) == ""                      # one seed has no spread
+    low = spread_section([{"top_dD": 5e-3}, {"top_dD": 6e-3}])
+    assert "below ours" in low and "| onset cycle" not in low
+
+
+def test_animation_frames_spread_over_the_steps():
+    from gemlab.animation import frames
+    assert list(frames(5, 160)) == [0, 1, 2, 3, 4]
+    f = frames(640, 160)
+    assert len(f) == 160 and f[0] == 0 and f[-1] == 639 and np.all(np.diff(f) > 0)
 
 
 def test_report_refuses_a_run_without_a_cyclic_stage(tmp_path):

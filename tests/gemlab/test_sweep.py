@@ -51,6 +51,40 @@ def test_parameters_set_what_they_name(tmp_path):
     assert parse_scene(text, base=ROOT / "scenes").specimen.solid_fraction == 1 / 1.8
 
 
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "sweeps").glob("*.toml")))
+def test_every_shipped_sweep_is_valid(name):
+    sw = load_sweep(ROOT / "sweeps" / name)
+    assert len(sw.runs) >= 2
+
+
+def test_a_simple_shear_curve_sets_tau_over_sigma_n_and_reads_its_onset(tmp_path):
+    """The liquefaction curve swept in a periodic cell: csr is the simple shear's tau
+    amplitude over its sigma_n, and a run's row reads the onset the record shows (the first
+    step with u / sigma_n >= 0.9, counted from the cyclic stage's start)."""
+    from gemlab.sweep import run_outcome
+    from granular.errors import InputError
+    base = (ROOT / "scenes" / "cyclic_simple_shear.toml").read_text()
+    text, _ = scene_text(base, {"csr": 0.3, "n_discs": 40, "cycles": 3, "seed": 2,
+                                "stages.1.until": {"ru": 0.9}}, base=ROOT / "scenes")
+    sc = parse_scene(text, base=ROOT / "scenes")
+    c = sc.stages[1].values["cyclic"]
+    assert c["amplitude"] == pytest.approx(0.3 * 1.5e5) and c["increment"] == \
+        pytest.approx(0.3 * 1.5e5 / 10)
+    run(sc, tmp_path / "css.h5", progress=False)
+    row = run_outcome(tmp_path / "css.h5")
+    with open_run(tmp_path / "css.h5") as rf:
+        st = rf.steps
+    ru = (st[st["stage"] == 1]["u"] / 1.5e5).to_numpy()
+    assert row["csr_programme"] == pytest.approx(0.3) and row["steps_per_cycle"] == 40
+    assert row["ru_0.9"] == int(np.flatnonzero(ru >= 0.9)[0]) + 1
+    assert row["N_ru_0.9"] == pytest.approx(row["ru_0.9"] / 40)
+    # a simple shear at constant volume states no sigma_0: csr is refused in one line
+    cv = base.replace('normal = "undrained"', 'normal = "constant_volume"').replace(
+        "sigma_n = 1.5e5", "")
+    with pytest.raises(InputError, match="csr needs a stage that states sigma_0"):
+        scene_text(cv, {"csr": 0.2}, base=ROOT / "scenes")
+
+
 def test_a_method_means_what_it_means_on_the_command_line():
     """A sweep's method is the commands' --method (granular.scene.release_keys): fire is
     FIRE with the landing on a specimen consolidated by the paper's release, jacobi the
@@ -289,3 +323,37 @@ def test_the_curve_counts_run_outs_and_failed_runs_as_it_says():
     assert not ru["median_is_runout"]
     da = t.loc["N_da_5pct"]  # 0.25, 15 (run-out), 1.0: the failed runs had not met it
     assert (da["runs"], da["runouts"], da["N_median"]) == (3, 1, 1.0)
+
+
+def test_the_study_reads_each_cell_against_the_papers_figures(tmp_path):
+    """gemlab report on a sweep that does not vary csr: per cell (the varied parameters but
+    the seed) the median and range over seeds of each of the paper's figures; a seed that
+    ran its programme without an onset counts as later than its last cycle."""
+    from gemlab.study_report import study_report
+    rows = []
+    for n, tops, onsets in ((100, [1e-3, 3e-3, 5e-3], [2, 3, None]),
+                            (200, [4e-3, 6e-3, 8e-3], [2, 2, 2])):
+        for seed, (top, onset) in enumerate(zip(tops, onsets), 1):
+            rows.append({"param_n_discs": n, "param_seed": seed, "status": "complete",
+                         "programme_cycles": 4, "ru_0.9_cycle": onset, "top_dD": top,
+                         "dD_20th": top / 10, "pmax_low": 5.0, "pmax_high": 30.0 + seed,
+                         "pmax_over_50": 0, "top20_cycle1": seed,
+                         "top_dD_at_large_strain": seed == 1})
+    d = tmp_path / "sw"
+    d.mkdir()
+    pd.DataFrame(rows).to_csv(d / "results.csv", index=False)
+    files = study_report(d)
+    tab = pd.read_csv(files["table"]).set_index("param_n_discs")
+    assert files["cells"] == 2 and list(tab["runs"]) == [3, 3]
+    assert tab.loc[100, "top_dD_median"] == 3e-3 and tab.loc[200, "top_dD_min"] == 4e-3
+    assert tab.loc[100, "ru_0.9_cycle_median"] == 3 and tab.loc[100, "ru_0.9_cycle_max"] == 5
+    assert tab.loc[100, "top_dD_at_large_strain_share"] == pytest.approx(1 / 3)
+    md = (d / "study.md").read_text()
+    line100 = next(x for x in md.splitlines() if x.startswith("| n_discs 100"))
+    line200 = next(x for x in md.splitlines() if x.startswith("| n_discs 200"))
+    assert "3 [2, > 4]*" in line100 and "2 [2, 2] |" in line200  # the paper's cycle 3
+    assert "3.000e-03 [1.000e-03, 5.000e-03]*" in line100           # holds 2.739e-3
+    assert "6.000e-03 [4.000e-03, 8.000e-03] |" in line200          # does not
+    assert (d / "study.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = gemlab("report", d, timeout=120)
+    assert r.returncode == 0 and "over 2 cells" in r.stdout, r.stderr

@@ -336,10 +336,11 @@ def reset_forces(delta, pj, n_pairs, N, law, fn, ft):
 
 
 @njit(cache=True, error_model="numpy")
-def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta, fn, ft,
-                    law, acc, du_t, period, energy=True):
-    """Move all grains and walls, then update every contact force from the motion of both
-    elements (Eq. 21 for the tangential part) and apply no tension and the Coulomb cap.
+def move_and_update(g, c, dX, dwall, wall_pos, period, energy=True):
+    """Move all grains `g` (granular.arrays.Grains) by dX (N, 3) and the walls wall_pos
+    (4,) by dwall (4,), then update every contact of `c` (granular.arrays.Contacts) from
+    the motion of both elements (Eq. 21 for the tangential part) and apply no tension and
+    the Coulomb cap; period (Lx, Ly, tilt) of a periodic box or cell, zeros for none.
 
     du_t = (dx_i - dx_j).t + r_i dw_i + r_j dw_j with t of the contact before the move;
     wall motion is along the wall's normal and adds nothing to du_t. `acc` accumulates per
@@ -349,37 +350,40 @@ def move_and_update(x, w, r, dX, dwall, wall_pos, pi, pj, n_pairs, nx, ny, delta
     [output] energy) leaves both untouched. One pass over the pairs, after the grains have
     moved: each pair's du_t uses its normal from before the move.
     """
+    x, w, r = g.x, g.w, g.r
+    pi, pj, n_pairs, nx, ny, delta = c.i, c.j, c.n, c.nx, c.ny, c.delta
+    fn, ft, law, acc, du_t = c.fn, c.ft, c.law, c.acc, c.du
     N = x.shape[0]
     move_inplace(x, w, r, dX, dwall, wall_pos)
-    for c in range(n_pairs):
-        i = pi[c]
-        j = pj[c]
+    for q in range(n_pairs):
+        i = pi[q]
+        j = pj[q]
         if j < N:
             du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], dX[j, 0], dX[j, 1],
-                                      dX[j, 2], nx[c], ny[c])
+                                      dX[j, 2], nx[q], ny[q])
             gx, gy, d = disc_geometry(x[i, 0], x[i, 1], x[j, 0], x[j, 1], r[i], r[j],
                                       period[0], period[1], period[2])
             k = 0
         else:
-            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], 0.0, 0.0, 0.0, nx[c],
-                                      ny[c])
+            du = tangential_increment(dX[i, 0], dX[i, 1], dX[i, 2], 0.0, 0.0, 0.0, nx[q],
+                                      ny[q])
             gx, gy, d = wall_geometry(x[i, 0], x[i, 1], r[i], wall_pos[j - N], j - N)
             k = 1
         if energy:
-            du_t[c] = du
-            if delta[c] > 0.0:
-                acc[c, UT] += du
-        nx[c] = gx
-        ny[c] = gy
-        delta[c] = d
-        pn, pt, s, opening = contact_update(d, du, ft[c], law[k, KN], law[k, KT], law[k, TAN_PHI],
+            du_t[q] = du
+            if delta[q] > 0.0:
+                acc[q, UT] += du
+        nx[q] = gx
+        ny[q] = gy
+        delta[q] = d
+        pn, pt, s, opening = contact_update(d, du, ft[q], law[k, KN], law[k, KT], law[k, TAN_PHI],
                                             law[k, COHESION])
         if energy and (s != 0.0 or opening != 0.0):  # adding zeros changes nothing
-            acc[c, DISSIP] += opening
-            acc[c, SLIP] += abs(s)
-            acc[c, DISSIP] += abs(pt) * abs(s)
-        fn[c] = pn
-        ft[c] = pt
+            acc[q, DISSIP] += opening
+            acc[q, SLIP] += abs(s)
+            acc[q, DISSIP] += abs(pt) * abs(s)
+        fn[q] = pn
+        ft[q] = pt
 
 
 @njit(cache=True, error_model="numpy")
