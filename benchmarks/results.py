@@ -202,6 +202,47 @@ def cell_agreement(envs):
     return out
 
 
+#: the paper's figures of a study cell: (column stem, heading, the paper's value, format)
+STUDY = (("ru_0.9_cycle", "onset cycle", 3, "d"), ("top_dD", "top dD/s0", 2.739e-3, ".2e"),
+         ("dD_20th", "20th dD/s0", 0.113e-3, ".2e"), ("pmax_low", "min P_max %", 10.2, ".1f"),
+         ("pmax_high", "max P_max %", 62.2, ".1f"),
+         ("pmax_over_50", "P_max > 50%", 2, "d"), ("top20_cycle1", "top-20 in cycle 1", 7, "d"))
+
+
+def paper_study(envs):
+    out = []
+    for name, e in envs:
+        cells = e["data"]["cells"]
+        keys = [k for k in cells[0] if k not in ("runs", "complete") and not any(
+            k.startswith(s + "_") for s, *_ in STUDY) and k != "top_dD_at_large_strain_share"]
+        body = []
+        for c in cells:
+            row = [str(c[k]) for k in keys] + [f"{c['runs']} ({c['complete']})"]
+            for stem, _, paper, fmt in STUDY:
+                lo, med, hi = (c.get(f"{stem}_{s}") for s in ("min", "median", "max"))
+                if med is None:
+                    row.append("-")
+                    continue
+
+                def show(v):
+                    if stem == "ru_0.9_cycle" and v > 4:
+                        return "> 4"
+                    return format(int(round(v)) if fmt == "d" else v, fmt)
+                row.append(f"{show(med)} [{show(lo)}, {show(hi)}]"
+                           + ("*" if lo <= paper <= hi else ""))
+            s = c.get("top_dD_at_large_strain_share")
+            row.append("-" if s is None else f"{100 * s:.0f}%")
+            body.append(row)
+        head = keys + ["runs (complete)"] + [f"{h} (paper {format(p, f)})"
+                                             for _, h, p, f in STUDY] + \
+            ["top dD at the first large strain (paper: yes)"]
+        out.append(table(head, body))
+        out.append(f"Wall time {e['data']['wall_seconds']:,.0f} s for the sweep "
+                   f"({e['data']['sweep']}) as run, resumed runs included.")
+        out.append(provenance(e, name))
+    return out
+
+
 def generic(envs):
     out = []
     for name, e in envs:
@@ -258,6 +299,11 @@ SECTIONS = [
      "no e of their own), and a run that stopped keeps the steps before, its status says "
      "why. Steps count from the start of the cyclic stage; chaotic runs, each seed one "
      "draw.", generic),
+    ("paper_study", "The paper's experiment as a distribution over seeds, by cell",
+     "A sweep of the paper's undrained cyclic scene (benchmarks/bench_paper_study.py, "
+     "gemlab.study_report): each entry is the median [min, max] over the cell's seeds; * "
+     "where the range holds the paper's value; a seed without an onset in its 4 cycles "
+     "counts as later (> 4). Chaotic runs: each seed one draw.", paper_study),
     ("cell_agreement", "GEM and the DEM on one strain increment in the periodic cell",
      "A generated packing consolidated in the cell by GEM to sigma_0 = 1e5 dyn/cm "
      "(preparation friction 25 deg), then the same increment (simple shear d_gamma_xy or "

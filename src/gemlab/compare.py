@@ -338,7 +338,8 @@ def cyclic_differences(steps: pd.DataFrame, summary: pd.DataFrame, sigma0: float
 def run_accuracy(runs: dict) -> pd.DataFrame:
     """Item 2 on the cyclic runs: every recorded step of every run measured by the one
     evaluator (forces recomputed from positions and history); per run the largest
-    unbalanced ratios, residual, moment residual and wall imbalance over its steps."""
+    unbalanced ratios, residual, moment residual and wall imbalance over its steps (NaN
+    in a periodic cell, which has no walls)."""
     from comparisons.evaluate import evaluate_run
     rows = []
     for (mode, solver), r in runs.items():
@@ -357,8 +358,10 @@ def run_accuracy(runs: dict) -> pd.DataFrame:
             max_grain_unbalanced_ratio=float(max(e["max_unbalanced_ratio"] for e in ev)),
             max_residual=float(max(e["residual"] for e in ev)),
             max_moment_residual=float(max(e["max_moment_residual"] for e in ev)),
+            # a periodic cell has no walls to balance: NaN
             max_wall_imbalance=float(max(max(abs(e["wall_balance_x"]), abs(e["wall_balance_y"]))
-                                         for e in ev))))
+                                         for e in ev)) if "wall_balance_x" in ev[0]
+            else float("nan")))
     return pd.DataFrame(rows)
 
 
