@@ -84,6 +84,16 @@ def run_steps(scene, state):
     return [solver.solve_step_inplace(state, step) for step in programme(scene)]
 
 
+def support_forces(st):
+    """(p_n, p_t) of disc 0's two contacts (a disc on two supports), left support first."""
+    p = st.pairs
+    a = p.active()
+    a = a[p.i[a] == 0]
+    a = a[np.argsort(p.j[a])]
+    assert len(a) == 2
+    return p.fn[a], p.ft[a]
+
+
 def strain_stage(dex=0.0, dey=0.0, steps=1):
     return f"[[stages]]\nkind = \"strain\"\nd_eps_x = {dex}\nd_eps_y = {dey}\nsteps = {steps}\n"
 

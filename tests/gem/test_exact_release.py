@@ -27,7 +27,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import make, strain_stage
+from conftest import make, strain_stage, support_forces
 
 KN, KT, PHI = 1e8, 7e7, 25.0
 R = 0.5
@@ -178,16 +178,6 @@ def exact_support(theta1, theta2, weight=1.5e3):
         t = np.array([-n[1], n[0]])
         forces.append((KN * (u[:2] @ n), KT * (u[:2] @ t + R * u[2])))
     return u, forces
-
-
-def support_forces(st):
-    """(p_n, p_t) of the disc's two contacts, left support first."""
-    p = st.pairs
-    a = p.active()
-    a = a[p.i[a] == 0]
-    a = a[np.argsort(p.j[a])]
-    assert len(a) == 2
-    return p.fn[a], p.ft[a]
 
 
 # (left, right) angles of the supports from the downward vertical [deg]: in each the exact

@@ -21,7 +21,7 @@ import re
 import numpy as np
 import pytest
 
-from conftest import make, scene_text, strain_stage
+from conftest import make, scene_text, strain_stage, support_forces
 from granular.errors import InputError
 from granular.scene import parse_scene
 
@@ -94,15 +94,6 @@ def support_case(solver, held, dem=False, moment=MOMENT):
                 extra=(DEM if dem else "") + "\n" + parts)
 
 
-def support_forces(st):
-    p = st.pairs
-    a = p.active()
-    a = a[p.i[a] == 0]
-    a = a[np.argsort(p.j[a])]
-    assert len(a) == 2
-    return np.column_stack((p.fn[a], p.ft[a]))
-
-
 @pytest.mark.parametrize("held", [False, True], ids=["free", "held"])
 def test_the_exact_loaded_support_answer_sticks(held):
     f = exact_support(FORCE, MOMENT, held)
@@ -120,7 +111,7 @@ def test_point_force_and_moment_give_the_exact_support_forces(method, held):
     dem = method == "dem"
     scene, st = support_case("" if dem else METHODS[method], held, dem=dem)
     solve(scene, st, dem=dem)
-    got = support_forces(st)
+    got = np.column_stack(support_forces(st))
     want = exact_support(FORCE, MOMENT, held)
     assert np.max(np.abs(got - want)) < 1e-3 * np.abs(want).max(), (got, want)
     if held:
