@@ -237,8 +237,10 @@ def paper_study(envs):
                                              for _, h, p, f in STUDY] + \
             ["top dD at the first large strain (paper: yes)"]
         out.append(table(head, body))
-        out.append(f"Wall time {e['data']['wall_seconds']:,.0f} s for the sweep "
-                   f"({e['data']['sweep']}) as run, resumed runs included.")
+        runs = e["data"]["runs"]
+        secs = sum(r.get("solver_seconds") or 0.0 for r in runs)
+        out.append(f"{len(runs)} runs of {e['data']['sweep']}, {secs:,.0f} s in the solvers "
+                   "altogether (two workers).")
         out.append(provenance(e, name))
     return out
 

@@ -281,6 +281,8 @@ def _attrs(scene, solver, state, total) -> dict:
         attrs["started_from"] = f"{scene.specimen.from_run} step {scene.specimen.from_step}"
         # the recorded state's shear strain, from which this run's own stages count theirs
         attrs["start_gamma"] = float(state.eps[1] - state.eps[0])
+        if state.cell:  # and a periodic cell's shear, which its simple shear counts from
+            attrs["start_gamma_xy"] = float(state.gamma_xy)
     return attrs
 
 

@@ -311,7 +311,7 @@ def _info(args) -> int:
         if "started_from" in rf.attrs:
             print(f"started from: {rf.attrs['started_from']}")
         skip = {"solver", "solver_kind", "scene_name", "total_steps", "started_from",
-                "start_gamma"}
+                "start_gamma", "start_gamma_xy"}
         vers = ", ".join(f"{k.removesuffix('_version')} {v}" for k, v in rf.attrs.items()
                          if k not in skip)
         print(f"versions: {vers}")

@@ -77,8 +77,9 @@ def cyclic_table(rf) -> pd.DataFrame:
         d.attrs["labels"] = ("q", "q = (s1 - s2)/2", "gamma = eps1 - eps2")
     # shear strain from the stage's start: the step before it, or for a run whose first
     # stage is the cyclic one the state it started from (0 for a generated packing)
+    start = "start_gamma_xy" if STAGE_KINDS[kinds[-1]].cell_shear else "start_gamma"
     g0 = (float(before["gamma"].iloc[-1]) if len(before)
-          else float(rf.attrs.get("start_gamma", 0.0)))
+          else float(rf.attrs.get(start, 0.0)))
     d["k"] = np.arange(1, len(d) + 1)
     d["gamma_c"] = d["gamma"] - g0
     sigma0 = float(d["p_total"].iloc[0]) if "p_total" in d else float(d["p"].iloc[0])

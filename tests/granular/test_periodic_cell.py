@@ -510,6 +510,12 @@ tau = [4e3, 8e3]
     np.testing.assert_allclose(-d["sigma_xy"], [4e3, 8e3], atol=25.0)
     np.testing.assert_allclose(d["sigma_yy"] + d["u"], 1.5e5, atol=25.0)
     assert np.all(d["stress_error"] <= 25.0)
+    # the report counts gamma_xy from the consolidated cell the run started from
+    from gemlab.report import cyclic_table
+    with open_run(out) as rf:
+        c = cyclic_table(rf)
+    np.testing.assert_allclose(c["gamma_c"], d["gamma_xy"] - last["gamma_xy"], rtol=0,
+                               atol=1e-15)
 
 
 def test_the_dem_refuses_to_consolidate_a_loose_cell_in_one_line(tmp_path):
