@@ -40,10 +40,14 @@ def discs_table(**keys) -> str:
 
 
 def solve(scene, st, dem=False):
+    """Every loading step by GEM, the DEM (dem = True) or the scene's own dynamic solver
+    (dem = "pymunk")."""
+    from dem_reference.pymunk_solver import PymunkSolver
     from dem_reference.solver import DEMSolver
     from gem.solver import GEMSolver
     from granular.protocols import programme
-    sol = DEMSolver(scene, st) if dem else GEMSolver(scene)
+    sol = (PymunkSolver(scene, st) if dem == "pymunk" else DEMSolver(scene, st) if dem
+           else GEMSolver(scene))
     return [sol.solve_step_inplace(st, step) for step in programme(scene)]
 
 
@@ -135,13 +139,14 @@ def floor_case(solver, held=True, dem=False):
                 extra=(DEM if dem else "") + "\n" + body + parts)
 
 
-@pytest.mark.parametrize("method", [*METHODS, "dem"])
+@pytest.mark.parametrize("method", [*METHODS, "dem", "pymunk"])
 def test_a_held_disc_under_a_tilted_weight_gets_the_exact_floor_forces(method):
-    dem = method == "dem"
-    scene, st = floor_case("" if dem else METHODS[method], dem=dem)
+    dynamic = method in ("dem", "pymunk")
+    scene, st = floor_case("name = \"pymunk\"\n" if method == "pymunk" else
+                           "" if dynamic else METHODS[method], dem=dynamic)
     W = WEIGHT * math.pi * R * R
     assert np.allclose(st.body[0, :2], W * np.array([math.sin(THETA), -math.cos(THETA)]))
-    solve(scene, st, dem=dem)
+    solve(scene, st, dem="pymunk" if method == "pymunk" else dynamic)
     p = st.pairs
     a = p.active()
     assert len(a) == 1 and p.j[a[0]] == 1 + 2  # the bottom wall
@@ -151,6 +156,26 @@ def test_a_held_disc_under_a_tilted_weight_gets_the_exact_floor_forces(method):
     # the friction holds it up the slope: the force on the disc opposes the weight's share
     tx = -p.ny[c]  # t = (-n_y, n_x) with n = (0, -1) towards the floor: t = (1, 0)
     assert -p.ft[c] * tx < 0.0
+
+
+@pytest.mark.parametrize("method", [*METHODS, "dem", "pymunk"])
+def test_a_point_force_pushes_a_frictionless_disc_into_its_corner(method):
+    """A disc in the box's lower-left corner, frictionless walls, no weight, pushed by a
+    point force (-fx, -fy): the left wall carries fx and the floor fy (statics)."""
+    fx, fy = 700.0, 1300.0
+    dynamic = method in ("dem", "pymunk")
+    parts = discs_table(ids="[0]", force=f"[{-fx}, {-fy}]")
+    scene, st = make(strain_stage(), [[R - 1e-7, R - 1e-7]], [R], box=(0.0, 4.0, 0.0, 4.0),
+                     kn=KN, kt=KT, phi=PHI, kn_w=KN, kt_w=KT, phi_w=0.0,
+                     solver=("name = \"pymunk\"\n" if method == "pymunk" else "")
+                     + "accuracy = 1e-4\n" + ("" if dynamic else METHODS[method]),
+                     extra=(DEM if dynamic else "") + "\n" + parts)
+    solve(scene, st, dem="pymunk" if method == "pymunk" else dynamic)
+    p = st.pairs
+    a = p.active()
+    walls = dict(zip(p.j[a] - st.n, p.fn[a]))
+    assert set(walls) == {0, 2}   # the left wall and the floor
+    assert walls[0] == pytest.approx(fx, rel=1e-6) and walls[2] == pytest.approx(fy, rel=1e-6)
 
 
 def test_the_same_disc_free_to_turn_finds_no_equilibrium():
