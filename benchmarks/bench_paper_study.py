@@ -69,7 +69,8 @@ def main(argv=None) -> int:
                                                              if a.sweep.is_absolute() and
                                                              ROOT in a.sweep.parents
                                                              else a.sweep),
-                                                "wall_seconds": round(wall, 1)})
+                                                "wall_seconds": round(wall, 1),
+                                                "workers": a.workers})
     return 0
 
 

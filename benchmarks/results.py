@@ -216,8 +216,12 @@ def paper_study(envs):
         keys = [k for k in cells[0] if k not in ("runs", "complete") and not any(
             k.startswith(s + "_") for s, *_ in STUDY) and k != "top_dD_at_large_strain_share"]
         body = []
+        if not keys:  # one cell: the sweep varies the seed alone
+            for c in cells:
+                c["sweep"] = Path(e["data"]["sweep"]).stem
+            keys = ["sweep"]
         for c in cells:
-            row = [str(c[k]) for k in keys] + [f"{c['runs']} ({c['complete']})"]
+            row = [str(c[k]) for k in keys] + [f"{int(c['runs'])} ({int(c['complete'])})"]
             for stem, _, paper, fmt in STUDY:
                 lo, med, hi = (c.get(f"{stem}_{s}") for s in ("min", "median", "max"))
                 if med is None:
@@ -239,8 +243,10 @@ def paper_study(envs):
         out.append(table(head, body))
         runs = e["data"]["runs"]
         secs = sum(r.get("solver_seconds") or 0.0 for r in runs)
-        out.append(f"{len(runs)} runs of {e['data']['sweep']}, {secs:,.0f} s in the solvers "
-                   "altogether (two workers).")
+        workers = e["data"].get("workers")
+        out.append(f"{len(runs)} runs of {Path(e['data']['sweep']).name}, {secs:,.0f} s in "
+                   "the solvers altogether"
+                   + (f" ({workers} workers)." if workers else "."))
         out.append(provenance(e, name))
     return out
 
