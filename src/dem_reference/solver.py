@@ -172,9 +172,10 @@ class DEMSolver:
         return law, skin
 
     def _steps(self, state, law, skin, refs, boundary, water, Minv, stress_mode, target,
-               ramp_de, ramp_left, steps, check_every, tols):
-        """Up to `steps` time steps (kernels.run_steps); on NEEDS_REBUILD the pair list is
-        rebuilt here and `refs` (x_ref, wall_ref) reset. Returns the kernel's status."""
+               ramp_de, ramp_left, steps, check_every, tols, dt=None):
+        """Up to `steps` time steps (kernels.run_steps) of `dt` (None: the solver's); on
+        NEEDS_REBUILD the pair list is rebuilt here and `refs` (x_ref, wall_ref) reset.
+        Returns the kernel's status."""
         p = state.pairs
         energy = self.scene.output.energy
         tangential = bool(K.has_tangential(law, p.ft, p.n, energy))
@@ -182,7 +183,8 @@ class DEMSolver:
             grains_of(state), contacts_of(p, law),
             Boundary(boundary, state.wall_pos, Minv, stress_mode, target, self.wparams, water,
                      state.period),
-            K.Motion(self.m, state.v, state.om, state.wall_vel, self.dt, self.local,
+            K.Motion(self.m, state.v, state.om, state.wall_vel,
+                     self.dt if dt is None else dt, self.local,
                      self.visc),
             K.Ramp(ramp_de, state.centre, ramp_left, self._ramp_F),
             K.Stop(steps, check_every, tols[0], tols[1], tols[2], refs[0], refs[1],
@@ -203,18 +205,30 @@ class DEMSolver:
         studies. Returns a copy of the kernel's info array (see kernels.run_steps); its
         damping energy info[K.DAMPING] is that of these steps [erg]."""
         law, skin = self._prepare(state, friction)
-        self.info[:] = 0.0
+        self._held_inplace(state, law, skin, n_steps, n_steps, n_steps + 1, self.dt, "")
+        return self.info.copy()
+
+    def _held_inplace(self, state, law, skin, n, block, check_every, dt, where,
+                      progress=None) -> int:
+        """n time steps of dt with the boundary held and no stopping test, `block` a call
+        and the unbalance checked every `check_every`; self.info holds the kernel's info of
+        them all. Returns the pair-list builds; SolverError (prefixed `where`) on blow-up."""
         refs = (state.x.copy(), state.wall_pos.copy())
-        done = 0
-        while done < n_steps:
+        self.info[:] = 0.0
+        done, rebuilds = 0, 1
+        while done < n:
             status = self._steps(state, law, skin, refs, HOLD, DRY, np.eye(2),
                                  np.zeros(2, np.bool_), np.zeros(2), np.zeros(2), 0,
-                                 n_steps - done, n_steps + 1, (-1.0, -1.0, 0.0))
+                                 min(block, n - done), check_every, (-1.0, -1.0, 0.0), dt)
             done += int(self.info[K.STEPS])
+            rebuilds += status == K.NEEDS_REBUILD
+            if progress is not None:
+                progress(done, float(self.info[K.RESIDUAL]), 0.0)
             if status in (K.NOT_FINITE, K.TOO_FAST):
-                raise SolverError(f"the DEM blew up at time step {done} (grain "
-                                  f"{int(self.info[K.WORST])})")
-        return self.info.copy()
+                raise SolverError(f"{where}the DEM blew up at time step {done} (grain "
+                                  f"{int(self.info[K.WORST])}, dt = {dt:.3g} s); lower "
+                                  "dem.safety")
+        return rebuilds
 
     def _motion_inplace(self, state, step, law, skin, t0, progress) -> DEMStepStats:
         """A step of free motion (a `motion` stage): the step's duration in n =
@@ -224,40 +238,17 @@ class DEMSolver:
         progress."""
         d = self.scene.settings_of("dem")
         n = max(1, math.ceil(step.duration / self.dt * (1.0 - 1e-12)))
-        dt, self.dt = self.dt, step.duration / n
-        try:
-            return self._motion_steps_inplace(state, n, law, skin, t0, progress)
-        finally:
-            self.dt = dt
-
-    def _motion_steps_inplace(self, state, n, law, skin, t0, progress) -> DEMStepStats:
-        d = self.scene.settings_of("dem")
-        refs = (state.x.copy(), state.wall_pos.copy())
-        info = self.info
-        info[:] = 0.0
+        dt = step.duration / n
         A0 = state.area()
-        done, rebuilds = 0, 1
-        while done < n:
-            status = self._steps(state, law, skin, refs, HOLD, DRY, np.eye(2),
-                                 np.zeros(2, np.bool_), np.zeros(2), np.zeros(2), 0,
-                                 min(BLOCK, n - done), min(d.check_every, n),
-                                 (-1.0, -1.0, 0.0))
-            done += int(info[K.STEPS])
-            rebuilds += status == K.NEEDS_REBUILD
-            if progress is not None:
-                progress(done, float(info[K.RESIDUAL]), 0.0)
-            if status in (K.NOT_FINITE, K.TOO_FAST):
-                raise SolverError(
-                    f"loading step {state.step + 1}: the DEM blew up at time step {done} of "
-                    f"the motion (grain {int(info[K.WORST])}, dt = {self.dt:.3g} s); lower "
-                    "dem.safety")
+        rebuilds = self._held_inplace(state, law, skin, n, BLOCK, min(d.check_every, n), dt,
+                                      f"loading step {state.step + 1}: ", progress)
+        info = self.info
         kin = float(info[K.KINETIC])
         # NOTE: the unbalanced ratio of a motion step is 0 when no grain touches (free
         # flight: no contact force to measure it by), not the kernel's infinity
         ratio = float(info[K.RATIO]) if np.isfinite(info[K.RATIO]) else 0.0
         return DEMStepStats(n, float(info[K.RESIDUAL]), int(info[K.WORST]), 0.0, rebuilds,
-                            time.perf_counter() - t0, self.dt, n * self.dt, d.mass_scale,
-                            ratio, kin,
+                            time.perf_counter() - t0, dt, n * dt, d.mass_scale, ratio, kin,
                             kin / max(float(info[K.ELASTIC]), 1e-300),
                             float(info[K.DAMPING]) / A0, int(info[K.CAPPED]))
 

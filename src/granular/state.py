@@ -225,10 +225,10 @@ def _selected(scene: Scene, n: int, d, r: np.ndarray, kin: np.ndarray) -> np.nda
         sel = np.abs(2.0 * r - d.which) <= 1e-9 * d.which
     if not sel.any():
         raise InputError(f"{src}: discs[{n}].{d.how}: selects no disc")
-    given = [k for k in ("velocity", "omega", "force", "moment", "fixed_rotation")
-             if getattr(d, k) is not None]
     if (sel & kin).any():
-        raise InputError(f"{src}: discs[{n}].{given[0]}: selects boundary discs "
+        given = next(k for k in ("velocity", "omega", "force", "moment", "fixed_rotation")
+                     if getattr(d, k) is not None)
+        raise InputError(f"{src}: discs[{n}].{given}: selects boundary discs "
                          f"(disc {int(np.flatnonzero(sel & kin)[0])}), which the boundary "
                          "control moves; select grains")
     return sel
